@@ -1,0 +1,49 @@
+"""Static configuration: shapes, lattice, operators, which physics are on. Hashable; changing it recompiles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from .fluid.boundary import Boundary, Periodic
+from .fluid.collision import CollisionOperator, Regularized
+from .lattice import D3Q19, VelocitySet
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything the compiled step depends on structurally.
+
+    shape       lattice cells (nx, ny, nz)
+    lattice     velocity set (D3Q19 default)
+    collision   collision operator object
+    boundaries  one `Boundary` per axis (x, y, z)
+    precision   "float32" or "float64" (float64 needs the caller's `jax_enable_x64`)
+    body_force  compile the Guo forcing term for a uniform fluid body force
+    """
+
+    shape: tuple[int, int, int]
+    lattice: VelocitySet = D3Q19
+    collision: CollisionOperator = Regularized()
+    boundaries: tuple[Boundary, Boundary, Boundary] = (Periodic(), Periodic(), Periodic())
+    precision: str = "float32"
+    body_force: bool = False
+
+    def __post_init__(self):
+        if len(self.shape) != 3 or min(self.shape) < 1:
+            raise ValueError(f"Config.shape = {self.shape} must be three positive cell counts")
+        if self.precision not in ("float32", "float64"):
+            raise ValueError(f"Config.precision = {self.precision!r}; valid: 'float32', 'float64'")
+        for axis, b in zip("xyz", self.boundaries):
+            if b.is_wall and self.shape["xyz".index(axis)] < 2:
+                raise ValueError(f"a {b.name} wall on axis {axis} needs at least 2 cells")
+
+    @property
+    def dtype(self):
+        return jnp.float32 if self.precision == "float32" else jnp.float64
+
+    @property
+    def n_cells(self) -> int:
+        nx, ny, nz = self.shape
+        return nx * ny * nz

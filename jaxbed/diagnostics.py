@@ -1,0 +1,70 @@
+"""Per-record diagnostics computed inside the jitted rollout, and their host-side checks."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .config import Config
+from .lattice import CS2
+from .params import Params
+from .state import State
+from .step import macroscopic
+from .units import LatticeUnits
+
+NAMES = ("mass", "mass_drift", "max_speed", "max_mach", "kinetic_energy")
+"""Diagnostics written to /series/diagnostics (SI units: kg, 1, m/s, 1, J)."""
+
+
+def fluid_diagnostics(state: State, params: Params, config: Config) -> dict:
+    """Lattice-unit diagnostics of one state: excess mass Σ(ρ − 1), max |u|, kinetic energy ½Σρ|u|².
+
+    The mass is summed as a deviation from ρ = 1 so that float32 resolves drifts far below 1e-7.
+    """
+    rho, u = macroscopic(state, params, config)
+    speed2 = jnp.sum(u * u, axis=0)
+    return {
+        "mass_excess": jnp.sum(rho - 1.0),
+        "max_speed": jnp.sqrt(jnp.max(speed2)),
+        "kinetic_energy": 0.5 * jnp.sum(rho * speed2),
+    }
+
+
+def to_si(records: dict, units: LatticeUnits, n_cells: int, mass_excess0: float) -> dict:
+    """Convert stacked lattice diagnostics (k,) to the run file's SI series."""
+    excess = np.asarray(records["mass_excess"], np.float64)
+    speed = np.asarray(records["max_speed"], np.float64)
+    return {
+        "mass": units.mass_to_si(n_cells + excess),
+        "mass_drift": (excess - mass_excess0) / n_cells,
+        "max_speed": units.velocity_to_si(speed),
+        "max_mach": speed / math.sqrt(CS2),
+        "kinetic_energy": np.asarray(records["kinetic_energy"], np.float64) * units.rho * units.dx**5 / units.dt**2,
+    }
+
+
+class InstabilityError(RuntimeError):
+    """A run stopped by a failed diagnostic; the message names the step and the diagnostic."""
+
+    def __init__(self, message: str, step: int):
+        super().__init__(message)
+        self.step = step
+
+
+def check(series: dict, steps: np.ndarray, *, mach_limit: float, max_mass_drift: float) -> None:
+    """Raise InstabilityError at the first record that is non-finite, too fast or drifting in mass."""
+    for i, step in enumerate(steps):
+        for name in NAMES:
+            if not np.isfinite(series[name][i]):
+                raise InstabilityError(f"step {step}: diagnostic {name} is {series[name][i]} (NaN/Inf) — the "
+                                       "run went unstable; lower the Mach number (smaller dt) or raise tau, or "
+                                       "use collision = 'regularized'", int(step))
+        if series["max_mach"][i] > mach_limit:
+            raise InstabilityError(f"step {step}: max_mach = {series['max_mach'][i]:.4g} exceeds "
+                                   f"numerics.mach_limit = {mach_limit:g} (max_speed = "
+                                   f"{series['max_speed'][i]:.4g} m/s); reduce dt or the driving", int(step))
+        if abs(series["mass_drift"][i]) > max_mass_drift:
+            raise InstabilityError(f"step {step}: mass_drift = {series['mass_drift'][i]:.3g} exceeds "
+                                   f"run.max_mass_drift = {max_mass_drift:g}", int(step))

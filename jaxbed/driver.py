@@ -1,0 +1,195 @@
+"""Host driver: runs a scene in jitted chunks, writes the run file, watches the diagnostics.
+
+Between chunks it appends the records to the HDF5 run file and flushes it (so the file is readable
+up to the last finished chunk, even after a crash), checks NaN/Inf, Mach and mass drift, updates the
+progress bar, and honours Ctrl-C by stopping cleanly after the current chunk.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import diagnostics as diag
+from .build import Simulation, build
+from .io import RunWriter, load_checkpoint, save_checkpoint
+from .rollout import rollout
+from .scenarios.analytic import evaluate
+from .scene import Scene, SceneError
+from .step import macroscopic
+
+
+@dataclass
+class RunReport:
+    """What a run did. `status` is 'completed', 'interrupted' or 'failed' (see `message`)."""
+
+    path: Path
+    status: str
+    step: int
+    n_steps: int
+    wall_s: float
+    compile_s: float
+    message: str = ""
+    results: dict = field(default_factory=dict)
+    state: object = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+
+@partial(jax.jit, static_argnames=("config", "n_records", "save_every"))
+def _chunk(state, params, config, n_records, save_every):
+    return rollout(state, params, config, n_records, save_every, diag.fluid_diagnostics)
+
+
+_initial_diagnostics = jax.jit(diag.fluid_diagnostics, static_argnames="config")
+
+
+@contextmanager
+def _interrupt_flag():
+    """Install a SIGINT handler that sets a flag (main thread only); restore it afterwards."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        if flag.is_set():  # a second Ctrl-C stops at once
+            signal.signal(signal.SIGINT, previous)
+            raise KeyboardInterrupt
+        flag.set()
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _fingerprint(scene: Scene) -> str:
+    """What a checkpoint must share with the scene it resumes: lattice and time step."""
+    n = scene.numerics
+    return f"{scene.shape}|{n.lattice}|{n.collision}|{n.precision}|dx={n.dx!r}|dt={n.dt!r}"
+
+
+def _chunk_plan(scene: Scene, start: int):
+    """(n_records, save_every) blocks from `start` to the end; the last record falls on the last step."""
+    every = scene.record_every
+    chunk = scene.run.chunk_steps
+    if scene.field_every:
+        chunk = math.lcm(every, scene.field_every)
+    plan, step = [], start
+    while step < scene.n_steps:
+        n = min(chunk, scene.n_steps - step)
+        if n >= every:
+            n -= n % every
+            plan.append((n // every, every))
+        else:
+            plan.append((1, n))
+        step += n
+    return plan
+
+
+def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool = True,
+              snapshots: bool = True) -> RunReport:
+    """Run `scene`, writing the run file `out`. Optionally write a restart file `checkpoint` at the end
+    (and when stopped), or continue from the restart file `resume`."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sim: Simulation = build(scene)
+    config, params, units = sim.config, sim.params, sim.units
+    state = sim.state
+    mass_excess0 = float(_initial_diagnostics(state, params, config)["mass_excess"])
+    if resume is not None:
+        state, meta = load_checkpoint(resume, like=state)
+        if meta.get("fingerprint") != _fingerprint(scene):
+            raise SceneError(f"--resume {resume}: the checkpoint was written for {meta.get('fingerprint')}, "
+                             f"not this scene's {_fingerprint(scene)}")
+        mass_excess0 = float(meta["mass_excess0"])
+    start = int(state.step)
+    field_shape = (config.shape[2], config.shape[1], config.shape[0]) if (snapshots and scene.field_every) else None
+    attrs = {"scene": scene.to_toml(), "dx": units.dx, "dt": units.dt, "tau": scene.tau,
+             "lattice_viscosity": scene.nu_lattice, "lattice": scene.numerics.lattice,
+             "collision": scene.numerics.collision, "precision": scene.numerics.precision,
+             "shape": np.asarray(config.shape), "start_step": start}
+    writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx)
+
+    history = {name: [] for name in ("time", *diag.NAMES)}
+
+    def record(steps, lattice_records):
+        series = diag.to_si(lattice_records, units, config.n_cells, mass_excess0)
+        times = units.dt * np.asarray(steps, float)
+        writer.append_series(times, series)
+        for name, values in (("time", times), *series.items()):
+            history[name].extend(np.atleast_1d(values).tolist())
+        return series
+
+    def snapshot(s):
+        _, u = macroscopic(s, params, config)
+        writer.append_field(units.dt * int(s.step), units.velocity_to_si(np.asarray(u).transpose(3, 2, 1, 0)))
+
+    if start == 0:
+        record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_diagnostics(state, params, config)))
+        if field_shape:
+            snapshot(state)
+    writer.flush()
+
+    t0 = time.perf_counter()
+    compile_s, status, message, previous = 0.0, "completed", "", state
+    compiled = {}
+    bar = tqdm(total=scene.n_steps, initial=start, unit="step", disable=not progress, dynamic_ncols=True,
+               desc=scene.name)
+    try:
+        with _interrupt_flag() as interrupted:
+            for n_records, every in _chunk_plan(scene, start):
+                key = (n_records, every)
+                if key not in compiled:
+                    tc = time.perf_counter()
+                    compiled[key] = _chunk.lower(state, params, config=config, n_records=n_records,
+                                                 save_every=every).compile()
+                    compile_s += time.perf_counter() - tc
+                previous = state
+                state, records = compiled[key](state, params)
+                records = jax.tree.map(np.asarray, records)
+                step = int(state.step)
+                steps = step - every * np.arange(n_records)[::-1]
+                series = record(steps, records)
+                if field_shape and step % scene.field_every == 0:
+                    snapshot(state)
+                writer.flush()
+                bar.update(n_records * every)
+                bar.set_postfix_str(f"t={step * units.dt:.4g} s, Mach={series['max_mach'][-1]:.3f}")
+                diag.check(series, steps, mach_limit=scene.numerics.mach_limit,
+                           max_mass_drift=scene.run.max_mass_drift)
+                if interrupted.is_set():
+                    status, message = "interrupted", f"interrupted by the user at step {step}"
+                    break
+    except diag.InstabilityError as err:
+        status, message, state = "failed", str(err), previous
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    step = int(state.step)
+    run_s = max(wall - compile_s, 1e-9)
+    results = {"status": status, "message": message, "steps": step, "time": step * units.dt,
+               "wall_s": wall, "compile_s": compile_s,
+               "mlups": config.n_cells * (step - start) / run_s / 1e6}
+    if status == "completed":
+        results.update(evaluate(scene, sim, state, {k: np.asarray(v) for k, v in history.items()}))
+    if checkpoint is not None:
+        save_checkpoint(checkpoint, state, meta={"fingerprint": _fingerprint(scene), "step": step,
+                                                 "mass_excess0": mass_excess0, "scene": scene.to_toml()})
+    writer.close(results=results)
+    return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state)

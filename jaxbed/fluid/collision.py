@@ -1,0 +1,151 @@
+"""Collision operators: BGK, TRT and regularized, each a small hashable object (lattice units).
+
+All three share the interface
+
+    operator(f, rho, u, force, omega, lattice) -> f_post
+
+with f (Q, nx, ny, nz) pre-collision populations, rho (nx, ny, nz), u (3, nx, ny, nz) the
+Guo-shifted velocity, force (3, nx, ny, nz) a body-force density or None, and omega = 1/τ the
+shear relaxation rate (lattice viscosity ν = (1/ω − 1/2)/3). They agree on the hydrodynamic moments
+(ρ, j, Π) and differ only in what they do with the non-hydrodynamic ("ghost") moments.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from ..lattice import CS2, VelocitySet
+from .equilibrium import equilibrium_q
+from .forcing import dot3, guo_source_q
+
+
+class CollisionOperator(abc.ABC):
+    """Abstract collision operator; concrete ones are frozen dataclasses (hashable → static)."""
+
+    name: str = "abstract"
+
+    @abc.abstractmethod
+    def __call__(self, f, rho, u, force, omega, lattice: VelocitySet):
+        """Post-collision populations (Q, nx, ny, nz)."""
+
+
+def _common(rho, u, force):
+    usq = dot3(u, u)
+    uf = None if force is None else dot3(u, force)
+    return usq, uf
+
+
+@dataclass(frozen=True)
+class BGK(CollisionOperator):
+    """Single relaxation time: f*_q = f_q − ω (f_q − f^eq_q) + (1 − ω/2) S_q (Bhatnagar, Gross & Krook
+    1954; Qian et al. 1992). Cheapest; becomes unstable as τ → 1/2."""
+
+    name: str = "bgk"
+
+    def __call__(self, f, rho, u, force, omega, lattice):
+        usq, uf = _common(rho, u, force)
+        out = []
+        for q in range(lattice.q):
+            fq = f[q]
+            post = fq - omega * (fq - equilibrium_q(lattice, q, rho, u, usq))
+            if force is not None:
+                post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
+            out.append(post)
+        return jnp.stack(out)
+
+
+@dataclass(frozen=True)
+class TRT(CollisionOperator):
+    """Two relaxation times (Ginzburg, Verhaeghe & d'Humières 2008).
+
+    Symmetric parts relax with ω⁺ = ω (sets ν), antisymmetric parts with ω⁻ fixed by the magic
+    parameter Λ = (1/ω⁺ − 1/2)(1/ω⁻ − 1/2). Λ = 3/16 puts half-way bounce-back walls exactly
+    half-way for Poiseuille flow (parabola exact); Λ = 1/4 is the most stable.
+    """
+
+    magic: float = 3.0 / 16.0
+    name: str = "trt"
+
+    def omega_minus(self, omega):
+        """ω⁻ from ω⁺ and Λ: 1/ω⁻ = Λ/(1/ω⁺ − 1/2) + 1/2."""
+        return 1.0 / (self.magic / (1.0 / omega - 0.5) + 0.5)
+
+    def __call__(self, f, rho, u, force, omega, lattice):
+        usq, uf = _common(rho, u, force)
+        om_p, om_m = omega, self.omega_minus(omega)
+        opp = lattice.opposite
+        feq = [equilibrium_q(lattice, q, rho, u, usq) for q in range(lattice.q)]
+        src = None
+        if force is not None:
+            src = [guo_source_q(lattice, q, u, force, uf) for q in range(lattice.q)]
+        out = []
+        for q in range(lattice.q):
+            p = int(opp[q])
+            neq_p = 0.5 * ((f[q] - feq[q]) + (f[p] - feq[p]))
+            neq_m = 0.5 * ((f[q] - feq[q]) - (f[p] - feq[p]))
+            post = f[q] - om_p * neq_p - om_m * neq_m
+            if src is not None:
+                s_p, s_m = 0.5 * (src[q] + src[p]), 0.5 * (src[q] - src[p])
+                post = post + (1.0 - 0.5 * om_p) * s_p + (1.0 - 0.5 * om_m) * s_m
+            out.append(post)
+        return jnp.stack(out)
+
+
+@dataclass(frozen=True)
+class Regularized(CollisionOperator):
+    """Regularized BGK (Latt & Chopard 2006): the non-equilibrium part is replaced by its projection on
+    the second-order Hermite moment before relaxation,
+
+        f*_q = f^eq_q + (1 − ω) w_q/(2 c_s⁴) (c_q c_q − c_s² I) : Π^neq + (1 − ω/2) S_q,
+        Π^neq = Σ_q c_q c_q (f_q − f^eq_q).
+
+    Ghost moments are reset to equilibrium every step — the practical equivalent of the moment
+    scheme of Somers (1993) that Derksen uses, and what keeps τ ≈ 0.53 stable.
+    """
+
+    name: str = "regularized"
+
+    def __call__(self, f, rho, u, force, omega, lattice):
+        usq, uf = _common(rho, u, force)
+        feq = [equilibrium_q(lattice, q, rho, u, usq) for q in range(lattice.q)]
+        c = lattice.c
+        # Π^neq_ab, 6 independent components, unrolled over non-zero c_a c_b.
+        pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
+        pi = {}
+        for a, b in pairs:
+            acc = 0.0
+            for q in range(lattice.q):
+                cc = int(c[q, a] * c[q, b])
+                if cc:
+                    neq = f[q] - feq[q]
+                    acc = acc + (neq if cc > 0 else -neq)
+            pi[(a, b)] = acc
+        trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
+        out = []
+        for q in range(lattice.q):
+            # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π
+            qpi = -CS2 * trace
+            for a, b in pairs:
+                cc = int(c[q, a] * c[q, b])
+                if cc:
+                    term = pi[(a, b)] * (1 if a == b else 2)
+                    qpi = qpi + (term if cc > 0 else -term)
+            post = feq[q] + (1.0 - omega) * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
+            if force is not None:
+                post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
+            out.append(post)
+        return jnp.stack(out)
+
+
+COLLISIONS = {"bgk": BGK, "trt": TRT, "regularized": Regularized}
+
+
+def make_collision(name: str, trt_magic: float = 3.0 / 16.0) -> CollisionOperator:
+    """Resolve a scene-file collision name once, at build time."""
+    key = name.lower()
+    if key not in COLLISIONS:
+        raise ValueError(f"numerics.collision = {name!r} is not known; valid: {sorted(COLLISIONS)}")
+    return TRT(magic=trt_magic) if key == "trt" else COLLISIONS[key]()

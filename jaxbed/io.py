@@ -1,0 +1,346 @@
+"""Run files (HDF5, SI units) and restart checkpoints.
+
+A run file is written by :class:`RunWriter` in HDF5 SWMR mode: a reader may open it with
+``h5py.File(path, "r", swmr=True)`` while it grows, and after an abrupt stop it holds everything up
+to the last :meth:`RunWriter.flush`. Layout (DESIGN.md §4)::
+
+    /                       attrs: jaxbed_version, scene (TOML text), dx, dt, tau, lattice_viscosity, ...
+    /particles/<prop>       (N,)        static properties (shape, diameter, length, density, fixed, group)
+    /series/time            (T,)        s
+    /series/diagnostics/<d> (T,)
+    /series/particles/{position (T,N,3) m, velocity (T,N,3) m/s, quaternion (T,N,4), omega (T,N,3) rad/s}
+    /fields/time            (S,)        s
+    /fields/velocity        (S,nz,ny,nx,3) float32 m/s, one snapshot per chunk; sidecar <stem>.xdmf
+    /results                attrs: scenario outcome, written by ``close(results)``
+
+A checkpoint (:func:`save_checkpoint`) stores every leaf of a state pytree bit-exactly.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import pathlib
+import re
+import tempfile
+from collections.abc import Mapping, Sequence
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbed.xdmf import write_xdmf
+
+__all__ = ["RunWriter", "read_run", "save_checkpoint", "load_checkpoint", "PARTICLE_SERIES"]
+
+# Per-particle time series and their trailing width.
+PARTICLE_SERIES = {"position": 3, "velocity": 3, "quaternion": 4, "omega": 3}
+# Bounds (low, high) of the HDF5 file format: v110 is the oldest that supports SWMR, and capping
+# the high bound keeps files readable by HDF5 1.10+ (e.g. the one bundled with ParaView).
+_LIBVER = ("v110", "v110")
+_SERIES_CHUNK_BYTES = 1 << 16
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("jaxbed")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def _attr_value(key: str, value):
+    """Validate one attribute value: str, bool, int, float (numpy/JAX scalars) or a numeric array."""
+    if isinstance(value, (str, bool, int, float, np.generic)):
+        return value
+    if isinstance(value, (np.ndarray, jax.Array, list, tuple)):
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biuf":
+            return arr
+    raise TypeError(f"attribute {key!r}: unsupported value {value!r} (use str, bool, int, float)")
+
+
+def _write_attrs(obj, attrs: Mapping) -> None:
+    for key, value in attrs.items():
+        obj.attrs[key] = _attr_value(key, value)
+
+
+def _read_attrs(obj) -> dict:
+    out = {}
+    for key, value in obj.attrs.items():
+        if isinstance(value, bytes):
+            value = value.decode("utf-8")
+        elif isinstance(value, np.generic):
+            value = value.item()
+        out[key] = value
+    return out
+
+
+def _check_name(name: str) -> str:
+    if not name or "/" in name or name in (".", ".."):
+        raise ValueError(f"invalid HDF5 dataset name {name!r}")
+    return name
+
+
+class RunWriter:
+    """One HDF5 file per run, readable while being written (SWMR) and after an abrupt stop up to
+    the last flushed chunk.
+
+    attrs: root attributes (scene TOML text, dt s, tau, lattice_viscosity, ...); ``dx`` (m),
+    ``origin`` (m, lower corner of the lattice) and ``jaxbed_version`` are added. particles: static
+    (N,) arrays; string arrays are stored as UTF-8. diagnostics: names of the scalar series.
+    n_particles: N of the per-particle series (0 = none). field_shape: (nz, ny, nx) lattice cells of
+    the velocity snapshots, or None for no snapshots.
+    """
+
+    def __init__(
+        self, path, *, attrs: dict, particles: dict[str, np.ndarray] | None = None,
+        diagnostics: Sequence[str], n_particles: int = 0,
+        field_shape: tuple[int, int, int] | None = None, dx: float,
+        origin=(0.0, 0.0, 0.0),
+    ):
+        self.path = pathlib.Path(path)
+        self.diagnostics = tuple(_check_name(d) for d in diagnostics)
+        self.n_particles = int(n_particles)
+        self.field_shape = None if field_shape is None else tuple(int(n) for n in field_shape)
+        self.dx = float(dx)
+        self.origin = tuple(float(o) for o in origin)
+        self._field_times: list[float] = []
+        self._closed = False
+        f = self._file = h5py.File(self.path, "w", libver=_LIBVER)
+        try:
+            _write_attrs(f, {"jaxbed_version": _version(), **attrs,
+                             "dx": self.dx, "origin": np.asarray(self.origin)})
+            group = f.create_group("particles")
+            for name, values in (particles or {}).items():
+                values = np.asarray(values)
+                if values.dtype.kind in "UO":
+                    values = np.asarray(values, dtype=object)
+                    group.create_dataset(_check_name(name), data=values.astype(str).astype(object),
+                                         dtype=h5py.string_dtype("utf-8"))
+                else:
+                    group.create_dataset(_check_name(name), data=values)
+            series = f.create_group("series")
+            self._series_ds(series, "time", ())
+            diag = series.create_group("diagnostics")
+            for name in self.diagnostics:
+                self._series_ds(diag, name, ())
+            if self.n_particles > 0:
+                sp = series.create_group("particles")
+                for name, width in PARTICLE_SERIES.items():
+                    self._series_ds(sp, name, (self.n_particles, width))
+            if self.field_shape is not None:
+                fields = f.create_group("fields")
+                self._series_ds(fields, "time", ())
+                fields.create_dataset(
+                    "velocity", shape=(0, *self.field_shape, 3),
+                    maxshape=(None, *self.field_shape, 3),
+                    chunks=(1, *self.field_shape, 3), dtype="f4",
+                )
+            f.create_group("results")
+            f.swmr_mode = True
+        except BaseException:
+            f.close()
+            raise
+
+    @staticmethod
+    def _series_ds(group, name, tail):
+        width = int(np.prod(tail)) if tail else 1
+        rows = max(1, _SERIES_CHUNK_BYTES // (8 * width))
+        return group.create_dataset(name, shape=(0, *tail), maxshape=(None, *tail),
+                                    chunks=(rows, *tail), dtype="f8")
+
+    @staticmethod
+    def _append(ds, values) -> None:
+        n = ds.shape[0]
+        ds.resize(n + values.shape[0], axis=0)
+        ds[n:] = values
+
+    def append_series(
+        self, time: np.ndarray, diagnostics: dict[str, np.ndarray],
+        particles: dict[str, np.ndarray] | None = None,
+    ) -> None:
+        """Append k samples: time (k,) s, each diagnostic (k,), particle series (k, N, 3|4) SI.
+
+        Diagnostics must match the names given at construction; particles are required iff
+        n_particles > 0. Time is written last, so ``len(/series/time)`` never exceeds the data.
+        """
+        self._check_open()
+        time = np.atleast_1d(np.asarray(time, dtype=np.float64))
+        k = time.shape[0]
+        if set(diagnostics) != set(self.diagnostics):
+            raise ValueError(f"diagnostics {sorted(diagnostics)} do not match the declared "
+                             f"{sorted(self.diagnostics)}")
+        data = {f"diagnostics/{n}": (np.asarray(v, np.float64), (k,)) for n, v in diagnostics.items()}
+        if self.n_particles > 0:
+            if particles is None or set(particles) != set(PARTICLE_SERIES):
+                raise ValueError(f"particles must hold exactly {sorted(PARTICLE_SERIES)}")
+            for n, w in PARTICLE_SERIES.items():
+                data[f"particles/{n}"] = (np.asarray(particles[n], np.float64), (k, self.n_particles, w))
+        elif particles:
+            raise ValueError("particles given but the writer was created with n_particles=0")
+        for name, (values, shape) in data.items():
+            if values.shape != shape:
+                raise ValueError(f"series {name!r}: shape {values.shape}, expected {shape}")
+        series = self._file["series"]
+        for name, (values, _) in data.items():
+            self._append(series[name], values)
+        self._append(series["time"], time)
+
+    def append_field(self, time: float, velocity: np.ndarray) -> None:
+        """Append one velocity snapshot (nz, ny, nx, 3) m/s at ``time`` s (stored float32), flush,
+        and rewrite the XDMF sidecar so it stays valid after an abrupt stop."""
+        self._check_open()
+        if self.field_shape is None:
+            raise ValueError("append_field: the writer was created with field_shape=None")
+        velocity = np.asarray(velocity, dtype=np.float32)
+        if velocity.shape != (*self.field_shape, 3):
+            raise ValueError(f"velocity shape {velocity.shape}, expected {(*self.field_shape, 3)}")
+        fields = self._file["fields"]
+        self._append(fields["velocity"], velocity[None])
+        self._append(fields["time"], np.array([time], dtype=np.float64))
+        self._field_times.append(float(time))
+        self._file.flush()
+        self._write_xdmf()
+
+    @property
+    def xdmf_path(self) -> pathlib.Path:
+        return self.path.with_suffix(".xdmf")
+
+    def _write_xdmf(self) -> None:
+        write_xdmf(self.xdmf_path, self.path.name, self._field_times, self.field_shape,
+                   self.dx, self.origin)
+
+    def flush(self) -> None:
+        """Flush everything appended so far to disk (call after every chunk)."""
+        self._check_open()
+        self._file.flush()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError(f"RunWriter for {self.path} is closed")
+
+    def close(self, results: dict | None = None) -> None:
+        """Close the file; write ``results`` (str/bool/int/float) as attrs of /results. Idempotent:
+        later calls only (re)write results if given."""
+        if not self._closed:
+            self._closed = True
+            self._file.close()
+            if self._field_times:
+                self._write_xdmf()
+        if results:
+            with h5py.File(self.path, "r+", libver=_LIBVER) as f:
+                _write_attrs(f["results"], results)
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close()
+
+
+def read_run(path, *, load_fields: bool = True) -> dict:
+    """Read a run file, finished or still being written (opened with ``swmr=True``).
+
+    Returns ``{"attrs", "time", "diagnostics", "particles", "series_particles", "fields",
+    "results"}``; absent parts are None. Series are cut to the length common to all of them, so a
+    file caught mid-append reads consistently. ``fields`` is ``{"time": (S,), "velocity":
+    (S, nz, ny, nx, 3) array, or None if not load_fields}``.
+    """
+    with h5py.File(path, "r", swmr=True, libver="latest") as f:
+        series = f["series"]
+        ds = {"time": series["time"]}
+        ds.update({f"d/{n}": v for n, v in series["diagnostics"].items()})
+        if "particles" in series:
+            ds.update({f"p/{n}": v for n, v in series["particles"].items()})
+        n = min(d.shape[0] for d in ds.values())
+        arrays = {k: d[:n] for k, d in ds.items()}
+        particles = None
+        if len(f["particles"]):
+            particles = {}
+            for name, d in f["particles"].items():
+                particles[name] = d.asstr()[()] if h5py.check_string_dtype(d.dtype) else d[()]
+        fields = None
+        if "fields" in f:
+            s = min(f["fields/time"].shape[0], f["fields/velocity"].shape[0])
+            fields = {"time": f["fields/time"][:s],
+                      "velocity": f["fields/velocity"][:s] if load_fields else None}
+        return {
+            "attrs": _read_attrs(f),
+            "time": arrays["time"],
+            "diagnostics": {k[2:]: v for k, v in arrays.items() if k.startswith("d/")},
+            "particles": particles,
+            "series_particles": ({k[2:]: v for k, v in arrays.items() if k.startswith("p/")}
+                                 if "particles" in series else None),
+            "fields": fields,
+            "results": _read_attrs(f["results"]),
+        }
+
+
+def _leaf_names(tree) -> tuple[list[str], list[str], list, object]:
+    """Flatten ``tree``; return (dataset names, key strings, leaves, treedef)."""
+    flat, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    keys = [jax.tree_util.keystr(p) for p, _ in flat]
+    names = [re.sub(r"[^A-Za-z0-9_\-]+", "_", k).strip("_") or "root" for k in keys]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"checkpoint leaf names collide after sanitising: {dup}")
+    return names, keys, [leaf for _, leaf in flat], treedef
+
+
+def save_checkpoint(path, state, *, meta: dict) -> None:
+    """Save every array leaf of the pytree ``state`` bit-exactly to ``path`` (HDF5), with ``meta``
+    (scene TOML text, step, ...) as root attrs. Written to a temp file in the same folder and moved
+    into place with ``os.replace``, so a crash never leaves a partial checkpoint at ``path``."""
+    path = pathlib.Path(path)
+    names, keys, leaves, _ = _leaf_names(state)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            _write_attrs(f, {"jaxbed_version": _version(), **meta})
+            group = f.create_group("state")
+            for name, key, leaf in zip(names, keys, leaves):
+                if not isinstance(leaf, (jax.Array, np.ndarray, np.generic, bool, int, float)):
+                    raise TypeError(f"checkpoint leaf {key}: unsupported type {type(leaf).__name__}")
+                arr = np.asarray(leaf)
+                ds = group.create_dataset(name, data=arr)
+                ds.attrs["key"] = key
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def load_checkpoint(path, like) -> tuple[object, dict]:
+    """Load a checkpoint into the structure of the template pytree ``like``.
+
+    Returns (state, meta): state has ``like``'s structure with jnp arrays holding the stored values
+    (placed like the template's arrays). Raises ValueError naming the leaf on a missing/extra leaf or
+    a shape/dtype mismatch.
+    """
+    names, keys, leaves, treedef = _leaf_names(like)
+    with h5py.File(path, "r") as f:
+        group = f["state"]
+        extra = sorted(set(group) - set(names))
+        if extra:
+            raise ValueError(f"checkpoint has leaves not in the template: "
+                             f"{[group[n].attrs.get('key', n) for n in extra]}")
+        out = []
+        for name, key, leaf in zip(names, keys, leaves):
+            if name not in group:
+                raise ValueError(f"checkpoint leaf {key} missing from {path}")
+            arr = group[name][()]
+            ref = np.asarray(leaf) if not isinstance(leaf, jax.Array) else leaf
+            if arr.shape != ref.shape or np.dtype(arr.dtype) != np.dtype(ref.dtype):
+                raise ValueError(f"checkpoint leaf {key}: stored {arr.dtype}{list(arr.shape)}, "
+                                 f"template {np.dtype(ref.dtype)}{list(ref.shape)}")
+            if isinstance(leaf, jax.Array):
+                out.append(jax.device_put(arr, leaf.sharding))
+            else:
+                out.append(jnp.asarray(arr))
+        meta = _read_attrs(f)
+    return jax.tree_util.tree_unflatten(treedef, out), meta

@@ -1,0 +1,580 @@
+"""Scene files (DESIGN.md §4): read a TOML scene, validate it before anything is traced, and
+resolve it into a frozen `Scene` with its lattice figures (cells, Δx, Δt, τ, predicted Mach, steps).
+
+Every bad input raises `SceneError` naming the dotted field (`numerics.tau`, `particle[2].length`),
+the bad value and the valid range or options. All inputs are SI (m, s, kg/m³, m²/s).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.resources
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .scene_schema import (
+    ContactSpec,
+    FluidInitial,
+    FluidSpec,
+    NumericsSpec,
+    ParticleSpec,
+    RunSpec,
+    SceneError,
+    Table,
+    Vec3,
+    dumps,
+    fail,
+    format_value,
+)
+from .units import LatticeUnits
+
+__all__ = ["Scene", "SceneError", "load_scene", "builtin_scenes", "apply_overrides", "settling_speed"]
+
+AXES = ("x", "y", "z")
+BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
+WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
+SCENARIOS = ("generic",)
+LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}
+DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
+
+TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "particle", "contact", "run")
+DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
+FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
+INITIAL_KEYS = ("kind", "amplitude", "velocity")
+NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
+                 "ibm_kernel", "ibm_iterations", "marker_spacing", "mach_limit", "mach_warn")
+PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
+                 "fixed", "group")
+CONTACT_KEYS = ("friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor")
+RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift")
+_GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated, resolved scene (SI inputs plus lattice figures). `tau`/`nu_lattice` are None for a
+    dry run. `wall_velocity` has an entry (m/s) for each side of every no_slip axis. `raw` is the
+    merged input dict and is not part of equality."""
+
+    name: str
+    description: str
+    scenario: str
+    domain_size: Vec3
+    boundaries: dict[str, str]
+    wall_velocity: dict[str, Vec3]
+    fluid: FluidSpec
+    numerics: NumericsSpec
+    particles: tuple[ParticleSpec, ...]
+    contact: ContactSpec
+    run: RunSpec
+    units: LatticeUnits
+    shape: tuple[int, int, int]
+    tau: float | None
+    nu_lattice: float | None
+    n_steps: int
+    record_every: int
+    field_every: int | None
+    velocity_scale: float
+    velocity_source: str
+    mach: float
+    warnings: tuple[str, ...]
+    raw: dict = field(compare=False, repr=False, default_factory=dict)
+
+    @property
+    def n_cells(self) -> int:
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    @property
+    def population_bytes(self) -> int:
+        """Memory of the populations: 2 copies × Q × cells × bytes per value."""
+        return 2 * LATTICE_Q[self.numerics.lattice] * self.n_cells * (4 if self.numerics.precision == "float32" else 8)
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML text (defaults filled in); `load_scene` of it gives an equal Scene."""
+        n = self.numerics
+        numerics = {"cells_per_diameter": n.cells_per_diameter} if n.cells_per_diameter is not None else {"dx": n.dx}
+        numerics[n.time_step_from] = n.tau if n.time_step_from == "tau" else n.dt
+        numerics.update({k: getattr(n, k) for k in NUMERICS_KEYS[4:]})
+        fl = self.fluid
+        data = {
+            "name": self.name, "description": self.description, "scenario": self.scenario,
+            "domain": {"size": list(self.domain_size), "boundaries": dict(self.boundaries),
+                       "wall_velocity": {k: list(v) for k, v in self.wall_velocity.items()} or None},
+            "fluid": {"enabled": fl.enabled, "density": fl.density, "viscosity": fl.viscosity,
+                      "gravity": list(fl.gravity), "body_force": list(fl.body_force),
+                      "initial": {"kind": fl.initial.kind, "amplitude": fl.initial.amplitude,
+                                  "velocity": list(fl.initial.velocity)}},
+            "numerics": numerics,
+            "particle": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(p).items()}
+                         for p in self.particles] or None,
+            "contact": {**vars(self.contact), "friction_pairs": dict(self.contact.friction_pairs)},
+            "run": dict(vars(self.run)),
+        }
+        header = (f"jaxbed resolved scene: cells {self.shape[0]}x{self.shape[1]}x{self.shape[2]}, "
+                  f"dx = {n.dx:.6g} m, dt = {n.dt:.6g} s, tau = {self.tau}, Mach = {self.mach:.4g}, "
+                  f"steps = {self.n_steps}")
+        return dumps(data, header)
+
+    def summary(self) -> str:
+        """Human-readable summary of the scene and its lattice figures."""
+        n, fl, r = self.numerics, self.fluid, self.run
+        b = ", ".join(f"{a}={self.boundaries[a]}" for a in AXES)
+        size = " x ".join(f"{v:.4g}" for v in self.domain_size)
+        lines = [f"scene {self.name!r}" + (f": {self.description}" if self.description else ""),
+                 f"  domain     {size} m; boundaries {b}",
+                 f"  lattice    {n.lattice}, {self.shape[0]} x {self.shape[1]} x {self.shape[2]} = "
+                 f"{self.n_cells} cells, dx = {n.dx:.6g} m, dt = {n.dt:.6g} s, {n.precision}"]
+        if fl.enabled:
+            lines += [f"  fluid      rho = {fl.density:g} kg/m^3, nu = {fl.viscosity:g} m^2/s, collision "
+                      f"{n.collision}, initial {fl.initial.kind}",
+                      f"  relaxation τ (tau) = {self.tau:.6g}, ν_lattice = {self.nu_lattice:.6g}",
+                      f"  Mach       {self.mach:.4g} predicted (limit {n.mach_limit:g}, warn {n.mach_warn:g}); "
+                      f"velocity scale {self.velocity_scale:.4g} m/s from {self.velocity_source}"]
+        else:
+            lines.append(f"  fluid      disabled (dry run); Mach not checked ({self.mach:.4g} from particle speeds)")
+        records = self.n_steps // self.record_every
+        fields = f", field snapshot every {self.field_every} steps" if self.field_every else ""
+        lines += [f"  steps      {self.n_steps} ({r.duration:g} s), {records} records every {self.record_every} "
+                  f"steps{fields}, {r.chunk_steps} steps per chunk",
+                  f"  memory     populations 2 x {LATTICE_Q[n.lattice]} x {self.n_cells} x "
+                  f"{4 if n.precision == 'float32' else 8} B = {self.population_bytes / 2**20:.4g} MiB"]
+        if self.particles:
+            shapes = {s: sum(p.shape == s for p in self.particles) for s in ("sphere", "cylinder")}
+            dmin = min(p.diameter for p in self.particles)
+            lines.append(f"  particles  {len(self.particles)} ({shapes['sphere']} spheres, {shapes['cylinder']} "
+                         f"cylinders); smallest diameter {dmin:g} m = {dmin / n.dx:.4g} cells")
+        else:
+            lines.append("  particles  none")
+        lines += ["  warnings:"] + [f"    - {w}" for w in self.warnings] if self.warnings else ["  warnings   none"]
+        return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ sources, overrides
+def _scenario_dir():
+    return importlib.resources.files(__package__) / "scenarios"
+
+
+def _builtin_names() -> list[str]:
+    return sorted(p.name[:-5] for p in _scenario_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def _parse_toml(text: str, where: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{where} is not valid TOML: {err}") from None
+
+
+def builtin_scenes() -> dict[str, str]:
+    """Built-in scene name → its one-line `description`."""
+    out = {}
+    for name in _builtin_names():
+        data = _parse_toml((_scenario_dir() / f"{name}.toml").read_text(encoding="utf-8"), f"built-in {name!r}")
+        out[name] = str(data.get("description", "")).strip().splitlines()[0] if data.get("description") else ""
+    return out
+
+
+def _read_source(source) -> tuple[dict, str]:
+    """(data, default name) from a path, a built-in name, TOML text or a dict."""
+    if isinstance(source, dict):
+        return copy.deepcopy(source), "scene"
+    if isinstance(source, os.PathLike) or (isinstance(source, str) and "\n" not in source and (
+            source.endswith(".toml") or os.path.isfile(source)) and source not in _builtin_names()):
+        path = Path(source)
+        if not path.is_file():
+            raise SceneError(f"scene file {str(path)!r} does not exist")
+        return _parse_toml(path.read_text(encoding="utf-8"), f"scene file {str(path)!r}"), path.stem
+    if isinstance(source, str):
+        names = _builtin_names()
+        if source in names:
+            return _parse_toml((_scenario_dir() / f"{source}.toml").read_text(encoding="utf-8"),
+                               f"built-in scene {source!r}"), source
+        if "=" in source or "[" in source:
+            return _parse_toml(source, "scene text"), "scene"
+        raise SceneError(f"scene {source!r} is not a file, a built-in scene (valid: {', '.join(names)}) or TOML text")
+    raise SceneError(f"cannot read a scene from a {type(source).__name__}: give a path, a name, TOML text or a dict")
+
+
+def _override_path(key: str, item: str) -> list:
+    path = []
+    for part in key.split("."):
+        m = re.fullmatch(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)", part.strip())
+        if not m:
+            raise SceneError(f"override {item!r} is invalid: bad key segment {part!r} (use section.key[=value], "
+                             f"particle[0].diameter)")
+        path.append(int(m[1]) if m[1].isdigit() else m[1])
+        path += [int(i) for i in re.findall(r"\[(\d+)\]", m[2])]
+    return path
+
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """A copy of `data` with "section.key=value" overrides applied (value parsed as TOML, else a bare
+    string). Missing tables are created; list items are addressed as `particle[0].x` or `particle.0.x`."""
+    data = copy.deepcopy(data)
+    for item in [overrides] if isinstance(overrides, str) else overrides:
+        if "=" not in item:
+            raise SceneError(f"override {item!r} is invalid: expected section.key=value")
+        key, text = (s.strip() for s in item.split("=", 1))
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        path, node = _override_path(key, item), data
+        for depth, seg in enumerate(path):
+            here = ".".join(map(str, path[:depth])) or "the scene"
+            last = depth == len(path) - 1
+            if isinstance(seg, int):
+                if not isinstance(node, list) or seg >= len(node):
+                    raise SceneError(f"override {item!r} is invalid: {here} has no item [{seg}]")
+            elif not isinstance(node, dict):
+                raise SceneError(f"override {item!r} is invalid: {here} = {format_value(node)} is not a table")
+            elif not last and seg not in node:
+                node[seg] = [] if isinstance(path[depth + 1], int) else {}
+            if last:
+                node[seg] = value
+            else:
+                node = node[seg]
+    return data
+
+
+def load_scene(source, overrides=()) -> Scene:
+    """Read, override, validate and resolve a scene.
+
+    source: a path to a .toml file, a built-in scene name (see `builtin_scenes`), TOML text or a dict.
+    overrides: iterable of "section.key=value" strings (the CLI's --set).
+    """
+    data, default_name = _read_source(source)
+    return resolve_scene(apply_overrides(data, overrides), default_name)
+
+
+# ------------------------------------------------------------------------------ sections
+def _domain(top: dict):
+    if "domain" not in top:
+        raise SceneError(f"[domain] is required (keys {', '.join(DOMAIN_KEYS)})")
+    t = Table(top["domain"], "domain", DOMAIN_KEYS)
+    size = t.vector("size", unit="m")
+    if min(size) <= 0:
+        fail("domain.size", list(size), "every length must be > 0 m")
+    bt = t.table("boundaries", AXES)
+    boundaries = {a: bt.choice(a, BOUNDARY_KINDS, "periodic") for a in AXES}
+    wt = t.table("wall_velocity", WALL_SIDES)
+    walls = {}
+    for k, axis in enumerate(AXES):
+        for side in (f"{axis}_low", f"{axis}_high"):
+            if boundaries[axis] != "no_slip":
+                if wt.has(side):
+                    fail(wt.field(side), wt.data[side], f"a wall velocity needs domain.boundaries.{axis} = "
+                                                        f"'no_slip' (it is {boundaries[axis]!r})")
+                continue
+            v = wt.vector(side, _ZERO3, unit="m/s")
+            if v[k] != 0.0:
+                fail(wt.field(side), list(v), f"a wall velocity must be tangential: its {axis} component must be 0")
+            walls[side] = v
+    return size, boundaries, walls
+
+
+def _fluid(top: dict) -> FluidSpec:
+    t = Table(top.get("fluid", {}), "fluid", FLUID_KEYS)
+    it = t.table("initial", INITIAL_KEYS)
+    kind = it.choice("kind", ("rest", "uniform", "taylor_green", "shear_wave"), "rest")
+    initial = FluidInitial(kind, it.number("amplitude", 0.0, unit="m/s"), it.vector("velocity", _ZERO3, unit="m/s"))
+    if kind in ("rest", "uniform") and initial.amplitude != 0.0:
+        fail(it.field("amplitude"), initial.amplitude, f"kind = {kind!r} has no amplitude (use taylor_green or shear_wave)")
+    if kind == "rest" and any(initial.velocity):
+        fail(it.field("velocity"), list(initial.velocity), "kind = 'rest' starts at zero velocity (use 'uniform')")
+    fluid = FluidSpec(t.boolean("enabled", True), t.number("density", 1000.0, gt=0, unit="kg/m^3"),
+                      t.number("viscosity", 1e-6, gt=0, unit="m^2/s"), t.vector("gravity", _ZERO3, unit="m/s^2"),
+                      t.vector("body_force", _ZERO3, unit="m/s^2"), initial)
+    if not fluid.enabled and any(fluid.body_force):
+        fail("fluid.body_force", list(fluid.body_force), "a dry run (fluid.enabled = false) has no fluid to drive")
+    if not fluid.enabled and kind != "rest":
+        fail(it.field("kind"), kind, "a dry run (fluid.enabled = false) has no initial flow; valid: 'rest'")
+    return fluid
+
+
+def _orientation(t: Table) -> tuple[float, float, float, float]:
+    if not t.has("orientation"):
+        return (1.0, 0.0, 0.0, 0.0)
+    value = t.data["orientation"]
+    if isinstance(value, str):
+        kind = t.choice("orientation", ("vertical", "horizontal"))
+        return (1.0, 0.0, 0.0, 0.0) if kind == "vertical" else (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)
+    if not isinstance(value, list) or len(value) != 4:
+        fail(t.field("orientation"), value, "expected a unit quaternion [w, x, y, z] or 'vertical'/'horizontal'")
+    q = t.vector("orientation", n=4)
+    norm = math.sqrt(sum(c * c for c in q))
+    if abs(norm - 1.0) > 1e-6:
+        fail(t.field("orientation"), list(q), f"quaternion norm is {norm:.9g}; it must be 1 within 1e-6 "
+                                              "(a unit quaternion [w, x, y, z]) or 'vertical'/'horizontal'")
+    return q if abs(norm - 1.0) <= 1e-14 else tuple(c / norm for c in q)
+
+
+def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleSpec:
+    t = Table(data, f"particle[{i}]", PARTICLE_KEYS)
+    shape = t.choice("shape", ("sphere", "cylinder"))
+    diameter = t.number("diameter", gt=0, unit="m")
+    if shape == "cylinder":
+        if not t.has("length"):
+            raise SceneError(f"{t.field('length')} is required for shape = 'cylinder' (length in m, > 0)")
+        length = t.number("length", gt=0, unit="m")
+    elif t.has("length"):
+        fail(t.field("length"), t.data["length"], "length is only for cylinders (shape = 'sphere')")
+    else:
+        length = None
+    group = t.string("group", "particle")
+    if group == "wall":
+        fail(t.field("group"), group, "'wall' is reserved for the domain walls; choose another group name")
+    if not _GROUP_NAME.match(group):
+        fail(t.field("group"), group, "group names use letters, digits and '_' only (pairs are keyed 'a-b')")
+    p = ParticleSpec(shape, diameter, length, t.number("density", gt=0, unit="kg/m^3"), t.vector("position", unit="m"),
+                     _orientation(t), t.vector("velocity", _ZERO3, unit="m/s"),
+                     t.vector("omega", _ZERO3, unit="rad/s"), t.boolean("fixed", False), group)
+    if p.fixed and (any(p.velocity) or any(p.omega)):
+        fail(t.field("velocity" if any(p.velocity) else "omega"), list(p.velocity if any(p.velocity) else p.omega),
+             "a fixed particle keeps zero velocity and omega")
+    axis = p.axis
+    for k, name in enumerate(AXES):
+        x, length_k = p.position[k], size[k]
+        if not 0.0 <= x <= length_k:
+            fail(t.field("position"), list(p.position), f"{name} = {x:g} m is outside the domain [0, {length_k:g}] m")
+        if boundaries[name] == "periodic":
+            continue
+        half = 0.5 * diameter if shape == "sphere" else (
+            0.5 * length * abs(axis[k]) + 0.5 * diameter * math.sqrt(max(0.0, 1.0 - axis[k] ** 2)))
+        tol = 1e-9 * length_k
+        if x - half < -tol or x + half > length_k + tol:
+            fail(t.field("position"), list(p.position), f"the particle spans {name} = [{x - half:g}, {x + half:g}] m "
+                                                        f"and sticks out of the {boundaries[name]} walls at 0 and {length_k:g} m")
+    return p
+
+
+def _contact(top: dict, groups: set[str]) -> ContactSpec:
+    t = Table(top.get("contact", {}), "contact", CONTACT_KEYS)
+    pairs_data = t.data.get("friction_pairs", {})
+    pt = Table(pairs_data, "contact.friction_pairs", tuple(pairs_data) if isinstance(pairs_data, dict) else ())
+    valid = sorted(groups) + ["wall"]
+    pairs, seen = {}, {}
+    for key in pt.data:
+        parts = key.split("-")
+        if len(parts) != 2 or not all(g in valid for g in parts) or parts == ["wall", "wall"]:
+            fail(pt.field(key), pt.data[key], f"key must be 'groupA-groupB' with groups among {', '.join(valid)}")
+        canon = tuple(sorted(parts))
+        if canon in seen:
+            fail(pt.field(key), pt.data[key], f"the same pair is already given as {seen[canon]!r}")
+        seen[canon], pairs[key] = key, pt.number(key, ge=0)
+    stiffness = t.data.get("stiffness", "weight_rule")
+    if isinstance(stiffness, str):
+        if stiffness != "weight_rule":
+            fail("contact.stiffness", stiffness, "expected a stiffness in N/m (> 0) or 'weight_rule'")
+    else:
+        stiffness = t.number("stiffness", gt=0, unit="N/m")
+    return ContactSpec(t.number("friction", 0.25, ge=0), pairs, t.boolean("lubrication", True), stiffness,
+                       t.choice("stiffness_rule_prefactor", ("text", "formula"), "text"))
+
+
+def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:
+    if "numerics" not in top:
+        raise SceneError("[numerics] is required (dx or cells_per_diameter, and tau or dt)")
+    t = Table(top["numerics"], "numerics", NUMERICS_KEYS)
+
+    def exactly_one(a, b, what):
+        if t.has(a) == t.has(b):
+            got = f"both {t.field(a)} = {format_value(t.data[a])} and {t.field(b)} = {format_value(t.data[b])}" \
+                if t.has(a) else "neither"
+            raise SceneError(f"numerics: give exactly one of {a} or {b} ({what}); got {got}")
+
+    exactly_one("dx", "cells_per_diameter", "lattice spacing")
+    cpd = t.number("cells_per_diameter", None, gt=0)
+    if cpd is not None and not particles:
+        fail("numerics.cells_per_diameter", cpd, "needs at least one [[particle]]; give numerics.dx instead")
+    dx = t.number("dx", gt=0, unit="m") if cpd is None else min(p.diameter for p in particles) / cpd
+    if not fluid.enabled:
+        if t.has("tau"):
+            fail("numerics.tau", t.data["tau"], "a dry run (fluid.enabled = false) takes numerics.dt, not tau")
+        units, tau, source = LatticeUnits.from_dt(dx, t.number("dt", gt=0, unit="s"), fluid.density), None, "dt"
+    else:
+        exactly_one("tau", "dt", "time step")
+        if t.has("tau"):
+            tau, source = t.number("tau"), "tau"
+            if tau <= 0.5:
+                fail("numerics.tau", tau, "tau must be > 0.5 (lattice viscosity (tau-0.5)/3 must be positive)")
+            units = LatticeUnits.from_tau(dx, tau, fluid.viscosity, fluid.density)
+        else:
+            units, source = LatticeUnits.from_dt(dx, t.number("dt", gt=0, unit="s"), fluid.density), "dt"
+            tau = units.tau(fluid.viscosity)
+            if tau <= 0.5:
+                fail("numerics.dt", units.dt, f"it gives tau = {tau!r}; tau must be > 0.5 (lattice viscosity "
+                                              "(tau-0.5)/3 must be positive)")
+    spec = NumericsSpec(
+        dx, units.dt, tau, cpd, source, t.choice("lattice", tuple(LATTICE_Q), "D3Q19"),
+        t.choice("collision", ("bgk", "trt", "regularized"), "regularized"), t.number("trt_magic", 3 / 16, gt=0),
+        t.choice("precision", ("float32", "float64"), "float32"),
+        t.choice("ibm_kernel", ("2point", "roma3", "peskin4"), "roma3"), t.integer("ibm_iterations", 1, ge=1),
+        t.number("marker_spacing", 0.6, ge=0.2, le=1.5, unit="cells"), t.number("mach_limit", 0.3, gt=0),
+        t.number("mach_warn", 0.15, gt=0))
+    if spec.mach_warn > spec.mach_limit:
+        fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")
+    return spec, units
+
+
+def _grid(size: Vec3, n: NumericsSpec) -> tuple[int, int, int]:
+    shape = []
+    origin = "numerics.dx" if n.cells_per_diameter is None else \
+        f"dx from numerics.cells_per_diameter = {n.cells_per_diameter:g}"
+    for axis, length in zip(AXES, size):
+        cells = length / n.dx
+        k = max(1, round(cells))
+        if abs(cells - k) > 1e-6 * cells:
+            fail("domain.size", list(size), f"along {axis}, {length:g} m / dx {n.dx:.6g} m ({origin}) = {cells:.6g} "
+                                            f"cells is not a whole number; nearest valid: dx = {length / k:.9g} m "
+                                            f"or size {axis} = {k * n.dx:.9g} m ({k} cells)")
+        shape.append(k)
+    return tuple(shape)
+
+
+def _run(top: dict, dt: float, warnings: list[str]):
+    if "run" not in top:
+        raise SceneError("[run] is required (duration in s)")
+    t = Table(top["run"], "run", RUN_KEYS)
+    duration = t.number("duration", gt=0, unit="s")
+    n_steps = max(1, round(duration / dt))
+
+    def every(key, interval):
+        if interval is None:
+            return None
+        if interval > duration:
+            fail(t.field(key), interval, f"must be <= run.duration = {duration:g} s")
+        if interval < dt:
+            warnings.append(f"{t.field(key)} = {interval:g} s is shorter than dt = {dt:.6g} s; using every step")
+        return max(1, round(interval / dt))
+
+    record_interval = t.number("record_interval", duration / 200.0, gt=0, unit="s")
+    field_interval = t.number("field_interval", None, gt=0, unit="s")
+    record_every, field_every = every("record_interval", record_interval), every("field_interval", field_interval)
+    base = math.lcm(record_every, field_every or 1)
+    chunk = t.integer("chunk_steps", None, ge=1)
+    if chunk is None:  # a multiple of `base` near DEFAULT_CHUNK_TARGET, dividing n_steps when it can
+        most = max(1, min(n_steps, DEFAULT_CHUNK_TARGET) // base)
+        whole = n_steps // base if n_steps % base == 0 else 0
+        chunk = base * max([k for k in range(1, most + 1) if whole % k == 0] if whole else [most])
+    elif chunk % base:
+        fail("run.chunk_steps", chunk, f"must be a multiple of {base} steps (record every {record_every}"
+                                       f"{f', field every {field_every}' if field_every else ''} steps)")
+    spec = RunSpec(duration, record_interval, field_interval, chunk, t.boolean("checkpoint", False),
+                   t.number("max_mass_drift", 1e-4, gt=0))
+    return spec, n_steps, record_every, field_every
+
+
+# ------------------------------------------------------------------------------ velocity scale
+def settling_speed(diameter: float, particle_density: float, fluid_density: float, viscosity: float,
+                   gravity: float) -> float:
+    """Terminal settling speed (m/s) of a sphere of `diameter` (m) under |gravity| (m/s²).
+
+    Balance (π/6)d³|ρ_p − ρ|g = C_D (ρ/2)u² (π/4)d² with Schiller–Naumann C_D = 24/Re (1 + 0.15 Re^0.687),
+    Re = u d/ν, i.e. C_D u² = (4/3) g' d with g' = |ρ_p − ρ| g/ρ. C_D u² grows monotonically with u
+    and the Stokes speed g' d²/(18ν) bounds the root from above, so bisection converges.
+    """
+    g_net = abs(particle_density - fluid_density) / fluid_density * abs(gravity)
+    if g_net == 0.0:
+        return 0.0
+    target = 4.0 / 3.0 * g_net * diameter
+    lo, hi = 0.0, g_net * diameter**2 / (18.0 * viscosity)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        re = mid * diameter / viscosity
+        if 24.0 * viscosity / diameter * mid * (1.0 + 0.15 * re**0.687) > target:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo <= 1e-13 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
+def _norm(v) -> float:
+    return math.sqrt(sum(c * c for c in v))
+
+
+def _velocity_scale(fluid, particles, size, boundaries, walls, duration, warnings) -> tuple[float, str]:
+    """Largest expected speed (m/s) and where it comes from (see module docs of the brief rules)."""
+    init = fluid.initial
+    found = [(abs(init.amplitude) + _norm(init.velocity),
+              f"fluid.initial (|amplitude| {abs(init.amplitude):g} + |velocity| {_norm(init.velocity):g} m/s)")]
+    found += [(_norm(v), f"domain.wall_velocity.{side}") for side, v in walls.items()]
+    g = _norm(fluid.gravity)
+    for i, p in enumerate(particles):
+        found.append((_norm(p.velocity), f"particle[{i}].velocity"))
+        reach = 0.5 * (p.diameter if p.shape == "sphere" else math.hypot(p.diameter, p.length))
+        found.append((_norm(p.omega) * reach, f"particle[{i}].omega (surface speed)"))
+        if fluid.enabled and g > 0 and not p.fixed:
+            d_eq = (6.0 * p.volume / math.pi) ** (1.0 / 3.0)
+            found.append((settling_speed(d_eq, p.density, fluid.density, fluid.viscosity, g),
+                          f"particle[{i}] settling speed (Schiller-Naumann)"))
+    gb = _norm(fluid.body_force)
+    if fluid.enabled and gb > 0:
+        no_slip = [k for k, a in enumerate(AXES) if boundaries[a] == "no_slip"]
+        if no_slip:
+            across = [k for k in no_slip if abs(fluid.body_force[k]) <= 1e-12 * gb] or no_slip
+            gap = min(size[k] for k in across)
+            u = min(gb * gap**2 / (8.0 * fluid.viscosity), gb * duration)
+            found.append((u, f"fluid.body_force (Poiseuille g H^2/(8 nu), H = {gap:g} m, capped at g*duration)"))
+        else:
+            warnings.append(f"fluid.body_force = {format_value(list(fluid.body_force))} acts with no no_slip wall: "
+                            f"the flow accelerates without bound; Mach estimated from |g| * run.duration")
+            found.append((gb * duration, "fluid.body_force (|g| * duration, no no_slip wall)"))
+    return max(found, key=lambda item: item[0]) if max(s for s, _ in found) > 0 else (0.0, "nothing (fluid at rest)")
+
+
+# ------------------------------------------------------------------------------ resolution
+def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
+    """Validate a scene dict (after overrides) and resolve it; raises SceneError."""
+    top = Table(data, "", TOP_KEYS)
+    scenario = top.string("scenario", "generic")
+    if scenario not in SCENARIOS:
+        fail("scenario", scenario, f"scenario {scenario!r} is not available yet; valid: {', '.join(SCENARIOS)}")
+    name, description = top.string("name", default_name), top.string("description", "")
+    size, boundaries, walls = _domain(data)
+    fluid = _fluid(data)
+    plist = data.get("particle", [])
+    if not isinstance(plist, list):
+        fail("particle", plist, "expected an array of tables [[particle]]")
+    particles = tuple(_particle(i, p, size, boundaries) for i, p in enumerate(plist))
+    contact = _contact(data, {p.group for p in particles})
+    numerics, units = _numerics(data, fluid, particles)
+    shape = _grid(size, numerics)
+    warnings: list[str] = []
+    run, n_steps, record_every, field_every = _run(data, units.dt, warnings)
+    velocity, source = _velocity_scale(fluid, particles, size, boundaries, walls, run.duration, warnings)
+    mach = units.mach(velocity)
+    tau = numerics.tau
+    if fluid.enabled:
+        if mach > numerics.mach_limit:
+            raise SceneError(
+                f"predicted Mach {mach:.4g} exceeds numerics.mach_limit = {numerics.mach_limit:g}: velocity scale "
+                f"{velocity:.4g} m/s from {source} is {units.velocity_to_lattice(velocity):.4g} in lattice units "
+                f"(dx = {units.dx:.6g} m, dt = {units.dt:.6g} s, tau = {tau:.6g}); lower the speed, lower tau "
+                f"(or dt), or refine dx")
+        if mach > numerics.mach_warn:
+            warnings.append(f"predicted Mach {mach:.4g} > numerics.mach_warn = {numerics.mach_warn:g} (velocity "
+                            f"scale {velocity:.4g} m/s from {source}); compressibility errors grow as Mach^2")
+        if numerics.collision == "bgk" and tau < 0.51:
+            warnings.append(f"numerics.tau = {tau:.6g} < 0.51 with numerics.collision = 'bgk' is prone to "
+                            f"instability; use collision = \"regularized\" (or 'trt')")
+        kind = fluid.initial.kind
+        if kind == "taylor_green" and (boundaries["x"] != "periodic" or boundaries["y"] != "periodic"):
+            warnings.append("fluid.initial.kind = 'taylor_green' is periodic in x and y but the boundaries are not")
+        if kind == "shear_wave" and boundaries["z"] != "periodic":
+            warnings.append("fluid.initial.kind = 'shear_wave' is periodic in z but domain.boundaries.z is not")
+    if particles and (dmin := min(p.diameter for p in particles)) / numerics.dx < 4:
+        warnings.append(f"smallest particle diameter {dmin:g} m is only {dmin / numerics.dx:.3g} cells (< 4)")
+    return Scene(
+        name=name, description=description, scenario=scenario, domain_size=size, boundaries=boundaries,
+        wall_velocity=walls, fluid=fluid, numerics=numerics, particles=particles, contact=contact, run=run,
+        units=units, shape=shape, tau=tau, nu_lattice=None if tau is None else (tau - 0.5) / 3.0,
+        n_steps=n_steps, record_every=record_every, field_every=field_every, velocity_scale=velocity,
+        velocity_source=source, mach=mach, warnings=tuple(warnings), raw=data)

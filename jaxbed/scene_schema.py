@@ -1,0 +1,322 @@
+"""Building blocks of the scene schema: the resolved section dataclasses, checked readers for
+TOML tables (each failure a `SceneError` naming the dotted field, the value and the valid range),
+and a small TOML writer (the standard library can only read TOML).
+
+All quantities are SI: lengths m, times s, velocities m/s, densities kg/m³, viscosity m²/s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from typing import Any, NoReturn
+
+Vec3 = tuple[float, float, float]
+
+
+class SceneError(ValueError):
+    """Invalid scene input; the message names the field, the bad value and the valid range/options."""
+
+
+# ------------------------------------------------------------------------------ resolved sections
+@dataclass(frozen=True)
+class FluidInitial:
+    """Initial fluid velocity: `kind` in rest | uniform | taylor_green | shear_wave, amplitude A (m/s),
+    background `velocity` (m/s). taylor_green: u_x = A sin(2πx/Lx) cos(2πy/Ly), u_y from continuity;
+    shear_wave: u_x = A sin(2πz/Lz); both plus the background velocity."""
+
+    kind: str = "rest"
+    amplitude: float = 0.0
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class FluidSpec:
+    """Fluid density (kg/m³), kinematic viscosity (m²/s), gravity on particles and body-force
+    acceleration on the fluid (m/s²)."""
+
+    enabled: bool
+    density: float
+    viscosity: float
+    gravity: Vec3
+    body_force: Vec3
+    initial: FluidInitial
+
+
+@dataclass(frozen=True)
+class NumericsSpec:
+    """Resolved numerics. `dx` (m), `dt` (s) and `tau` are always set; `cells_per_diameter` is the
+    given resolution spec (None when `dx` was given) and `time_step_from` says which of "tau"/"dt"
+    the scene gave (the other one is derived). `tau` is None for a dry run (no fluid)."""
+
+    dx: float
+    dt: float
+    tau: float | None
+    cells_per_diameter: float | None
+    time_step_from: str
+    lattice: str
+    collision: str
+    trt_magic: float
+    precision: str
+    ibm_kernel: str
+    ibm_iterations: int
+    marker_spacing: float
+    mach_limit: float
+    mach_warn: float
+
+
+@dataclass(frozen=True)
+class ParticleSpec:
+    """One rigid particle: diameter/length (m), density (kg/m³), centre position (m), orientation
+    as a unit quaternion (w, x, y, z) taking the body z axis (cylinder axis) to the world frame,
+    velocity (m/s), angular velocity omega (rad/s)."""
+
+    shape: str
+    diameter: float
+    length: float | None
+    density: float
+    position: Vec3
+    orientation: tuple[float, float, float, float]
+    velocity: Vec3
+    omega: Vec3
+    fixed: bool
+    group: str
+
+    @property
+    def volume(self) -> float:
+        """Particle volume (m³)."""
+        if self.shape == "sphere":
+            return math.pi / 6.0 * self.diameter**3
+        return math.pi / 4.0 * self.diameter**2 * self.length
+
+    @property
+    def axis(self) -> Vec3:
+        """Unit vector of the body z axis (cylinder axis) in the world frame."""
+        w, x, y, z = self.orientation
+        return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """Contact model: Coulomb friction μ for every pair, per-group-pair overrides keyed "a-b"
+    (symmetric; "wall" is the domain walls), lubrication on/off, normal stiffness in N/m or
+    "weight_rule" (DESIGN §1) with its prefactor choice "text" (π/6 d³) or "formula" (2/3 d³)."""
+
+    friction: float
+    friction_pairs: dict[str, float]
+    lubrication: bool
+    stiffness: float | str
+    stiffness_rule_prefactor: str
+
+    def friction_between(self, group_a: str, group_b: str) -> float:
+        """μ for a pair of groups (order does not matter)."""
+        for key in (f"{group_a}-{group_b}", f"{group_b}-{group_a}"):
+            if key in self.friction_pairs:
+                return self.friction_pairs[key]
+        return self.friction
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Run length and output: duration, record and field intervals (s), steps per jitted chunk
+    (a whole number of records and field snapshots), restart checkpoint, allowed relative mass drift."""
+
+    duration: float
+    record_interval: float
+    field_interval: float | None
+    chunk_steps: int
+    checkpoint: bool
+    max_mass_drift: float
+
+
+# ------------------------------------------------------------------------------ checked readers
+MISSING = object()
+
+
+def format_value(value: Any) -> str:
+    """A value as it would be written in TOML (for messages)."""
+    try:
+        return toml_value(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def fail(field: str, value: Any, reason: str) -> NoReturn:
+    raise SceneError(f"{field} = {format_value(value)} is invalid: {reason}")
+
+
+def _range_text(gt, ge, lt, le, unit) -> str:
+    parts = []
+    if gt is not None:
+        parts.append(f"> {gt:g}")
+    if ge is not None:
+        parts.append(f">= {ge:g}")
+    if lt is not None:
+        parts.append(f"< {lt:g}")
+    if le is not None:
+        parts.append(f"<= {le:g}")
+    return " and ".join(parts) + (f" {unit}" if unit else "")
+
+
+def type_name(value) -> str:
+    """How a TOML value's type reads in a message."""
+    names = {bool: "a boolean", str: "a string", int: "an integer", float: "a float", list: "an array",
+             dict: "a table"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+class Table:
+    """A TOML table at dotted `path` whose keys must be among `valid` (else a SceneError)."""
+
+    def __init__(self, data: Any, path: str, valid: tuple[str, ...]):
+        if not isinstance(data, dict):
+            fail(path, data, f"expected a table with keys {', '.join(valid)}")
+        for key in data:
+            if key not in valid:
+                raise SceneError(
+                    f"unknown key {self._join(path, key)} = {format_value(data[key])}: "
+                    f"valid keys {'in [' + path + ']' if path else 'at top level'} are {', '.join(valid)}"
+                )
+        self.data, self.path = data, path
+
+    @staticmethod
+    def _join(path: str, key: str) -> str:
+        return f"{path}.{key}" if path else key
+
+    def field(self, key: str) -> str:
+        return self._join(self.path, key)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def _get(self, key, default):
+        if key in self.data:
+            return self.data[key]
+        if default is MISSING:
+            raise SceneError(f"{self.field(key)} is required but missing")
+        return default
+
+    def number(self, key, default=MISSING, *, gt=None, ge=None, lt=None, le=None, unit="") -> float | None:
+        value = self._get(key, default)
+        if value is None or key not in self.data:
+            return None if value is None else float(value)
+        expected = f"a number{' (' + unit + ')' if unit else ''}"
+        if not _is_number(value):
+            fail(self.field(key), value, f"expected {expected}, got {type_name(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            fail(self.field(key), value, f"{key} must be a finite number")
+        ok = (gt is None or value > gt) and (ge is None or value >= ge)
+        ok = ok and (lt is None or value < lt) and (le is None or value <= le)
+        if not ok:
+            fail(self.field(key), value, f"{key} must be {_range_text(gt, ge, lt, le, unit)}".rstrip())
+        return value
+
+    def integer(self, key, default=MISSING, *, ge=None) -> int | None:
+        value = self._get(key, default)
+        if value is None or key not in self.data:
+            return value
+        if not isinstance(value, int) or isinstance(value, bool):
+            fail(self.field(key), value, f"expected an integer, got {type_name(value)}")
+        if ge is not None and value < ge:
+            fail(self.field(key), value, f"{key} must be an integer >= {ge}")
+        return value
+
+    def boolean(self, key, default=MISSING) -> bool:
+        value = self._get(key, default)
+        if not isinstance(value, bool):
+            fail(self.field(key), value, "expected true or false")
+        return value
+
+    def string(self, key, default=MISSING) -> str:
+        value = self._get(key, default)
+        if not isinstance(value, str):
+            fail(self.field(key), value, f"expected a string, got {type_name(value)}")
+        return value
+
+    def choice(self, key, options: tuple[str, ...], default=MISSING) -> str:
+        value = self._get(key, default)
+        if value not in options or not isinstance(value, str):
+            fail(self.field(key), value, f"valid options are {', '.join(map(repr, options))}")
+        return value
+
+    def vector(self, key, default=MISSING, *, n=3, unit="") -> tuple[float, ...]:
+        value = self._get(key, default)
+        if not isinstance(value, (list, tuple)) or len(value) != n or not all(map(_is_number, value)):
+            fail(self.field(key), value, f"expected a list of {n} numbers{' (' + unit + ')' if unit else ''}")
+        if not all(math.isfinite(v) for v in value):
+            fail(self.field(key), value, "components must be finite")
+        return tuple(float(v) for v in value)
+
+    def table(self, key, valid: tuple[str, ...]) -> "Table":
+        return Table(self.data.get(key, {}), self.field(key), valid)
+
+
+# ------------------------------------------------------------------------------ TOML writer
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else toml_string(key)
+
+
+def toml_string(text: str) -> str:
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def toml_value(value: Any) -> str:
+    """One TOML value: bool, int, float, str, list (inline array) or dict (inline table)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, str):
+        return toml_string(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{toml_key(k)} = {toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"cannot write {type(value).__name__} as TOML")
+
+
+def _is_table_array(value) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def _emit(lines: list[str], table: dict, prefix: tuple[str, ...], header: str | None):
+    if header is not None:
+        lines.append("")
+        lines.append(header)
+    nested = []
+    for key, value in table.items():
+        if value is None:
+            continue
+        if isinstance(value, dict) or _is_table_array(value):
+            nested.append((key, value))
+        else:
+            lines.append(f"{toml_key(key)} = {toml_value(value)}")
+    for key, value in nested:
+        path = prefix + (key,)
+        dotted = ".".join(toml_key(k) for k in path)
+        if isinstance(value, dict):
+            _emit(lines, value, path, f"[{dotted}]")
+        else:
+            for item in value:
+                _emit(lines, item, path, f"[[{dotted}]]")
+
+
+def dumps(data: dict, header_comment: str = "") -> str:
+    """TOML text for a nested dict (None values are skipped); `header_comment` lines become # comments."""
+    lines = [f"# {line}".rstrip() for line in header_comment.splitlines()]
+    _emit(lines, data, (), None)
+    return "\n".join(lines).lstrip("\n") + "\n"
