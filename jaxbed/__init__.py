@@ -1,0 +1,36 @@
+"""jaxbed: differentiable particle-resolved solid–liquid simulation in JAX.
+
+Three trees (DESIGN.md §3): a static `Config`, traced `Params`, traced `State`; one pure
+`step(state, params, config)`; rollouts as `lax.scan`; a host driver for scene files.
+jaxbed never changes `jax.config` (x64 is the caller's choice).
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .build import Simulation, build
+from .config import Config
+from .diagnostics import InstabilityError
+from .driver import RunReport, run_scene
+from .fluid import BGK, TRT, FreeSlip, NoSlip, Periodic, Regularized
+from .io import RunWriter, load_checkpoint, read_run, save_checkpoint
+from .lattice import D3Q19, D3Q27, VelocitySet
+from .params import Params
+from .rollout import CheckpointedStep, GradientPolicy, PlainScan, advance, rollout, run_steps
+from .scene import Scene, SceneError, builtin_scenes, load_scene
+from .state import State, initial_state
+from .step import kinetic_energy, macroscopic, step
+from .units import LatticeUnits
+
+try:
+    __version__ = version("jaxbed")
+except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = "0+unknown"
+
+__all__ = [
+    "BGK", "TRT", "CheckpointedStep", "Config", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
+    "InstabilityError", "LatticeUnits", "NoSlip", "Params", "Periodic", "PlainScan", "Regularized",
+    "RunReport", "RunWriter", "Scene", "SceneError", "Simulation", "State", "VelocitySet",
+    "advance", "build", "builtin_scenes", "initial_state", "kinetic_energy", "load_checkpoint",
+    "load_scene", "macroscopic", "read_run", "rollout", "run_scene", "run_steps", "save_checkpoint",
+    "step",
+]

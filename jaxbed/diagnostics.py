@@ -11,7 +11,7 @@ from .config import Config
 from .lattice import CS2
 from .params import Params
 from .state import State
-from .step import macroscopic
+from .step import streamed_fields
 from .units import LatticeUnits
 
 NAMES = ("mass", "mass_drift", "max_speed", "max_mach", "kinetic_energy")
@@ -21,14 +21,14 @@ NAMES = ("mass", "mass_drift", "max_speed", "max_mach", "kinetic_energy")
 def fluid_diagnostics(state: State, params: Params, config: Config) -> dict:
     """Lattice-unit diagnostics of one state: excess mass Σ(ρ − 1), max |u|, kinetic energy ½Σρ|u|².
 
-    The mass is summed as a deviation from ρ = 1 so that float32 resolves drifts far below 1e-7.
+    The mass is summed as the deviation δρ = ρ − 1, so float32 resolves drifts far below 1e-7.
     """
-    rho, u = macroscopic(state, params, config)
+    _, drho, u, _ = streamed_fields(state, params, config)
     speed2 = jnp.sum(u * u, axis=0)
     return {
-        "mass_excess": jnp.sum(rho - 1.0),
+        "mass_excess": jnp.sum(drho),
         "max_speed": jnp.sqrt(jnp.max(speed2)),
-        "kinetic_energy": 0.5 * jnp.sum(rho * speed2),
+        "kinetic_energy": 0.5 * jnp.sum((1.0 + drho) * speed2),
     }
 
 

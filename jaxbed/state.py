@@ -13,7 +13,8 @@ from .fluid.equilibrium import equilibrium
 class State(eqx.Module):
     """State after `step` completed steps.
 
-    f     (Q, nx, ny, nz) post-collision populations. Each step streams them, evaluates the fields
+    f     (Q, nx, ny, nz) post-collision populations, stored as deviations f̃_q = f_q − w_q from the
+          rest state (see `fluid.equilibrium`). Each step streams them, evaluates the fields
           (and, with particles, the immersed-boundary forces) on the streamed populations, then
           collides; storing f after collision lets streaming, moments and collision fuse into
           one pass over memory. Density and velocity are always derived from f, never stored.
@@ -35,4 +36,4 @@ def initial_state(config: Config, rho=None, u=None) -> State:
     u = jnp.zeros((3, *shape), dtype) if u is None else jnp.asarray(u, dtype)
     if rho.shape != shape or u.shape != (3, *shape):
         raise ValueError(f"initial fields must have shapes {shape} and {(3, *shape)}, got {rho.shape}, {u.shape}")
-    return State(f=equilibrium(rho, u, config.lattice), step=jnp.zeros((), jnp.int32))
+    return State(f=equilibrium(rho - 1.0, u, config.lattice), step=jnp.zeros((), jnp.int32))

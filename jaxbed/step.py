@@ -24,34 +24,39 @@ from .params import Params
 from .state import State
 
 
-def fluid_force(rho, params: Params, config: Config):
-    """Body-force density F = ρ g_b (3, nx, ny, nz), or None when the scene has no body force."""
+def fluid_force(drho, params: Params, config: Config):
+    """Body-force density F = ρ g_b (3, nx, ny, nz), ρ = 1 + δρ, or None without a body force."""
     if not config.body_force:
         return None
-    g = params.body_force.astype(rho.dtype)
-    return g[:, None, None, None] * rho[None]
+    g = params.body_force.astype(drho.dtype)
+    return g[:, None, None, None] * (1.0 + drho)[None]
 
 
 def streamed_fields(state: State, params: Params, config: Config):
-    """Streamed populations and the fields on them: (f, ρ, u, F) at time `state.step`."""
+    """Streamed populations and the fields on them: (f̃, δρ = ρ − 1, u, F) at time `state.step`."""
     f = jax.named_call(stream, name="stream")(state.f, config.lattice, config.boundaries)
-    rho, j = jax.named_call(density_momentum, name="moments")(f, config.lattice)
-    force = fluid_force(rho, params, config)
-    return f, rho, velocity(rho, j, force), force
+    drho, j = jax.named_call(density_momentum, name="moments")(f, config.lattice)
+    force = fluid_force(drho, params, config)
+    return f, drho, velocity(drho, j, force), force
 
 
 def step(state: State, params: Params, config: Config) -> State:
     """Advance one lattice time step Δt."""
-    f, rho, u, force = streamed_fields(state, params, config)
+    f, drho, u, force = streamed_fields(state, params, config)
     collide = jax.named_call(config.collision, name=f"collide_{config.collision.name}")
-    f_post = collide(f, rho, u, force, params.omega.astype(f.dtype), config.lattice)
+    f_post = collide(f, drho, u, force, params.omega.astype(f.dtype), config.lattice)
     return State(f=f_post, step=state.step + 1)
 
 
 def macroscopic(state: State, params: Params, config: Config):
     """Density (nx, ny, nz) and velocity (3, nx, ny, nz) at the state's time, lattice units."""
-    _, rho, u, _ = streamed_fields(state, params, config)
-    return rho, u
+    _, drho, u, _ = streamed_fields(state, params, config)
+    return 1.0 + drho, u
+
+
+def mass_excess(state: State, params: Params, config: Config):
+    """Σ(ρ − 1) over the lattice: the total mass minus that of the rest state (lattice units)."""
+    return jnp.sum(state.f)
 
 
 def kinetic_energy(state: State, params: Params, config: Config):

@@ -12,7 +12,7 @@ from jaxbed.fluid import BGK, TRT, FreeSlip, NoSlip, Periodic, Regularized
 from jaxbed.params import Params
 from jaxbed.rollout import rollout, run_steps
 from jaxbed.state import initial_state
-from jaxbed.step import kinetic_energy, macroscopic
+from jaxbed.step import kinetic_energy, macroscopic, mass_excess
 
 from .flows import convergence_order, fit_rate, taylor_green
 
@@ -150,9 +150,9 @@ def test_mass_conserved_10k_steps(walls):
     rho = 1.0 + 0.01 * rng.standard_normal(shape)
     u = 0.02 * rng.standard_normal((3, *shape))
     state = initial_state(config, rho, u)
-    m0 = float(jnp.sum(state.f))
+    m0 = config.n_cells + float(mass_excess(state, params, config))
     state = run_steps(state, params, config, 10_000)
-    m1 = float(jnp.sum(state.f))
+    m1 = config.n_cells + float(mass_excess(state, params, config))
     assert abs(m1 / m0 - 1) < 1e-12, m1 / m0 - 1
     assert np.isfinite(np.asarray(state.f)).all()
 

@@ -38,7 +38,7 @@ def _loss(omega, force_x, config, state, policy=PlainScan()):
 
 CASES = [
     (BGK(), (Periodic(),) * 3),
-    (TRT(), (Periodic(), Periodic(), NoSlip())),
+    pytest.param(TRT(), (Periodic(), Periodic(), NoSlip()), marks=pytest.mark.slow),
     (Regularized(), (Periodic(), Periodic(), FreeSlip())),
 ]
 

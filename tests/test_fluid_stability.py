@@ -37,7 +37,7 @@ def _energy_history(collision, tau, n_blocks, block=500, n=32):
 
 
 def _bounded(history):
-    return bool(np.all(np.isfinite(history)) and np.all(history <= 1.0) and np.all(np.diff(history) <= 0))
+    return bool(np.all(np.isfinite(history)) and np.all((history > 0) & (history <= 1.0)) and np.all(np.diff(history) <= 0))
 
 
 def test_regularized_survives_tau_05005():

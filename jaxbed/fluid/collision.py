@@ -2,9 +2,10 @@
 
 All three share the interface
 
-    operator(f, rho, u, force, omega, lattice) -> f_post
+    operator(f, drho, u, force, omega, lattice) -> f_post
 
-with f (Q, nx, ny, nz) pre-collision populations, rho (nx, ny, nz), u (3, nx, ny, nz) the
+with f (Q, nx, ny, nz) pre-collision population deviations f̃ = f − w (see `equilibrium`),
+drho = ρ − 1 (nx, ny, nz), u (3, nx, ny, nz) the
 Guo-shifted velocity, force (3, nx, ny, nz) a body-force density or None, and omega = 1/τ the
 shear relaxation rate (lattice viscosity ν = (1/ω − 1/2)/3). They agree on the hydrodynamic moments
 (ρ, j, Π) and differ only in what they do with the non-hydrodynamic ("ghost") moments.
@@ -28,11 +29,11 @@ class CollisionOperator(abc.ABC):
     name: str = "abstract"
 
     @abc.abstractmethod
-    def __call__(self, f, rho, u, force, omega, lattice: VelocitySet):
+    def __call__(self, f, drho, u, force, omega, lattice: VelocitySet):
         """Post-collision populations (Q, nx, ny, nz)."""
 
 
-def _common(rho, u, force):
+def _common(u, force):
     usq = dot3(u, u)
     uf = None if force is None else dot3(u, force)
     return usq, uf
@@ -45,12 +46,12 @@ class BGK(CollisionOperator):
 
     name: str = "bgk"
 
-    def __call__(self, f, rho, u, force, omega, lattice):
-        usq, uf = _common(rho, u, force)
+    def __call__(self, f, drho, u, force, omega, lattice):
+        usq, uf = _common(u, force)
         out = []
         for q in range(lattice.q):
             fq = f[q]
-            post = fq - omega * (fq - equilibrium_q(lattice, q, rho, u, usq))
+            post = fq - omega * (fq - equilibrium_q(lattice, q, drho, u, usq))
             if force is not None:
                 post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
             out.append(post)
@@ -73,11 +74,11 @@ class TRT(CollisionOperator):
         """ω⁻ from ω⁺ and Λ: 1/ω⁻ = Λ/(1/ω⁺ − 1/2) + 1/2."""
         return 1.0 / (self.magic / (1.0 / omega - 0.5) + 0.5)
 
-    def __call__(self, f, rho, u, force, omega, lattice):
-        usq, uf = _common(rho, u, force)
+    def __call__(self, f, drho, u, force, omega, lattice):
+        usq, uf = _common(u, force)
         om_p, om_m = omega, self.omega_minus(omega)
         opp = lattice.opposite
-        feq = [equilibrium_q(lattice, q, rho, u, usq) for q in range(lattice.q)]
+        feq = [equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q)]
         src = None
         if force is not None:
             src = [guo_source_q(lattice, q, u, force, uf) for q in range(lattice.q)]
@@ -108,9 +109,9 @@ class Regularized(CollisionOperator):
 
     name: str = "regularized"
 
-    def __call__(self, f, rho, u, force, omega, lattice):
-        usq, uf = _common(rho, u, force)
-        feq = [equilibrium_q(lattice, q, rho, u, usq) for q in range(lattice.q)]
+    def __call__(self, f, drho, u, force, omega, lattice):
+        usq, uf = _common(u, force)
+        feq = [equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q)]
         c = lattice.c
         # Π^neq_ab, 6 independent components, unrolled over non-zero c_a c_b.
         pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]

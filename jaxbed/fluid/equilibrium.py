@@ -1,7 +1,13 @@
 """Moments and the second-order Maxwell–Boltzmann equilibrium (lattice units).
 
-Populations are one array of shape (Q, nx, ny, nz). Sums over the velocity set are unrolled over
-the static velocities and skip zero components, so XLA sees plain adds (no gathers, no matmuls).
+Populations are one array of shape (Q, nx, ny, nz) holding the *deviations* f̃_q = f_q − w_q from
+the rest state ρ₀ = 1 (Skordos 1993; Lehmann et al. 2022): every stored value is small, so float32
+round-off stays relative to the flow rather than to ρ₀, and mass is conserved far better (the
+density deviation δρ = Σ f̃_q is summed directly). The dynamics are unchanged because Σ w_q = 1,
+Σ w_q c_q = 0 and w_q̄ = w_q make every operator linear in the shift.
+
+Sums over the velocity set are unrolled over the static velocities and skip zero components, so XLA
+sees plain adds (no gathers, no matmuls).
 """
 
 from __future__ import annotations
@@ -12,17 +18,18 @@ from ..lattice import CS2, VelocitySet
 
 
 def density_momentum(f, lattice: VelocitySet):
-    """ρ = Σ_q f_q and j = Σ_q c_q f_q; returns (rho (nx,ny,nz), j (3,nx,ny,nz))."""
-    rho = sum(f[q] for q in range(lattice.q))
+    """δρ = Σ_q f̃_q = ρ − 1 and j = Σ_q c_q f̃_q; returns (drho (nx,ny,nz), j (3,nx,ny,nz))."""
+    drho = sum(f[q] for q in range(lattice.q))
     j = []
     for a in range(3):
         terms = [(int(lattice.c[q, a]), f[q]) for q in range(lattice.q) if lattice.c[q, a] != 0]
         j.append(sum(fq if s > 0 else -fq for s, fq in terms))
-    return rho, jnp.stack(j)
+    return drho, jnp.stack(j)
 
 
-def velocity(rho, j, force=None):
-    """Fluid velocity with Guo's half-force shift, u = (j + F/2)/ρ (Guo, Zheng & Shi 2002)."""
+def velocity(drho, j, force=None):
+    """Fluid velocity with Guo's half-force shift, u = (j + F/2)/ρ, ρ = 1 + δρ (Guo, Zheng & Shi 2002)."""
+    rho = 1.0 + drho
     if force is None:
         return j / rho
     return (j + 0.5 * force) / rho
@@ -38,13 +45,14 @@ def c_dot(lattice: VelocitySet, q: int, v):
     return out
 
 
-def equilibrium_q(lattice: VelocitySet, q: int, rho, u, usq):
-    """f^eq_q = w_q ρ [1 + c·u/c_s² + (c·u)²/(2c_s⁴) − u²/(2c_s²)] for one direction q."""
+def equilibrium_q(lattice: VelocitySet, q: int, drho, u, usq):
+    """Deviation f̃^eq_q = f^eq_q − w_q of the equilibrium for one direction q, where
+    f^eq_q = w_q ρ [1 + c·u/c_s² + (c·u)²/(2c_s⁴) − u²/(2c_s²)] and ρ = 1 + δρ."""
     cu = c_dot(lattice, q, u)
-    return lattice.w[q] * rho * (1.0 + cu / CS2 + 0.5 * cu * cu / (CS2 * CS2) - 0.5 * usq / CS2)
+    return lattice.w[q] * (drho + (1.0 + drho) * (cu / CS2 + 0.5 * cu * cu / (CS2 * CS2) - 0.5 * usq / CS2))
 
 
-def equilibrium(rho, u, lattice: VelocitySet):
-    """Equilibrium populations (Q, ...) for density (...) and velocity (3, ...)."""
+def equilibrium(drho, u, lattice: VelocitySet):
+    """Equilibrium deviations f̃^eq (Q, ...) for density deviation δρ (...) and velocity u (3, ...)."""
     usq = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-    return jnp.stack([equilibrium_q(lattice, q, rho, u, usq) for q in range(lattice.q)])
+    return jnp.stack([equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q)])

@@ -1,0 +1,5 @@
+"""`python -m jaxbed` is the `jaxbed` command."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,169 @@
+"""Command line: `jaxbed demo | run | show | scenes | bench | plot | calibrate` (also `python -m jaxbed`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def _error(message: str) -> int:
+    print(f"jaxbed: error: {message}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _report(report) -> int:
+    res = report.results
+    print(f"\n{report.status}: {report.step}/{report.n_steps} steps in {report.wall_s:.1f} s "
+          f"(compile {report.compile_s:.1f} s, {res.get('mlups', 0):.2f} MLUPS) -> {report.path}")
+    for key in ("decay_rate_error", "profile_error"):
+        if key in res:
+            print(f"  {key} = {res[key]:+.3e} (against the analytic solution)")
+    if report.message:
+        print(f"  {report.message}", file=sys.stderr)
+    return EXIT_OK if report.ok else EXIT_RUN_FAILED
+
+
+def cmd_scenes(args) -> int:
+    from .scene import builtin_scenes
+
+    for name, description in builtin_scenes().items():
+        print(f"{name:20s} {description}")
+    return EXIT_OK
+
+
+def cmd_show(args) -> int:
+    from .scene import load_scene
+
+    scene = load_scene(args.scene, args.set)
+    print(scene.summary())
+    if args.toml:
+        print("\n" + scene.to_toml())
+    return EXIT_OK
+
+
+def cmd_run(args) -> int:
+    from .driver import run_scene
+    from .scene import load_scene
+
+    scene = load_scene(args.scene, args.set)
+    for w in scene.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    out = Path(args.out or f"{scene.name}.h5")
+    report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
+    code = _report(report)
+    if args.plot:
+        from .plot import plot_run
+
+        for p in plot_run(out):
+            print(f"  plot: {p}")
+    return code
+
+
+def cmd_demo(args) -> int:
+    """The embedded default job. Until the Derksen scenario lands: the two analytic fluid scenes."""
+    from .driver import run_scene
+    from .plot import plot_run
+    from .scene import load_scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    code = EXIT_OK
+    for name, overrides in [("taylor_green", ["run.field_interval=0.0325"]), ("poiseuille", [])]:
+        scene = load_scene(name, overrides)
+        print(f"\n== {name}: {scene.description}")
+        report = run_scene(scene, out / f"{name}.h5", progress=not args.quiet)
+        code = max(code, _report(report))
+        for p in plot_run(report.path):
+            print(f"  plot: {p}")
+    return code
+
+
+def cmd_plot(args) -> int:
+    from .plot import plot_run
+
+    if not Path(args.run).exists():
+        return _error(f"run file {args.run} does not exist")
+    for p in plot_run(args.run, args.out):
+        print(p)
+    return EXIT_OK
+
+
+def cmd_bench(args) -> int:
+    from .bench import fluid
+
+    if args.what != "fluid":
+        return _error(f"bench {args.what!r} is not available yet; valid: ['fluid']")
+    fluid.main(args.rest)
+    return EXIT_OK
+
+
+def cmd_calibrate(args) -> int:
+    return _error("calibrate is not available yet: friction calibration needs the particle and contact stages")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jaxbed", description="Differentiable particle-resolved solid–liquid "
+                                "simulation (lattice Boltzmann + immersed boundaries) in JAX.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="run the embedded default scenes and print their errors")
+    d.add_argument("--out", default="jaxbed-demo", help="output folder (default: ./jaxbed-demo)")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=cmd_demo)
+
+    r = sub.add_parser("run", help="run a scene file or built-in scene")
+    r.add_argument("scene", help="path to a scene TOML file, or a built-in scene name (see `jaxbed scenes`)")
+    r.add_argument("--out", help="run file (HDF5); default <scene name>.h5")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value, e.g. --set numerics.tau=0.55 (repeatable)")
+    r.add_argument("--checkpoint", help="write a restart file here at the end (or when stopped)")
+    r.add_argument("--resume", help="continue from this restart file")
+    r.add_argument("--plot", action="store_true", help="write the plots next to the run file")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("show", help="print the resolved scene with its lattice figures and warnings")
+    s.add_argument("scene")
+    s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    s.add_argument("--toml", action="store_true", help="also print the resolved scene as TOML")
+    s.set_defaults(func=cmd_show)
+
+    sc = sub.add_parser("scenes", help="list the built-in scenes")
+    sc.set_defaults(func=cmd_scenes)
+
+    pl = sub.add_parser("plot", help="plot a run file")
+    pl.add_argument("run")
+    pl.add_argument("--out", help="folder for the figures (default: next to the run file)")
+    pl.set_defaults(func=cmd_plot)
+
+    b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`)")
+    b.add_argument("what", help="which benchmark: fluid")
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the benchmark")
+    b.set_defaults(func=cmd_bench)
+
+    c = sub.add_parser("calibrate", help="friction calibration (not available yet)")
+    c.add_argument("config", nargs="?")
+    c.set_defaults(func=cmd_calibrate)
+    return p
+
+
+def main(argv=None) -> int:
+    from .scene import SceneError
+
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SceneError as err:
+        return _error(str(err))
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
+        return _error(str(err))
+    except KeyboardInterrupt:
+        print("\njaxbed: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,126 @@
+"""Host driver, run file, restart and command line, end to end on small built-in scenes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from jaxbed import diagnostics as diag
+from jaxbed.driver import run_scene
+from jaxbed.io import read_run
+from jaxbed.scene import load_scene
+
+TG_SHORT = ["run.duration=0.04", "run.record_interval=0.004", "run.chunk_steps=36",
+            "domain.size=[1.6e-3, 1.6e-3, 0.8e-3]"]  # 16 x 16 x 8 cells, 120 steps, records every 12
+
+
+def _scene(duration=None, extra=()):
+    overrides = list(TG_SHORT) + list(extra)
+    if duration is not None:
+        overrides.append(f"run.duration={duration}")
+    return load_scene("taylor_green", overrides)
+
+
+def test_run_writes_readable_series_and_results(tmp_path):
+    scene = _scene(extra=["run.field_interval=0.012"])
+    report = run_scene(scene, tmp_path / "run.h5", progress=False)
+    assert report.ok and report.step == scene.n_steps == 120
+    run = read_run(tmp_path / "run.h5")
+    np.testing.assert_allclose(run["time"], scene.units.dt * np.arange(0, 121, 12), rtol=1e-12)
+    assert set(diag.NAMES) <= set(run["diagnostics"])
+    assert abs(run["diagnostics"]["mass_drift"][-1]) < 1e-7  # float32, shifted populations
+    energy = run["diagnostics"]["kinetic_energy"]
+    assert np.all(np.diff(energy) < 0)  # a decaying vortex
+    assert run["results"]["status"] == "completed"
+    assert abs(run["results"]["decay_rate_error"]) < 0.01
+    assert run["fields"]["velocity"].shape == (4, 8, 16, 16, 3)  # t = 0, 36, 72, 108 steps
+    assert "numerics" in run["attrs"]["scene"] and run["attrs"]["dt"] == scene.units.dt
+    assert (tmp_path / "run.xdmf").exists()
+
+
+def test_restart_is_bit_identical(tmp_path):
+    """2N steps in one go against N steps, a checkpoint, and N more from the checkpoint."""
+    full = run_scene(_scene(0.04), tmp_path / "full.h5", progress=False)
+    half = run_scene(_scene(0.02), tmp_path / "half.h5", checkpoint=tmp_path / "ck.h5", progress=False)
+    assert half.step == 60
+    resumed = run_scene(_scene(0.04), tmp_path / "resumed.h5", resume=tmp_path / "ck.h5", progress=False)
+    assert resumed.ok and resumed.step == 120
+    np.testing.assert_array_equal(np.asarray(resumed.state.f), np.asarray(full.state.f))
+    a, b = read_run(tmp_path / "full.h5"), read_run(tmp_path / "resumed.h5")
+    tail = len(b["time"])
+    np.testing.assert_array_equal(a["diagnostics"]["kinetic_energy"][-tail:], b["diagnostics"]["kinetic_energy"])
+
+
+def test_resume_refuses_a_different_lattice(tmp_path):
+    run_scene(_scene(0.02), tmp_path / "a.h5", checkpoint=tmp_path / "ck.h5", progress=False)
+    other = load_scene("taylor_green", ["run.duration=0.04"])  # 32³ instead of 16 x 16 x 8
+    with pytest.raises(Exception, match="checkpoint"):
+        run_scene(other, tmp_path / "b.h5", resume=tmp_path / "ck.h5", progress=False)
+
+
+def test_failed_diagnostic_stops_with_step_and_name(tmp_path):
+    scene = _scene(extra=["run.max_mass_drift=1e-30"])
+    report = run_scene(scene, tmp_path / "run.h5", progress=False)
+    assert report.status == "failed"
+    assert "mass_drift" in report.message and "step 12" in report.message
+    run = read_run(tmp_path / "run.h5")  # what was written stays readable
+    assert run["results"]["status"] == "failed" and len(run["time"]) >= 2
+
+
+def test_check_names_nan_and_mach():
+    series = {name: np.array([0.0, 0.0]) for name in diag.NAMES}
+    series["max_speed"] = np.array([0.01, np.nan])
+    with pytest.raises(diag.InstabilityError, match="step 20: diagnostic max_speed is nan"):
+        diag.check(series, np.array([10, 20]), mach_limit=0.3, max_mass_drift=1e-3)
+    series["max_speed"][:] = 0.0
+    series["max_mach"] = np.array([0.1, 0.4])
+    with pytest.raises(diag.InstabilityError, match="step 20: max_mach = 0.4 exceeds"):
+        diag.check(series, np.array([10, 20]), mach_limit=0.3, max_mass_drift=1e-3)
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "jaxbed", *args], capture_output=True, text=True, **kw)
+
+
+def test_cli_bad_scene_exits_nonzero_without_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[domain]\nsize = [1e-3, 1e-3, 1e-3]\n[numerics]\ndx = 1e-4\ntau = 0.5\n[run]\nduration = 1.0\n')
+    result = _cli("run", str(bad), "--out", str(tmp_path / "x.h5"))
+    assert result.returncode == 2
+    assert "numerics.tau = 0.5" in result.stderr and "Traceback" not in result.stderr
+    result = _cli("show", "taylor_green", "--set", "fluid.viscosty=1e-6")
+    assert result.returncode == 2 and "viscosty" in result.stderr and "viscosity" in result.stderr
+
+
+def test_cli_show_and_scenes():
+    result = _cli("show", "poiseuille")
+    assert result.returncode == 0 and "tau" in result.stdout and "Mach" in result.stdout
+    result = _cli("scenes")
+    assert "taylor_green" in result.stdout and "poiseuille" in result.stdout
+
+
+def test_ctrl_c_stops_after_chunk_and_keeps_file(tmp_path):
+    out = tmp_path / "p.h5"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "jaxbed", "run", "poiseuille", "--out", str(out), "--quiet",
+                             "--set", "run.chunk_steps=96"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        time.sleep(0.5)
+        try:
+            if out.exists() and len(read_run(out)["time"]) >= 3:
+                break
+        except OSError:
+            pass
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, (stdout, stderr)
+    run = read_run(out)
+    assert run["results"]["status"] == "interrupted"
+    assert 0 < run["results"]["steps"] < 18432
+    assert "interrupted by the user at step" in stderr
