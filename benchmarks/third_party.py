@@ -336,7 +336,10 @@ def _lbmpy_one_size(args, n, dtype, target):
     compile_s = time.perf_counter() - t0  # symbolic derivation + C code generation + gcc
     dh = step.data_handling
     kernel = step._lbmKernels[0]
-    code = kernel.get_c_code() if hasattr(kernel, "get_c_code") else ""
+    try:
+        code = step.ast.get_c_code()
+    except Exception:  # noqa: BLE001
+        code = getattr(kernel, "code", "") or ""
 
     # small random initial velocity, equilibrium pdfs
     vel = dh.cpu_arrays[step.velocity_data_name]
