@@ -8,7 +8,28 @@ import jax.numpy as jnp
 
 from .fluid.boundary import Boundary, Periodic
 from .fluid.collision import CollisionOperator, Regularized
+from .ibm.kernels import DeltaKernel, Roma3
 from .lattice import D3Q19, VelocitySet
+
+
+@dataclass(frozen=True)
+class ParticleConfig:
+    """Static description of the immersed particles (no particles: `Config.particles = None`).
+
+    n_particles     N
+    kernel          delta kernel of interpolation and spreading
+    iterations      direct-forcing passes per step (1 = Uhlmann 2005; more = multi-direct forcing)
+    box             cells per axis of the static solid-fraction box around each particle
+    n_sub           sub-samples per cell axis for solid fractions
+    has_cylinders   whether any particle is a cylinder (spheres-only scenes compile no cylinder code)
+    """
+
+    n_particles: int
+    kernel: DeltaKernel = Roma3()
+    iterations: int = 1
+    box: int = 8
+    n_sub: int = 4
+    has_cylinders: bool = False
 
 
 @dataclass(frozen=True)
@@ -21,6 +42,7 @@ class Config:
     boundaries  one `Boundary` per axis (x, y, z)
     precision   "float32" or "float64" (float64 needs the caller's `jax_enable_x64`)
     body_force  compile the Guo forcing term for a uniform fluid body force
+    particles   `ParticleConfig`, or None for a fluid-only scene
     """
 
     shape: tuple[int, int, int]
@@ -29,6 +51,7 @@ class Config:
     boundaries: tuple[Boundary, Boundary, Boundary] = (Periodic(), Periodic(), Periodic())
     precision: str = "float32"
     body_force: bool = False
+    particles: ParticleConfig | None = None
 
     def __post_init__(self):
         if len(self.shape) != 3 or min(self.shape) < 1:
@@ -42,6 +65,10 @@ class Config:
     @property
     def dtype(self):
         return jnp.float32 if self.precision == "float32" else jnp.float64
+
+    @property
+    def periodic(self) -> tuple[bool, bool, bool]:
+        return tuple(not b.is_wall for b in self.boundaries)
 
     @property
     def n_cells(self) -> int:

@@ -32,6 +32,24 @@ def fluid_diagnostics(state: State, params: Params, config: Config) -> dict:
     }
 
 
+def record(state: State, params: Params, config: Config) -> dict:
+    """What the driver saves per record: fluid diagnostics and, with particles, their pose/velocities."""
+    out = {"fluid": fluid_diagnostics(state, params, config)}
+    if state.particles is not None:
+        p = state.particles
+        out["particles"] = {"position": p.position, "velocity": p.velocity, "quaternion": p.quaternion,
+                            "omega": p.omega}
+    return out
+
+
+def particles_to_si(records: dict, units: LatticeUnits) -> dict:
+    """Stacked lattice particle series (k, N, ·) to SI: m, m/s, 1, rad/s."""
+    return {"position": units.length_to_si(np.asarray(records["position"], np.float64)),
+            "velocity": units.velocity_to_si(np.asarray(records["velocity"], np.float64)),
+            "quaternion": np.asarray(records["quaternion"], np.float64),
+            "omega": np.asarray(records["omega"], np.float64) / units.dt}
+
+
 def to_si(records: dict, units: LatticeUnits, n_cells: int, mass_excess0: float) -> dict:
     """Convert stacked lattice diagnostics (k,) to the run file's SI series."""
     excess = np.asarray(records["mass_excess"], np.float64)

@@ -50,10 +50,10 @@ class RunReport:
 
 @partial(jax.jit, static_argnames=("config", "n_records", "save_every"))
 def _chunk(state, params, config, n_records, save_every):
-    return rollout(state, params, config, n_records, save_every, diag.fluid_diagnostics)
+    return rollout(state, params, config, n_records, save_every, diag.record)
 
 
-_initial_diagnostics = jax.jit(diag.fluid_diagnostics, static_argnames="config")
+_initial_record = jax.jit(diag.record, static_argnames="config")
 
 
 @contextmanager
@@ -111,7 +111,7 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
     sim: Simulation = build(scene)
     config, params, units = sim.config, sim.params, sim.units
     state = sim.state
-    mass_excess0 = float(_initial_diagnostics(state, params, config)["mass_excess"])
+    mass_excess0 = float(_initial_record(state, params, config)["fluid"]["mass_excess"])
     if resume is not None:
         state, meta = load_checkpoint(resume, like=state)
         if meta.get("fingerprint") != _fingerprint(scene):
@@ -124,14 +124,23 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
              "lattice_viscosity": scene.nu_lattice, "lattice": scene.numerics.lattice,
              "collision": scene.numerics.collision, "precision": scene.numerics.precision,
              "shape": np.asarray(config.shape), "start_step": start}
-    writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx)
+    n_particles = len(scene.particles)
+    static = None
+    if n_particles:
+        ps = scene.particles
+        static = {"shape": np.array([p.shape for p in ps]), "diameter": np.array([p.diameter for p in ps]),
+                  "length": np.array([p.length or 0.0 for p in ps]), "density": np.array([p.density for p in ps]),
+                  "fixed": np.array([p.fixed for p in ps]), "group": np.array([p.group for p in ps])}
+    writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx,
+                       particles=static, n_particles=n_particles)
 
     history = {name: [] for name in ("time", *diag.NAMES)}
 
     def record(steps, lattice_records):
-        series = diag.to_si(lattice_records, units, config.n_cells, mass_excess0)
+        series = diag.to_si(lattice_records["fluid"], units, config.n_cells, mass_excess0)
         times = units.dt * np.asarray(steps, float)
-        writer.append_series(times, series)
+        particles = lattice_records.get("particles")
+        writer.append_series(times, series, None if particles is None else diag.particles_to_si(particles, units))
         for name, values in (("time", times), *series.items()):
             history[name].extend(np.atleast_1d(values).tolist())
         return series
@@ -141,7 +150,7 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
         writer.append_field(units.dt * int(s.step), units.velocity_to_si(np.asarray(u).transpose(3, 2, 1, 0)))
 
     if start == 0:
-        record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_diagnostics(state, params, config)))
+        record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_record(state, params, config)))
         if field_shape:
             snapshot(state)
     writer.flush()

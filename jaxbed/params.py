@@ -12,19 +12,26 @@ class Params(eqx.Module):
 
     omega       shear relaxation rate ω = 1/τ; lattice viscosity ν = (1/ω − 1/2)/3
     body_force  (3,) acceleration applied to the fluid (force density F = ρ g_b)
-    gravity     (3,) gravitational acceleration acting on particles (used from the particle stage on)
+    gravity     (3,) gravitational acceleration; acts on particles as net gravity (ρ_p − ρ)V g
+    particles   per-particle properties (diameter, length, density ρ_p/ρ, ...) or None
+    markers     immersed-boundary marker templates of all particles, or None
     """
 
     omega: Array
     body_force: Array
     gravity: Array
+    particles: object = None
+    markers: object = None
 
     @staticmethod
-    def create(tau: float, body_force=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, 0.0), dtype=jnp.float32):
+    def create(tau: float, body_force=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, 0.0), dtype=jnp.float32,
+               particles=None, markers=None):
         return Params(
             omega=jnp.asarray(1.0 / tau, dtype),
             body_force=jnp.asarray(body_force, dtype),
             gravity=jnp.asarray(gravity, dtype),
+            particles=particles,
+            markers=markers,
         )
 
     @property

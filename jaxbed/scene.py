@@ -45,8 +45,12 @@ TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "p
 DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
+MARKER_RETRACTION = 0.4
+"""Default inward shift of the markers (cells), calibrated on the Stokes drag of a periodic sphere array
+(Sangani & Acrivos 1982) — see benchmarks/RESULTS.md, "hydrodynamic radius"."""
+
 NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
-                 "ibm_kernel", "ibm_iterations", "marker_spacing", "mach_limit", "mach_warn")
+                 "ibm_kernel", "ibm_iterations", "marker_spacing", "marker_retraction", "mach_limit", "mach_warn")
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor")
@@ -415,7 +419,9 @@ def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, Lat
         t.choice("collision", ("bgk", "trt", "regularized"), "regularized"), t.number("trt_magic", 3 / 16, gt=0),
         t.choice("precision", ("float32", "float64"), "float32"),
         t.choice("ibm_kernel", ("2point", "roma3", "peskin4"), "roma3"), t.integer("ibm_iterations", 1, ge=1),
-        t.number("marker_spacing", 0.6, ge=0.2, le=1.5, unit="cells"), t.number("mach_limit", 0.3, gt=0),
+        t.number("marker_spacing", 0.6, ge=0.2, le=1.5, unit="cells"),
+        t.number("marker_retraction", MARKER_RETRACTION, ge=0.0, le=1.5, unit="cells"),
+        t.number("mach_limit", 0.3, gt=0),
         t.number("mach_warn", 0.15, gt=0))
     if spec.mach_warn > spec.mach_limit:
         fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")

@@ -63,6 +63,7 @@ class NumericsSpec:
     ibm_kernel: str
     ibm_iterations: int
     marker_spacing: float
+    marker_retraction: float
     mach_limit: float
     mach_warn: float
 

@@ -18,11 +18,15 @@ class State(eqx.Module):
           (and, with particles, the immersed-boundary forces) on the streamed populations, then
           collides; storing f after collision lets streaming, moments and collision fuse into
           one pass over memory. Density and velocity are always derived from f, never stored.
-    step  int32 scalar, number of completed steps (time = step Δt)
+    step       int32 scalar, number of completed steps (time = step Δt)
+    particles  `ParticleState` (pose, velocities) or None
+    coupling   `Coupling` (internal fluid momentum of the previous step, last loads) or None
     """
 
     f: Array
     step: Array
+    particles: object = None
+    coupling: object = None
 
 
 def initial_state(config: Config, rho=None, u=None) -> State:

@@ -4,11 +4,12 @@ One step, from post-collision populations f* (State.f) to the next ones:
 
     stream      pull f* to neighbours, walls applied on the fly        (fluid/stream.py)
     fields      ρ, j from the streamed populations                      (fluid/equilibrium.py)
-    forcing     body-force density F (later: + immersed-boundary force)  (step.fluid_force)
+    forcing     body-force density F = ρ g_b                             (step.fluid_force)
+    particles   IBM force, hydrodynamic loads, Newton–Euler update       (particles/coupling.py)
     collide     f* ← Ω(f, ρ, u, F)                                       (fluid/collision.py)
 
-This is collide → stream → boundaries → forces read from the streamed end: the immersed-boundary,
-particle and contact stages of DESIGN.md §3 slot in between `fields` and `collide`, where the
+This is collide → stream → boundaries → IBM → particles read from the streamed end: the
+particle (and later contact) stages of DESIGN.md §3 sit between `fields` and `collide`, where the
 streamed velocity field is available and the force they produce enters the same step's collision.
 """
 
@@ -21,6 +22,7 @@ from .config import Config
 from .fluid.equilibrium import density_momentum, velocity
 from .fluid.stream import stream
 from .params import Params
+from .particles.coupling import particle_stage
 from .state import State
 
 
@@ -43,9 +45,14 @@ def streamed_fields(state: State, params: Params, config: Config):
 def step(state: State, params: Params, config: Config) -> State:
     """Advance one lattice time step Δt."""
     f, drho, u, force = streamed_fields(state, params, config)
+    particles, coupling = state.particles, state.coupling
+    if config.particles is not None:
+        ibm_force, u, particles, coupling = jax.named_call(particle_stage, name="particles")(
+            drho, u, state, params, config)
+        force = ibm_force if force is None else force + ibm_force
     collide = jax.named_call(config.collision, name=f"collide_{config.collision.name}")
     f_post = collide(f, drho, u, force, params.omega.astype(f.dtype), config.lattice)
-    return State(f=f_post, step=state.step + 1)
+    return State(f=f_post, step=state.step + 1, particles=particles, coupling=coupling)
 
 
 def macroscopic(state: State, params: Params, config: Config):

@@ -111,9 +111,10 @@ class Regularized(CollisionOperator):
 
     def __call__(self, f, drho, u, force, omega, lattice):
         usq, uf = _common(u, force)
-        feq = [equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q)]
         c = lattice.c
-        # Π^neq_ab, 6 independent components, unrolled over non-zero c_a c_b.
+        rho = 1.0 + drho
+        # Π^neq_ab = Σ_q c_a c_b f̃_q − (δρ c_s² δ_ab + ρ u_a u_b): the second moment of f^eq is
+        # exact on D3Q19/D3Q27, so no per-direction equilibrium is needed for it (6 components).
         pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
         pi = {}
         for a, b in pairs:
@@ -121,10 +122,10 @@ class Regularized(CollisionOperator):
             for q in range(lattice.q):
                 cc = int(c[q, a] * c[q, b])
                 if cc:
-                    neq = f[q] - feq[q]
-                    acc = acc + (neq if cc > 0 else -neq)
-            pi[(a, b)] = acc
+                    acc = acc + (f[q] if cc > 0 else -f[q])
+            pi[(a, b)] = acc - rho * u[a] * u[b] - (CS2 * drho if a == b else 0.0)
         trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
+        relax = 1.0 - omega
         out = []
         for q in range(lattice.q):
             # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π
@@ -134,7 +135,7 @@ class Regularized(CollisionOperator):
                 if cc:
                     term = pi[(a, b)] * (1 if a == b else 2)
                     qpi = qpi + (term if cc > 0 else -term)
-            post = feq[q] + (1.0 - omega) * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
+            post = equilibrium_q(lattice, q, drho, u, usq) + relax * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
             if force is not None:
                 post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
             out.append(post)

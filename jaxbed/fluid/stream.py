@@ -37,7 +37,7 @@ def _slab(shape, axis, index):
 
 def stream(f_post, lattice: VelocitySet, boundaries: tuple[Boundary, Boundary, Boundary]):
     """Pull-stream post-collision populations (Q, nx, ny, nz) through the boundaries."""
-    shape = f_post.shape[1:]
+    shape = f_post[0].shape
     walls = [a for a in range(3) if boundaries[a].is_wall]
     opp = lattice.opposite
     out = []

@@ -1,0 +1,22 @@
+"""Immersed boundary: delta kernels, body-frame marker templates, lattice ↔ marker transfer."""
+
+from .kernels import DeltaKernel, Peskin4, Roma3, TwoPoint, make_kernel
+from .markers import MarkerTemplate, cylinder_markers, marker_count, marker_template, sphere_markers
+from .transfer import Stencil, build_stencil, interpolate, spread
+
+__all__ = [
+    "DeltaKernel",
+    "MarkerTemplate",
+    "Peskin4",
+    "Roma3",
+    "Stencil",
+    "TwoPoint",
+    "build_stencil",
+    "cylinder_markers",
+    "interpolate",
+    "make_kernel",
+    "marker_count",
+    "marker_template",
+    "sphere_markers",
+    "spread",
+]

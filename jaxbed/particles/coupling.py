@@ -1,0 +1,55 @@
+"""The fluid–particle stage of the step: direct forcing, hydrodynamic loads, Newton–Euler update.
+
+Order within a step (explicit, Δt = 1): markers from the pose at t; IBM force from the streamed
+velocity at t; hydrodynamic force and torque from the marker reactions and the change of the
+internal-fluid momentum since t − 1; the bodies advance to t + 1 under these loads plus net gravity
+(ρ_p − ρ)V g. The IBM force enters the same step's collision through Guo's scheme.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..ibm.forcing import direct_forcing, marker_kinematics
+from .hydro import Coupling, internal_momentum, marker_reaction
+from .rigid import integrate, net_gravity_force
+
+
+def _internal(rho, u, particles, params, config):
+    pc = config.particles
+    return internal_momentum(rho[None] * u, particles.position, particles.quaternion, params.particles,
+                             config.shape, pc.box, config.periodic, pc.n_sub)
+
+
+def initial_coupling(drho, u, particles, params, config) -> Coupling:
+    """Coupling memory for a state whose fluid fields are (δρ, u): internal momenta, zero loads."""
+    p_int, l_int = _internal(1.0 + drho, u, particles, params, config)
+    zeros = jnp.zeros_like(p_int)
+    return Coupling(p_int, l_int, zeros, zeros)
+
+
+def attach_particles(state, particles, params, config):
+    """The fluid State with particles added (and the coupling memory initialised from its fields)."""
+    from ..step import streamed_fields  # the step module imports this one
+
+    _, drho, u, _ = streamed_fields(state, params, config)
+    return type(state)(state.f, state.step, particles, initial_coupling(drho, u, particles, params, config))
+
+
+def particle_stage(drho, u, state, params, config):
+    """(IBM force density (3, nx, ny, nz), corrected velocity u, new ParticleState, new Coupling)."""
+    pc = config.particles
+    rho = 1.0 + drho
+    p = state.particles
+    x_m, arm, u_m = marker_kinematics(p.position, p.quaternion, p.velocity, p.omega, params.markers)
+    field, marker_force = direct_forcing(u, rho, x_m, u_m, params.markers, pc.kernel, config.shape,
+                                         config.boundaries, pc.iterations)
+    u = u + field / (2.0 * rho)
+    p_int, l_int = _internal(rho, u, p, params, config)
+    force, torque = marker_reaction(marker_force, arm, params.markers.owner, pc.n_particles)
+    force = force + (p_int - state.coupling.internal_momentum)
+    torque = torque + (l_int - state.coupling.internal_angular_momentum)
+    total = force + net_gravity_force(params.particles, params.gravity)
+    lengths = tuple(float(n) if per else None for n, per in zip(config.shape, config.periodic))
+    moved = integrate(p, params.particles, total, torque, 1.0, lengths)
+    return field, u, moved, Coupling(p_int, l_int, force, torque)

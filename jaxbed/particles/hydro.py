@@ -1,0 +1,60 @@
+"""Hydrodynamic force and torque on the particles (lattice units).
+
+    F_p = −Σ_{l∈p} f_l ΔV_l + d/dt ∫_{V_p} ρu dV,
+    T_p = −Σ_{l∈p} r_l × f_l ΔV_l + d/dt ∫_{V_p} (x − x_p) × ρu dV
+
+The first terms are the reaction to the immersed-boundary force (segment sums over the marker
+owners); the second are the rate of change of the momentum of the fluid inside the particle, computed
+explicitly from the lattice with cell solid fractions of the analytic shape (Kempe & Fröhlich 2012;
+Breugem 2012) rather than with Uhlmann's rigid-body approximation, which is unstable for density
+ratios near one — the paper's bed particles have ρ_p/ρ = 1.1.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from .solid_fraction import solid_fraction_stencil
+
+
+class Coupling(eqx.Module):
+    """Fluid–particle memory carried between steps, and the last hydrodynamic loads (N, 3) each.
+
+    internal_momentum          P_p = ∫_{V_p} ρu dV at the previous step
+    internal_angular_momentum  L_p = ∫_{V_p} (x − x_p) × ρu dV at the previous step
+    force, torque              hydrodynamic force and torque of the last step (for output)
+    """
+
+    internal_momentum: Array
+    internal_angular_momentum: Array
+    force: Array
+    torque: Array
+
+
+def marker_reaction(marker_force, arm, owner, n_particles: int):
+    """(−Σ f_l ΔV_l, −Σ r_l × f_l ΔV_l) per particle, (N, 3) each."""
+    force = -jax.ops.segment_sum(marker_force, owner, n_particles)
+    torque = -jax.ops.segment_sum(jnp.cross(arm, marker_force), owner, n_particles)
+    return force, torque
+
+
+def internal_momentum(momentum, position, quaternion, props, shape, box: int, periodic, n_sub: int = 4):
+    """Momentum and angular momentum of the fluid inside each particle, (N, 3) each.
+
+    `momentum` is ρu (3, nx, ny, nz); cell centres are taken relative to the particle centre with the
+    minimum image on periodic axes.
+    """
+    index, phi = solid_fraction_stencil(position, quaternion, props, shape, box, n_sub, periodic)
+    m = jnp.take(momentum.reshape(3, -1), index, axis=1)  # (3, N, B)
+    p_int = jnp.einsum("cnb,nb->nc", m, phi)
+    nx, ny, nz = shape
+    cell = jnp.stack([index // (ny * nz), (index // nz) % ny, index % nz], axis=-1).astype(position.dtype) + 0.5
+    arm = cell - position[:, None, :]
+    lengths = jnp.asarray(shape, position.dtype)
+    wrap = jnp.asarray(periodic)
+    arm = jnp.where(wrap, arm - lengths * jnp.round(arm / lengths), arm)
+    l_int = jnp.einsum("nbc,nb->nc", jnp.cross(arm, jnp.moveaxis(m, 0, -1)), phi)
+    return p_int, l_int
