@@ -25,6 +25,7 @@ from jaxbed.particles import (
 from jaxbed.particles import quaternion as Q
 
 F64 = jnp.float64
+step = jax.jit(integrate, static_argnames=("periodic_lengths", "n_iter"))
 
 
 def _random_quats(n, seed=0):
@@ -38,23 +39,32 @@ def test_rotate_matches_matrix_and_composition():
     rng = np.random.default_rng(1)
     p, q = _random_quats(5, 1), _random_quats(5, 2)
     v = jnp.asarray(rng.normal(size=(5, 3)))
-    np.testing.assert_allclose(Q.rotate(q, v), jnp.einsum("nij,nj->ni", Q.to_matrix(q), v), atol=1e-14)
-    np.testing.assert_allclose(Q.rotate(Q.multiply(p, q), v), Q.rotate(p, Q.rotate(q, v)), atol=1e-14)
-    np.testing.assert_allclose(Q.rotate(Q.conjugate(q), Q.rotate(q, v)), v, atol=1e-14)
-    r = Q.to_matrix(q)
-    np.testing.assert_allclose(jnp.einsum("nij,nkj->nik", r, r), np.broadcast_to(np.eye(3), (5, 3, 3)), atol=1e-14)
-    # a right-handed quarter turn about z takes x to y
-    qz = Q.from_axis_angle(jnp.array([0.0, 0.0, 2.0]), math.pi / 2)
-    np.testing.assert_allclose(Q.rotate(qz, jnp.array([1.0, 0.0, 0.0])), [0.0, 1.0, 0.0], atol=1e-15)
-    # exp map agrees with axis-angle
-    rv = jnp.array([0.3, -0.2, 0.9])
-    np.testing.assert_allclose(Q.from_rotation_vector(rv), Q.from_axis_angle(rv, jnp.linalg.norm(rv)), atol=1e-15)
+
+    @jax.jit
+    def pairs(p, q, v):
+        r = Q.to_matrix(q)
+        rv = jnp.array([0.3, -0.2, 0.9])
+        qz = Q.from_axis_angle(jnp.array([0.0, 0.0, 2.0]), math.pi / 2)
+        return [
+            (Q.rotate(q, v), jnp.einsum("nij,nj->ni", r, v)),
+            (Q.rotate(Q.multiply(p, q), v), Q.rotate(p, Q.rotate(q, v))),
+            (Q.rotate(Q.conjugate(q), Q.rotate(q, v)), v),
+            (jnp.einsum("nij,nkj->nik", r, r), jnp.broadcast_to(jnp.eye(3), (5, 3, 3))),
+            # a right-handed quarter turn about z takes x to y
+            (Q.rotate(qz, jnp.array([1.0, 0.0, 0.0])), jnp.array([0.0, 1.0, 0.0])),
+            # exp map and Cayley map agree with axis-angle (Cayley angle 2 atan(θ/2))
+            (Q.from_rotation_vector(rv), Q.from_axis_angle(rv, jnp.linalg.norm(rv))),
+            (Q.from_cayley(rv), Q.from_axis_angle(rv, 2 * jnp.arctan(0.5 * jnp.linalg.norm(rv)))),
+        ]
+
+    for actual, expect in pairs(p, q, v):
+        np.testing.assert_allclose(actual, expect, atol=1e-14)
 
 
 def test_orientation_integration_norm_and_exactness():
     omega = jnp.array([[0.01, -0.02, 0.005], [0.0, 0.0, 0.0], [1e-5, 0.0, 0.0]])
     q0 = _random_quats(3, 3)
-    q = jax.lax.fori_loop(0, 10_000, lambda _, q: Q.integrate_orientation(q, omega, 1.0), q0)
+    q = jax.jit(lambda q: jax.lax.fori_loop(0, 10_000, lambda _, q: Q.integrate_orientation(q, omega, 1.0), q))(q0)
     np.testing.assert_allclose(jnp.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
     # constant ω: exact rotation by |ω| t about ω, applied in the world frame
     expect = Q.multiply(Q.from_axis_angle(omega, 1e4 * jnp.linalg.norm(omega, axis=-1)), q0)
@@ -75,7 +85,7 @@ def test_orientation_gradient_at_zero_omega():
     eps = 1e-6
     fd = jax.jit(jax.vmap(lambda e: (loss(eps * e) - loss(-eps * e)) / (2 * eps)))(jnp.eye(3))
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
-    assert np.all(np.isfinite(jax.grad(lambda a: jnp.sum(Q.from_cayley(a)))(jnp.zeros(3))))
+    assert np.all(np.isfinite(jax.jit(jax.grad(lambda a: jnp.sum(Q.from_cayley(a))))(jnp.zeros(3))))
 
 
 # ---------------------------------------------------------------- inertia
@@ -143,12 +153,15 @@ def test_torque_free_cylinder_conserves_momentum_and_energy():
     cosang = omega[:, 0] @ w0[0] / (jnp.linalg.norm(omega[:, 0], axis=-1) * jnp.linalg.norm(w0))
     assert float(jnp.min(cosang)) < math.cos(0.5)
     # axisymmetric free body (Euler–Poinsot): the axis precesses about L at rate |L|/I_⊥
-    i_perp = props.inertia_body[0, 0]
-    t = jnp.arange(1, steps + 1)
-    rot = Q.from_axis_angle(jnp.broadcast_to(l0, (steps, 3)), jnp.linalg.norm(l0) / i_perp * t)
-    z = jnp.array([0.0, 0.0, 1.0])
-    err = jnp.linalg.norm(Q.rotate(q[:, 0], z) - Q.rotate(rot, z), axis=-1)
-    assert float(jnp.max(err)) < 1e-2  # second-order phase error, ~2e-3 here
+    i_perp = float(props.inertia_body[0, 0])
+    l0 = np.asarray(l0)
+    angle = np.linalg.norm(l0) / i_perp * np.arange(1, steps + 1)
+    n = l0 / np.linalg.norm(l0)
+    z = np.array([0.0, 0.0, 1.0])  # Rodrigues: rotate the initial axis z about n
+    axis_exact = (z * np.cos(angle)[:, None] + np.cross(n, z) * np.sin(angle)[:, None]
+                  + np.outer(1 - np.cos(angle), n * (n @ z)))
+    axis = np.asarray(Q.to_matrix(q[:, 0]))[:, :, 2]
+    assert np.max(np.linalg.norm(axis - axis_exact, axis=-1)) < 1e-2  # second-order phase error, ~2e-3 here
 
 
 def test_constant_force_and_fixed_particles():
@@ -160,7 +173,7 @@ def test_constant_force_and_fixed_particles():
     force = jnp.array([[1.0, -2.0, 0.5], [0.0, 3.0, 1.0], [5.0, 5.0, 5.0]])
     torque = jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
     steps = 50
-    s = jax.lax.fori_loop(0, steps, lambda _, s: integrate(s, props, force, torque), state)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, steps, lambda _, s: integrate(s, props, force, torque), s))(state)
     m = props.mass[:2, None]
     v_expect = state.velocity[:2] + force[:2] * steps / m
     np.testing.assert_allclose(s.velocity[:2], v_expect, rtol=1e-12)
@@ -176,7 +189,7 @@ def test_constant_torque_on_sphere_spins_up_linearly():
     props = ParticleProperties.create([SPHERE], 4.0, density=1.1, dtype=F64)
     state = ParticleState.create([[0.0, 0.0, 0.0]], dtype=F64)
     torque = jnp.array([[0.0, 0.0, 0.5]])
-    s = jax.lax.fori_loop(0, 20, lambda _, s: integrate(s, props, jnp.zeros((1, 3)), torque), state)
+    s = jax.lax.fori_loop(0, 20, lambda _, s: step(s, props, jnp.zeros((1, 3)), torque), state)
     np.testing.assert_allclose(s.omega[0], [0.0, 0.0, 0.5 * 20 / props.inertia_body[0, 2]], rtol=1e-12, atol=1e-15)
 
 
@@ -184,7 +197,7 @@ def test_periodic_wrap_of_positions():
     props = ParticleProperties.create([SPHERE, SPHERE], 2.0, dtype=F64)
     state = ParticleState.create([[9.9, 0.05, 9.9], [0.1, 5.0, 5.0]], velocity=[[0.3, -0.2, 0.3], [-0.3, 0.0, 0.0]],
                                  dtype=F64)
-    s = integrate(state, props, jnp.zeros((2, 3)), jnp.zeros((2, 3)), periodic_lengths=(10.0, 12.0, None))
+    s = step(state, props, jnp.zeros((2, 3)), jnp.zeros((2, 3)), periodic_lengths=(10.0, 12.0, None))
     np.testing.assert_allclose(s.position, [[0.2, 11.85, 10.2], [9.8, 5.0, 5.0]], atol=1e-12)
 
 
@@ -202,8 +215,10 @@ def test_jvp_and_grad_through_integrate_are_finite():
     torque = jnp.full((3, 3), 0.01)
 
     def run(state, force, torque):
-        return jax.lax.fori_loop(0, 5, lambda _, s: integrate(s, props, force, torque, periodic_lengths=(8.0, None, 8.0)),
-                                 state)
+        def one(_, s):
+            return integrate(s, props, force, torque, periodic_lengths=(8.0, None, 8.0))
+
+        return jax.lax.fori_loop(0, 5, one, state)
 
     tangents = jax.tree_util.tree_map(jnp.ones_like, (state, force, torque))
     out, tan = jax.jit(lambda p, t: jax.jvp(run, p, t))((state, force, torque), tangents)
@@ -320,6 +335,8 @@ def test_solid_fraction_gradient_wrt_position():
     shifts = jnp.zeros((4, *pos.shape)).at[jnp.arange(4), jnp.array([0, 0, 1, 1]), jnp.array([0, 2, 0, 2])].set(eps)
     fd = jax.jit(jax.vmap(lambda e: (loss(pos + e) - loss(pos - e)) / (2 * eps)))(shifts)
     np.testing.assert_allclose(g[jnp.array([0, 0, 1, 1]), jnp.array([0, 2, 0, 2])], fd, rtol=1e-4, atol=1e-6)
-    # physics: d/dx ∫_V f dV = ∫_V ∂f/∂x dV ≈ V ∂f/∂x(centre) for a sphere in a slowly varying field
-    dfdx = 2 * math.pi / 20 * math.cos(2 * math.pi * pos[0, 0] / 20)
-    np.testing.assert_allclose(g[0, 0], props.volume[0] * dfdx, rtol=0.1)
+    # physics: d/dx ∫_V f dV = ∫_V ∂f/∂x dV; for f = sin(kx) over a sphere of radius r this is
+    # V k cos(k x₀) · 3 (sin kr − kr cos kr)/(kr)³
+    k, kr = 2 * math.pi / 20, 2 * math.pi / 20 * 3.0
+    exact = props.volume[0] * k * math.cos(k * pos[0, 0]) * 3 * (math.sin(kr) - kr * math.cos(kr)) / kr**3
+    np.testing.assert_allclose(g[0, 0], exact, rtol=0.02)

@@ -44,8 +44,11 @@ def particle_stage(drho, u, state, params, config):
     x_m, arm, u_m = marker_kinematics(p.position, p.quaternion, p.velocity, p.omega, params.markers)
     field, marker_force = direct_forcing(u, rho, x_m, u_m, params.markers, pc.kernel, config.shape,
                                          config.boundaries, pc.iterations)
+    # Internal momentum after this step's forcing, ∫φ(j + F): with Guo's scheme the populations carry
+    # the full impulse F after collision. Using the half-shifted ρu here instead would lag half of F by
+    # a step and leave the two-step (added-mass) mode of light particles undamped.
+    p_int, l_int = _internal(rho, u + field / rho, p, params, config)
     u = u + field / (2.0 * rho)
-    p_int, l_int = _internal(rho, u, p, params, config)
     force, torque = marker_reaction(marker_force, arm, params.markers.owner, pc.n_particles)
     force = force + (p_int - state.coupling.internal_momentum)
     torque = torque + (l_int - state.coupling.internal_angular_momentum)

@@ -127,7 +127,10 @@ class ParticleState(eqx.Module):
         """Identity orientation and zero velocities unless given."""
         x = jnp.asarray(position, dtype).reshape(-1, 3)
         n = x.shape[0]
-        q = quat.identity((n,), dtype) if quaternion is None else quat.normalize(jnp.asarray(quaternion, dtype).reshape(n, 4))
+        if quaternion is None:
+            q = quat.identity((n,), dtype)
+        else:
+            q = quat.normalize(jnp.asarray(quaternion, dtype).reshape(n, 4))
         v = jnp.zeros((n, 3), dtype) if velocity is None else jnp.asarray(velocity, dtype).reshape(n, 3)
         w = jnp.zeros((n, 3), dtype) if omega is None else jnp.asarray(omega, dtype).reshape(n, 3)
         return ParticleState(position=x, quaternion=q, velocity=v, omega=w)

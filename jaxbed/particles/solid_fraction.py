@@ -97,7 +97,7 @@ def solid_fraction_stencil(
     rel = idx[..., None].astype(dtype) + sub - position[:, :, None, None]
 
     r = quat.to_matrix(quaternion)  # (N, 3, 3); body = Rᵀ rel
-    # world axis a → broadcast slot: x → (box, n_sub, 1, 1, 1, 1), y → (..., box, n_sub, 1, 1), z → (..., box, n_sub)
+    # world axes in broadcast slots (N, box_x, sub_x, box_y, sub_y, box_z, sub_z)
     rx = rel[:, 0, :, :, None, None, None, None]
     ry = rel[:, 1, None, None, :, :, None, None]
     rz = rel[:, 2, None, None, None, None, :, :]

@@ -1,0 +1,131 @@
+"""Fluid–particle coupling against published numbers (VALIDATION.md, "Immersed boundary, one particle").
+
+Lattice units, float64. The marker retraction is the default calibrated on the Sangani–Acrivos array
+(`jaxbed.scene.MARKER_RETRACTION`).
+"""
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbed.config import Config, ParticleConfig
+from jaxbed.fluid import TRT, Regularized
+from jaxbed.ibm.forcing import Markers
+from jaxbed.params import Params
+from jaxbed.particles import ParticleProperties, ParticleState, stencil_box
+from jaxbed.particles.coupling import attach_particles
+from jaxbed.rollout import advance, run_steps
+from jaxbed.scene import MARKER_RETRACTION
+from jaxbed.state import initial_state
+from jaxbed.step import macroscopic
+
+# Sangani & Acrivos (1982) Eq. 60 coefficients, simple-cubic array (VALIDATION.md)
+SA_Q = [1.000000, 1.418649, 2.012564, 2.331523, 2.564809, 2.584787, 2.873609, 3.340163, 3.536763, 3.504092,
+        3.253622, 2.689757, 2.037769, 1.809341, 1.877347, 1.534685, 0.9034708, 0.2857896, -0.5512626, -1.278724,
+        1.013350, 5.492491, 4.615388, -0.5736023, -2.865924, -4.709215, -6.870076, 0.1455304, 12.51891, 9.742811,
+        -5.566269]
+
+
+def sangani_acrivos(d_over_l):
+    return sum(q * d_over_l**s for s, q in enumerate(SA_Q))
+
+
+def test_sangani_acrivos_check_values():
+    """The series reproduces the check values quoted in VALIDATION.md."""
+    for c, k in [(0.001, 1.212), (0.01, 1.586), (0.05, 2.507), (0.10, 3.642), (0.20, 6.777)]:
+        assert abs(sangani_acrivos((c / (np.pi / 6)) ** (1 / 3)) - k) < 0.002
+    assert abs(sangani_acrivos(0.5) - 2.842) < 0.001
+
+
+def _sphere_sim(shape, diameter, position, *, density=1.0, fixed=False, tau=1.0, body_force=None, gravity=None,
+                collision=TRT(), retraction=MARKER_RETRACTION, dtype=jnp.float64):
+    props = ParticleProperties.create(0, diameter, density=density, fixed=fixed, dtype=dtype)
+    config = Config(shape, collision=collision, precision="float64" if dtype == jnp.float64 else "float32",
+                    body_force=body_force is not None,
+                    particles=ParticleConfig(1, box=stencil_box(props)))
+    markers = Markers.from_shapes(["sphere"], [diameter], [0.0], 0.6, retraction, dtype)
+    params = Params.create(tau, body_force=body_force or (0.0, 0.0, 0.0), gravity=gravity or (0.0, 0.0, 0.0),
+                           dtype=dtype, particles=props, markers=markers)
+    state = attach_particles(initial_state(config), ParticleState.create(jnp.asarray([position]), dtype=dtype),
+                             params, config)
+    return config, params, state
+
+
+def _array_drag(d, box, steps):
+    tau, g = 1.0, 1e-6
+    nu = (tau - 0.5) / 3
+    config, params, state = _sphere_sim((box,) * 3, d, (box / 2,) * 3, fixed=True, tau=tau, body_force=(g, 0, 0))
+    state = run_steps(state, params, config, steps)
+    _, u = macroscopic(state, params, config)
+    superficial = float(jnp.mean(u[0]))
+    force = float(state.coupling.force[0, 0])
+    assert abs(force / (g * box**3) - 1) < 1e-3  # steady: the drag balances the body force on the box
+    return force / (6 * np.pi * nu * (d / 2) * superficial)
+
+
+def test_stokes_drag_periodic_array_d8():
+    """K within 5% of Sangani & Acrivos at d/L = 0.5 with d = 8 cells (measured +0.9%)."""
+    k = _array_drag(8, 16, 3500)
+    assert abs(k / sangani_acrivos(0.5) - 1) < 0.05, k
+
+
+@pytest.mark.slow
+def test_stokes_drag_periodic_array_d16():
+    """K within 3% at d/L = 0.5 with d = 16 cells."""
+    k = _array_drag(16, 32, 8500)
+    assert abs(k / sangani_acrivos(0.5) - 1) < 0.03, k
+
+
+def test_neutrally_buoyant_sphere_stays_at_rest():
+    config, params, state = _sphere_sim((16, 16, 16), 6.0, (8.2, 7.9, 8.4), density=1.0, gravity=(0, 0, -1e-4),
+                                        collision=Regularized(), tau=0.53)
+    state = run_steps(state, params, config, 1000)
+    _, u = macroscopic(state, params, config)
+    assert float(jnp.max(jnp.abs(u))) < 1e-6
+    assert float(jnp.max(jnp.abs(state.particles.velocity))) < 1e-6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("density", [1.05, 1.1])
+def test_light_sphere_settles_stably(density):
+    """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps."""
+    d, nu = 6.0, 0.01
+    g = (37 * nu) ** 2 / ((density - 1) * d**3)
+    config, params, state = _sphere_sim((24, 24, 48), d, (12, 12, 40), density=density, tau=0.5 + 3 * nu,
+                                        gravity=(0, 0, -g), collision=Regularized(), dtype=jnp.float32)
+    w = []
+    for _ in range(40):
+        state = run_steps(state, params, config, 500)
+        w.append(-float(state.particles.velocity[0, 2]))
+    w = np.array(w)
+    assert np.all(np.isfinite(w)) and w[-1] > 0
+    assert np.all(np.diff(w[:30]) > -1e-3 * w[-1])  # monotone rise (to 0.1% of the terminal value)
+    assert abs(w[-1] - w[-5]) < 0.02 * w[-1]  # settled to a terminal velocity
+
+
+def test_gradients_of_settling_velocity():
+    """d(velocity after 40 steps)/d(particle density) and /d(ω) by grad and jvp match central FD (1e-5)."""
+    config, params, state = _sphere_sim((12, 12, 12), 4.0, (6.0, 6.0, 6.0), density=1.5, tau=0.8,
+                                        gravity=(0, 0, -1e-4), collision=Regularized())
+
+    def velocity(density, omega):
+        props = params.particles
+        p = Params(omega, params.body_force, params.gravity,
+                   ParticleProperties(props.kind, props.diameter, props.length, density[None], props.fixed,
+                                      props.group), params.markers)
+        return advance(state, p, config, 40).particles.velocity[0, 2]
+
+    f = jax.jit(velocity)
+    x0 = (jnp.float64(1.5), jnp.float64(1 / 0.8))
+    grad = jax.jit(jax.grad(velocity, argnums=(0, 1)))(*x0)
+    for i, h in enumerate([1e-5, 1e-6]):
+        e = [0.0, 0.0]
+        e[i] = h
+        fd = (float(f(x0[0] + e[0], x0[1] + e[1])) - float(f(x0[0] - e[0], x0[1] - e[1]))) / (2 * h)
+        _, tangent = jax.jvp(f, x0, (jnp.float64(e[0] / h), jnp.float64(e[1] / h)))
+        assert abs(fd) > 0 and np.isfinite(float(grad[i]))
+        assert abs(float(grad[i]) / fd - 1) < 1e-5, (i, float(grad[i]), fd)
+        assert abs(float(tangent) / fd - 1) < 1e-5, (i, float(tangent), fd)
