@@ -13,8 +13,9 @@ from .fluid.equilibrium import equilibrium
 class State(eqx.Module):
     """State after `step` completed steps.
 
-    f     (Q, nx, ny, nz) post-collision populations, stored as deviations f̃_q = f_q − w_q from the
-          rest state (see `fluid.equilibrium`). Each step streams them, evaluates the fields
+    f          post-collision populations, a tuple of Q arrays (nx, ny, nz), stored as deviations
+               f̃_q = f_q − w_q from the rest state (see `fluid.equilibrium`); `populations(state)`
+               stacks them into one (Q, nx, ny, nz) array. Each step streams them, evaluates the fields
           (and, with particles, the immersed-boundary forces) on the streamed populations, then
           collides; storing f after collision lets streaming, moments and collision fuse into
           one pass over memory. Density and velocity are always derived from f, never stored.
@@ -23,10 +24,15 @@ class State(eqx.Module):
     coupling   `Coupling` (internal fluid momentum of the previous step, last loads) or None
     """
 
-    f: Array
+    f: tuple
     step: Array
     particles: object = None
     coupling: object = None
+
+
+def populations(state: State):
+    """The population deviations f̃ as one (Q, nx, ny, nz) array (a copy)."""
+    return jnp.stack(state.f)
 
 
 def initial_state(config: Config, rho=None, u=None) -> State:

@@ -51,7 +51,7 @@ def step(state: State, params: Params, config: Config) -> State:
             drho, u, state, params, config)
         force = ibm_force if force is None else force + ibm_force
     collide = jax.named_call(config.collision, name=f"collide_{config.collision.name}")
-    f_post = collide(f, drho, u, force, params.omega.astype(f.dtype), config.lattice)
+    f_post = collide(f, drho, u, force, params.omega.astype(drho.dtype), config.lattice)
     return State(f=f_post, step=state.step + 1, particles=particles, coupling=coupling)
 
 
@@ -63,7 +63,7 @@ def macroscopic(state: State, params: Params, config: Config):
 
 def mass_excess(state: State, params: Params, config: Config):
     """Σ(ρ − 1) over the lattice: the total mass minus that of the rest state (lattice units)."""
-    return jnp.sum(state.f)
+    return sum(jnp.sum(fq) for fq in state.f)
 
 
 def kinetic_energy(state: State, params: Params, config: Config):

@@ -4,7 +4,7 @@ All three share the interface
 
     operator(f, drho, u, force, omega, lattice) -> f_post
 
-with f (Q, nx, ny, nz) pre-collision population deviations f̃ = f − w (see `equilibrium`),
+with f the Q pre-collision population deviations f̃ = f − w, each (nx, ny, nz) (see `equilibrium`),
 drho = ρ − 1 (nx, ny, nz), u (3, nx, ny, nz) the
 Guo-shifted velocity, force (3, nx, ny, nz) a body-force density or None, and omega = 1/τ the
 shear relaxation rate (lattice viscosity ν = (1/ω − 1/2)/3). They agree on the hydrodynamic moments
@@ -30,7 +30,7 @@ class CollisionOperator(abc.ABC):
 
     @abc.abstractmethod
     def __call__(self, f, drho, u, force, omega, lattice: VelocitySet):
-        """Post-collision populations (Q, nx, ny, nz)."""
+        """Post-collision populations, a tuple of Q arrays (nx, ny, nz)."""
 
 
 def _common(u, force):
@@ -55,7 +55,7 @@ class BGK(CollisionOperator):
             if force is not None:
                 post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
             out.append(post)
-        return jnp.stack(out)
+        return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ class TRT(CollisionOperator):
                 s_p, s_m = 0.5 * (src[q] + src[p]), 0.5 * (src[q] - src[p])
                 post = post + (1.0 - 0.5 * om_p) * s_p + (1.0 - 0.5 * om_m) * s_m
             out.append(post)
-        return jnp.stack(out)
+        return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -126,20 +126,24 @@ class Regularized(CollisionOperator):
             pi[(a, b)] = acc - rho * u[a] * u[b] - (CS2 * drho if a == b else 0.0)
         trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
         relax = 1.0 - omega
+        # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π is even in c_q: computed once per ±c pair.
+        projected = {}
         out = []
         for q in range(lattice.q):
-            # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π
-            qpi = -CS2 * trace
-            for a, b in pairs:
-                cc = int(c[q, a] * c[q, b])
-                if cc:
-                    term = pi[(a, b)] * (1 if a == b else 2)
-                    qpi = qpi + (term if cc > 0 else -term)
-            post = equilibrium_q(lattice, q, drho, u, usq) + relax * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
+            key = min(q, int(lattice.opposite[q]))
+            if key not in projected:
+                qpi = -CS2 * trace
+                for a, b in pairs:
+                    cc = int(c[q, a] * c[q, b])
+                    if cc:
+                        term = pi[(a, b)] * (1 if a == b else 2)
+                        qpi = qpi + (term if cc > 0 else -term)
+                projected[key] = relax * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
+            post = equilibrium_q(lattice, q, drho, u, usq) + projected[key]
             if force is not None:
                 post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
             out.append(post)
-        return jnp.stack(out)
+        return tuple(out)
 
 
 COLLISIONS = {"bgk": BGK, "trt": TRT, "regularized": Regularized}

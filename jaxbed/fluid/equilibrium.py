@@ -1,6 +1,8 @@
 """Moments and the second-order Maxwell–Boltzmann equilibrium (lattice units).
 
-Populations are one array of shape (Q, nx, ny, nz) holding the *deviations* f̃_q = f_q − w_q from
+Populations are a tuple of Q arrays of shape (nx, ny, nz) — one buffer per direction, which lets XLA
+fuse each direction's stream and collision without concatenating a (Q, ...) block (measured 1.3–1.9×
+faster on the CPU, benchmarks/RESULTS.md) — holding the *deviations* f̃_q = f_q − w_q from
 the rest state ρ₀ = 1 (Skordos 1993; Lehmann et al. 2022): every stored value is small, so float32
 round-off stays relative to the flow rather than to ρ₀, and mass is conserved far better (the
 density deviation δρ = Σ f̃_q is summed directly). The dynamics are unchanged because Σ w_q = 1,
@@ -53,6 +55,6 @@ def equilibrium_q(lattice: VelocitySet, q: int, drho, u, usq):
 
 
 def equilibrium(drho, u, lattice: VelocitySet):
-    """Equilibrium deviations f̃^eq (Q, ...) for density deviation δρ (...) and velocity u (3, ...)."""
+    """Equilibrium deviations f̃^eq (a tuple of Q arrays) for δρ (...) and velocity u (3, ...)."""
     usq = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-    return jnp.stack([equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q)])
+    return tuple(equilibrium_q(lattice, q, drho, u, usq) for q in range(lattice.q))

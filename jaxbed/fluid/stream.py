@@ -36,7 +36,7 @@ def _slab(shape, axis, index):
 
 
 def stream(f_post, lattice: VelocitySet, boundaries: tuple[Boundary, Boundary, Boundary]):
-    """Pull-stream post-collision populations (Q, nx, ny, nz) through the boundaries."""
+    """Pull-stream post-collision populations (a tuple of Q arrays (nx, ny, nz)) through the boundaries."""
     shape = f_post[0].shape
     walls = [a for a in range(3) if boundaries[a].is_wall]
     opp = lattice.opposite
@@ -54,7 +54,7 @@ def stream(f_post, lattice: VelocitySet, boundaries: tuple[Boundary, Boundary, B
                     mask = m if mask is None else mask & m
                 fq = jnp.where(mask, _wall_value(f_post, lattice, boundaries, q, violated, opp), fq)
         out.append(fq)
-    return jnp.stack(out)
+    return tuple(out)
 
 
 def _wall_value(f_post, lattice, boundaries, q, violated, opp):
