@@ -92,11 +92,12 @@ def cmd_plot(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import fluid
+    from .bench import coupled, fluid
 
-    if args.what != "fluid":
-        return _error(f"bench {args.what!r} is not available yet; valid: ['fluid']")
-    fluid.main(args.rest)
+    benches = {"fluid": fluid.main, "coupled": coupled.main}
+    if args.what not in benches:
+        return _error(f"bench {args.what!r} is not available; valid: {sorted(benches)}")
+    benches[args.what](args.rest)
     return EXIT_OK
 
 
@@ -139,8 +140,8 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", help="folder for the figures (default: next to the run file)")
     pl.set_defaults(func=cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`)")
-    b.add_argument("what", help="which benchmark: fluid")
+    b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`, `jaxbed bench coupled --help`)")
+    b.add_argument("what", help="which benchmark: fluid or coupled")
     b.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the benchmark")
     b.set_defaults(func=cmd_bench)
 

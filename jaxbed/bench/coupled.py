@@ -1,0 +1,129 @@
+"""Coupled-step benchmark: cost of the immersed particles on top of the fluid step.
+
+    jaxbed bench coupled [--size 64] [--counts 0 1 10 100 1000] [--diameter 6] [--json out.json]
+
+For each particle count: the whole step, the fluid-only step of the same lattice (the baseline,
+measured in the same run) and the particle stage alone (IBM forcing + hydrodynamic loads + rigid-body
+update), in ms per step (median of ≥ 5 repeats, compile time apart), plus the cost per marker and
+the exponent of (step − fluid step) against the marker count. Spheres sit on a regular lattice
+(non-overlapping), D3Q19 regularized, float32, periodic; `--cylinder` adds a one-cylinder case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def _median_ms(fn, args, steps, repeats):
+    import jax
+
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append((time.perf_counter() - t) / steps * 1e3)
+    return float(np.median(times))
+
+
+def _case(n_cells, count, diameter, shape_kind, steps, repeats):
+    import jax
+    import jax.numpy as jnp
+    from jax import lax
+
+    from ..config import Config, ParticleConfig
+    from ..fluid import Regularized
+    from ..ibm.forcing import Markers
+    from ..params import Params
+    from ..particles import ParticleProperties, ParticleState, stencil_box
+    from ..particles.coupling import attach_particles, particle_stage
+    from ..state import initial_state
+    from ..step import step, streamed_fields
+
+    shape = (n_cells,) * 3
+    base = Config(shape, collision=Regularized())
+    params = Params.create(0.6, gravity=(0.0, 0.0, -1e-5))
+    state = initial_state(base)
+
+    def scan(config):
+        return jax.jit(lambda s, p: lax.scan(lambda s, _: (step(s, p, config), None), s, None, length=steps)[0])
+
+    t = time.perf_counter()
+    fluid_ms = _median_ms(scan(base), (state, params), steps, repeats)
+    row = {"particles": count, "shape": shape_kind, "fluid_ms": fluid_ms, "markers": 0}
+    if count == 0:
+        row.update(step_ms=fluid_ms, particle_stage_ms=0.0)
+        return row
+    per_axis = int(np.ceil(count ** (1 / 3)))
+    spacing = n_cells / per_axis
+    grid = (np.arange(per_axis) + 0.5) * spacing
+    pos = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), -1).reshape(-1, 3)[:count]
+    length = 4 * diameter if shape_kind == "cylinder" else 0.0
+    kind = 1 if shape_kind == "cylinder" else 0
+    props = ParticleProperties.create([kind] * count, diameter, length, 1.5)
+    markers = Markers.from_shapes([shape_kind] * count, [diameter] * count, [length] * count)
+    config = Config(shape, collision=Regularized(),
+                    particles=ParticleConfig(count, box=stencil_box(props), has_cylinders=kind == 1))
+    params = Params.create(0.6, gravity=(0.0, 0.0, -1e-5), particles=props, markers=markers)
+    state = attach_particles(initial_state(config), ParticleState.create(jnp.asarray(pos, jnp.float32)), params,
+                             config)
+    row["markers"] = int(markers.owner.shape[0])
+    row["step_ms"] = _median_ms(scan(config), (state, params), steps, repeats)
+    _, drho, u, _ = streamed_fields(state, params, config)
+
+    def stage(s, p):
+        def body(carry, _):  # the carry changes every iteration, so nothing is hoisted out of the loop
+            field, _, moved, coupling = particle_stage(drho, u, carry, p, config)
+            return type(carry)(carry.f, carry.step, moved, coupling), jnp.sum(field)
+
+        return lax.scan(body, s, None, length=steps)[1]
+
+    row["particle_stage_ms"] = _median_ms(jax.jit(stage), (state, params), steps, repeats)
+    row["wall_s"] = time.perf_counter() - t
+    return row
+
+
+def main(argv=None) -> dict:
+    import jax
+
+    p = argparse.ArgumentParser(prog="jaxbed bench coupled", description=__doc__.split("\n\n")[0])
+    p.add_argument("--size", type=int, default=64)
+    p.add_argument("--counts", type=int, nargs="+", default=[0, 1, 10, 100, 1000])
+    p.add_argument("--diameter", type=float, default=6.0)
+    p.add_argument("--cylinder", action="store_true", help="also one cylinder (d, ℓ = 4d)")
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--json")
+    args = p.parse_args(argv)
+    rows = [_case(args.size, n, args.diameter, "sphere", args.steps, args.repeats) for n in args.counts]
+    if args.cylinder:
+        rows.append(_case(args.size, 1, args.diameter, "cylinder", args.steps, args.repeats))
+    print(f"\n{args.size}³ lattice, D3Q19 regularized, float32, d = {args.diameter:g}; ms per step (median)")
+    print("| particles | shape | markers | step | fluid-only step | particle stage | ratio | µs per marker |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        extra = (r["step_ms"] - r["fluid_ms"]) * 1e3 / r["markers"] if r["markers"] else float("nan")
+        r["ratio"] = r["step_ms"] / r["fluid_ms"]
+        print(f"| {r['particles']} | {r['shape']} | {r['markers']} | {r['step_ms']:.2f} | {r['fluid_ms']:.2f} | "
+              f"{r['particle_stage_ms']:.2f} | {r['ratio']:.2f} | {extra:.3f} |")
+    spheres = [r for r in rows if r["shape"] == "sphere" and r["markers"] > 0]
+    exponent = None
+    if len(spheres) >= 2:
+        m = np.array([r["markers"] for r in spheres], float)
+        cost = np.array([max(r["particle_stage_ms"], 1e-6) for r in spheres])
+        exponent = float(np.polyfit(np.log(m), np.log(cost), 1)[0])
+        print(f"particle-stage cost ∝ markers^{exponent:.2f}")
+    report = {"benchmark": "coupled", "size": args.size, "diameter": args.diameter, "device": str(jax.devices()[0]),
+              "jax": jax.__version__, "rows": rows, "stage_exponent": exponent}
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(report, fh, indent=2)
+    return report
+
+
+if __name__ == "__main__":
+    main()
