@@ -22,6 +22,9 @@ class ParticleConfig:
     box             cells per axis of the static solid-fraction box around each particle
     n_sub           sub-samples per cell axis for solid fractions
     has_cylinders   whether any particle is a cylinder (spheres-only scenes compile no cylinder code)
+    balance_weight  apply the particles' net weight, with opposite sign, as a uniform force on the fluid
+                    along periodic axes: without walls to carry it, the net weight would otherwise
+                    accelerate the whole periodic box and settling would never reach a terminal velocity
     """
 
     n_particles: int
@@ -30,6 +33,7 @@ class ParticleConfig:
     box: int = 8
     n_sub: int = 4
     has_cylinders: bool = False
+    balance_weight: bool = True
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,50 @@ def plot_diagnostics(run: dict, path) -> Path:
     return path
 
 
+def plot_particles(run: dict, path) -> Path | None:
+    """Particle centre heights, velocities and x–z trajectories against time, or None without particles."""
+    series = run.get("series_particles")
+    if not series:
+        return None
+    t = run["time"]
+    pos, vel = np.asarray(series["position"]), np.asarray(series["velocity"])
+    fig = Figure(figsize=(11, 3.4), layout="constrained")
+    axes = fig.subplots(1, 3)
+    for i in range(pos.shape[1]):
+        axes[0].plot(t, pos[:, i, 2])
+        axes[1].plot(t, vel[:, i, 2], label=f"u_z #{i}" if i < 5 else None)
+        axes[2].plot(pos[:, i, 0], pos[:, i, 2])
+    axes[0].set(xlabel="t (s)", ylabel="z (m)", title="centre height")
+    axes[1].set(xlabel="t (s)", ylabel="u_z (m/s)", title="vertical velocity")
+    axes[2].set(xlabel="x (m)", ylabel="z (m)", title="trajectories (x–z)")
+    axes[2].set_aspect("equal", adjustable="datalim")
+    if pos.shape[1] <= 5:
+        axes[1].legend(fontsize=8)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def _outlines(ax, run: dict, axis: str, level: float):
+    """Draw the sections of spheres (circles) and cylinders (their centre) cut by the mid-plane."""
+    series, static = run.get("series_particles"), run.get("particles")
+    if not series or not static:
+        return
+    from matplotlib.patches import Circle
+
+    pos = np.asarray(series["position"])[-1]
+    a = "xyz".index(axis)
+    plane_axes = [b for b in range(3) if b != a]
+    for i, centre in enumerate(pos):
+        r = 0.5 * float(static["diameter"][i])
+        gap = abs(centre[a] - level)
+        if str(static["shape"][i]) == "sphere" and gap < r:
+            ax.add_patch(Circle((centre[plane_axes[0]], centre[plane_axes[1]]), np.sqrt(r * r - gap * gap),
+                                fill=False, color="white", lw=1.2))
+        elif str(static["shape"][i]) != "sphere":
+            ax.plot(centre[plane_axes[0]], centre[plane_axes[1]], "w+")
+
+
 def plot_velocity_slice(run: dict, path, axis: str = "y") -> Path | None:
     """|u| on the mid-plane normal to `axis` of the last velocity snapshot, or None without snapshots."""
     fields = run.get("fields")
@@ -50,6 +94,8 @@ def plot_velocity_slice(run: dict, path, axis: str = "y") -> Path | None:
     ax = fig.subplots()
     im = ax.imshow(plane, origin="lower", extent=extent, cmap="viridis")
     fig.colorbar(im, ax=ax, label="|u| (m/s)")
+    level = {"x": (nx // 2 + 0.5) * dx, "y": (ny // 2 + 0.5) * dx, "z": (nz // 2 + 0.5) * dx}[axis]
+    _outlines(ax, run, axis, level)
     ax.set(xlabel=labels[0], ylabel=labels[1], title=f"|u| at t = {fields['time'][-1]:.4g} s, mid-plane normal to {axis}")
     path = Path(path)
     fig.savefig(path, dpi=120)
@@ -64,6 +110,9 @@ def plot_run(run_path, out_dir=None) -> list[Path]:
     run = read_run(run_path)
     stem = run_path.stem
     made = [plot_diagnostics(run, out_dir / f"{stem}_diagnostics.png")]
+    particles_path = plot_particles(run, out_dir / f"{stem}_particles.png")
+    if particles_path:
+        made.append(particles_path)
     slice_path = plot_velocity_slice(run, out_dir / f"{stem}_velocity.png")
     if slice_path:
         made.append(slice_path)

@@ -89,7 +89,7 @@ def test_neutrally_buoyant_sphere_stays_at_rest():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("density", [1.05, 1.1])
+@pytest.mark.parametrize("density", [1.05, pytest.param(1.1, marks=pytest.mark.ci)])
 def test_light_sphere_settles_stably(density):
     """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps."""
     d, nu = 6.0, 0.01
@@ -129,3 +129,12 @@ def test_gradients_of_settling_velocity():
         assert abs(fd) > 0 and np.isfinite(float(grad[i]))
         assert abs(float(grad[i]) / fd - 1) < 1e-5, (i, float(grad[i]), fd)
         assert abs(float(tangent) / fd - 1) < 1e-5, (i, float(tangent), fd)
+
+
+def test_float32_scene_stays_float32_under_x64():
+    """Lattice constants must not promote a float32 run to float64 when the caller enables x64."""
+    config, params, state = _sphere_sim((12, 12, 12), 4.0, (6.0, 6.0, 6.0), density=1.5, tau=0.8,
+                                        gravity=(0, 0, -1e-4), body_force=(1e-6, 0, 0), dtype=jnp.float32)
+    out = run_steps(state, params, config, 2)
+    dtypes = {x.dtype for x in jax.tree.leaves(out) if jnp.issubdtype(x.dtype, jnp.floating)}
+    assert dtypes == {jnp.dtype("float32")}

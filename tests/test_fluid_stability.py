@@ -51,6 +51,7 @@ def test_bgk_and_trt_blow_up_at_tau_05005(collision):
 
 
 @pytest.mark.slow
+@pytest.mark.ci
 def test_regularized_long_run_tau_05005():
     history = _energy_history(Regularized(), 0.5005, 6)
     assert _bounded(history)

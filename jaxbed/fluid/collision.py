@@ -138,7 +138,7 @@ class Regularized(CollisionOperator):
                     if cc:
                         term = pi[(a, b)] * (1 if a == b else 2)
                         qpi = qpi + (term if cc > 0 else -term)
-                projected[key] = relax * (lattice.w[q] / (2.0 * CS2 * CS2)) * qpi
+                projected[key] = relax * (float(lattice.w[q]) / (2.0 * CS2 * CS2)) * qpi
             post = equilibrium_q(lattice, q, drho, u, usq) + projected[key]
             if force is not None:
                 post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)

@@ -51,7 +51,7 @@ def equilibrium_q(lattice: VelocitySet, q: int, drho, u, usq):
     """Deviation f̃^eq_q = f^eq_q − w_q of the equilibrium for one direction q, where
     f^eq_q = w_q ρ [1 + c·u/c_s² + (c·u)²/(2c_s⁴) − u²/(2c_s²)] and ρ = 1 + δρ."""
     cu = c_dot(lattice, q, u)
-    return lattice.w[q] * (drho + (1.0 + drho) * (cu / CS2 + 0.5 * cu * cu / (CS2 * CS2) - 0.5 * usq / CS2))
+    return float(lattice.w[q]) * (drho + (1.0 + drho) * (cu / CS2 + 0.5 * cu * cu / (CS2 * CS2) - 0.5 * usq / CS2))
 
 
 def equilibrium(drho, u, lattice: VelocitySet):

@@ -16,7 +16,7 @@ def guo_source_q(lattice: VelocitySet, q: int, u, force, uf):
     """S_q for one direction; `uf` = u·F is passed in so it is computed once per node."""
     cu = c_dot(lattice, q, u)
     cf = c_dot(lattice, q, force)
-    return lattice.w[q] * ((cf - uf) / CS2 + cu * cf / (CS2 * CS2))
+    return float(lattice.w[q]) * ((cf - uf) / CS2 + cu * cf / (CS2 * CS2))
 
 
 def dot3(a, b):

@@ -68,7 +68,7 @@ def _wall_value(f_post, lattice, boundaries, q, violated, opp):
         u_w = wall.velocity_low if c[a] > 0 else wall.velocity_high
         cu = sum(float(c[b]) * u_w[b] for b in range(3))
         if cu:
-            value = value + 2.0 * lattice.w[q] * cu / CS2
+            value = value + 2.0 * float(lattice.w[q]) * cu / CS2
         return value
     mirrored = list(c)
     shift = list(c)

@@ -44,6 +44,11 @@ def particle_stage(drho, u, state, params, config):
     x_m, arm, u_m = marker_kinematics(p.position, p.quaternion, p.velocity, p.omega, params.markers)
     field, marker_force = direct_forcing(u, rho, x_m, u_m, params.markers, pc.kernel, config.shape,
                                          config.boundaries, pc.iterations)
+    weight = net_gravity_force(params.particles, params.gravity)
+    if pc.balance_weight:  # −Σ(ρ_p − ρ)V g spread uniformly over the box, periodic axes only
+        periodic = jnp.asarray(config.periodic, field.dtype)
+        free = jnp.where(params.particles.fixed[:, None], 0.0, weight)  # supports carry the fixed ones
+        field = field - (periodic * jnp.sum(free, axis=0) / config.n_cells)[:, None, None, None]
     # Internal momentum after this step's forcing, ∫φ(j + F): with Guo's scheme the populations carry
     # the full impulse F after collision. Using the half-shifted ρu here instead would lag half of F by
     # a step and leave the two-step (added-mass) mode of light particles undamped.
@@ -52,7 +57,7 @@ def particle_stage(drho, u, state, params, config):
     force, torque = marker_reaction(marker_force, arm, params.markers.owner, pc.n_particles)
     force = force + (p_int - state.coupling.internal_momentum)
     torque = torque + (l_int - state.coupling.internal_angular_momentum)
-    total = force + net_gravity_force(params.particles, params.gravity)
+    total = force + weight
     lengths = tuple(float(n) if per else None for n, per in zip(config.shape, config.periodic))
     moved = integrate(p, params.particles, total, torque, 1.0, lengths)
     return field, u, moved, Coupling(p_int, l_int, force, torque)
