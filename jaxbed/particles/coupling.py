@@ -9,16 +9,17 @@ internal-fluid momentum since t − 1; the bodies advance to t + 1 under these l
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from ..ibm.forcing import direct_forcing, marker_kinematics
 from .hydro import Coupling, internal_momentum, marker_reaction
-from .rigid import integrate, net_gravity_force
+from .rigid import CYLINDER, integrate, net_gravity_force
 
 
 def _internal(rho, u, particles, params, config):
     pc = config.particles
     return internal_momentum(rho[None] * u, particles.position, particles.quaternion, params.particles,
-                             config.shape, pc.box, config.periodic, pc.n_sub)
+                             config.shape, pc.box, config.periodic, pc.n_sub, pc.has_cylinders)
 
 
 def initial_coupling(drho, u, particles, params, config) -> Coupling:
@@ -32,6 +33,8 @@ def attach_particles(state, particles, params, config):
     """The fluid State with particles added (and the coupling memory initialised from its fields)."""
     from ..step import streamed_fields  # the step module imports this one
 
+    if not config.particles.has_cylinders and bool(np.any(np.asarray(params.particles.kind) == CYLINDER)):
+        raise ValueError("ParticleConfig.has_cylinders = False, but the particles include cylinders; set it True")
     _, drho, u, _ = streamed_fields(state, params, config)
     return type(state)(state.f, state.step, particles, initial_coupling(drho, u, particles, params, config))
 

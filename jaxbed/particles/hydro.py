@@ -41,13 +41,15 @@ def marker_reaction(marker_force, arm, owner, n_particles: int):
     return force, torque
 
 
-def internal_momentum(momentum, position, quaternion, props, shape, box: int, periodic, n_sub: int = 4):
+def internal_momentum(momentum, position, quaternion, props, shape, box: int, periodic, n_sub: int = 4,
+                      has_cylinders: bool = True):
     """Momentum and angular momentum of the fluid inside each particle, (N, 3) each.
 
     `momentum` is ρu (3, nx, ny, nz); cell centres are taken relative to the particle centre with the
     minimum image on periodic axes.
     """
-    index, phi = solid_fraction_stencil(position, quaternion, props, shape, box, n_sub, periodic)
+    index, phi = solid_fraction_stencil(position, quaternion, props, shape, box, n_sub, periodic,
+                                        has_cylinders=has_cylinders)
     m = jnp.take(momentum.reshape(3, -1), index, axis=1)  # (3, N, B)
     p_int = jnp.einsum("cnb,nb->nc", m, phi)
     nx, ny, nz = shape

@@ -29,14 +29,17 @@ def _safe_sqrt(x2):
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, x2, 1.0)), 0.0)
 
 
-def signed_distance_body(x, y, z, kind, diameter, length):
+def signed_distance_body(x, y, z, kind, diameter, length, has_cylinders: bool = True):
     """Exact signed distance (negative inside) of body-frame point components x, y, z (broadcast).
+    With `has_cylinders` False (static) only the sphere branch is traced.
 
     Sphere: |p| − r. Finite cylinder of radius r, half-length h = ℓ/2 along z, with
     a = ρ − r, b = |z| − h: √(max(a,0)² + max(b,0)²) + min(max(a, b), 0).
     """
     r = 0.5 * diameter
     sphere = _safe_sqrt(x * x + y * y + z * z) - r
+    if not has_cylinders:
+        return sphere
     a = _safe_sqrt(x * x + y * y) - r
     b = jnp.abs(z) - 0.5 * length
     ap, bp = jnp.maximum(a, 0.0), jnp.maximum(b, 0.0)
@@ -70,6 +73,7 @@ def solid_fraction_stencil(
     n_sub: int = 4,
     periodic: tuple[bool, bool, bool] = (True, True, True),
     width: float | None = None,
+    has_cylinders: bool = True,
 ):
     """Cells around each particle and their solid fractions.
 
@@ -110,7 +114,8 @@ def solid_fraction_stencil(
         return a.reshape(nb, 1, 1, 1, 1, 1, 1)
 
     s = signed_distance_body(
-        body(0), body(1), body(2), per_particle(props.kind), per_particle(props.diameter), per_particle(props.length)
+        body(0), body(1), body(2), per_particle(props.kind), per_particle(props.diameter), per_particle(props.length),
+        has_cylinders,
     )
     phi = jnp.mean(smooth_heaviside(-s, w), axis=(2, 4, 6))  # (N, box, box, box)
 
