@@ -138,3 +138,28 @@ def test_float32_scene_stays_float32_under_x64():
     out = run_steps(state, params, config, 2)
     dtypes = {x.dtype for x in jax.tree.leaves(out) if jnp.issubdtype(x.dtype, jnp.floating)}
     assert dtypes == {jnp.dtype("float32")}
+
+
+def test_free_sphere_in_shear_rotates_at_half_the_shear_rate():
+    """Neutrally buoyant free sphere midway between walls moving at ±U: ω_y → γ̇/2 (Stokes limit), 5 %."""
+    from jaxbed.fluid import NoSlip, Periodic
+
+    h, wall_u, d = 24, 0.005, 6.0
+    props = ParticleProperties.create(0, d, density=1.0)
+    props = jax.tree.map(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, props)
+    config = Config((24, 12, h), collision=TRT(), precision="float64",
+                    boundaries=(Periodic(), Periodic(), NoSlip(velocity_low=(-wall_u, 0, 0), velocity_high=(wall_u, 0, 0))),
+                    particles=ParticleConfig(1, box=stencil_box(props)))
+    markers = Markers.from_shapes(["sphere"], [d], [0.0], 0.6, MARKER_RETRACTION, jnp.float64)
+    params = Params.create(1.0, dtype=jnp.float64, particles=props, markers=markers)
+    z = np.arange(h) + 0.5
+    u0 = np.zeros((3, 24, 12, h))
+    u0[0] = (wall_u * (2 * z / h - 1))[None, None, :]  # start from the linear shear profile
+    state = attach_particles(initial_state(config, u=u0),
+                             ParticleState.create(jnp.asarray([[12.0, 6.0, h / 2]]), dtype=jnp.float64),
+                             params, config)
+    state = run_steps(state, params, config, 4000)
+    shear_rate = 2 * wall_u / h
+    omega_y = float(state.particles.omega[0, 1])
+    assert abs(omega_y / (0.5 * shear_rate) - 1) < 0.05, (omega_y, 0.5 * shear_rate)  # measured −1.2 %
+    assert float(jnp.max(jnp.abs(state.particles.velocity))) < 1e-3 * wall_u  # stays on the centre line

@@ -203,3 +203,24 @@ def test_free_slip_half_wave_decay():
     _, uu = macroscopic(state, params, config)
     profile = np.asarray(uu[0, 0, 0])
     np.testing.assert_allclose(profile / profile[0], mode / mode[0], atol=2e-3)
+
+
+@pytest.mark.parametrize("collision", OPERATORS, ids=lambda c: c.name)
+def test_couette_moving_walls_linear_profile(collision):
+    """Walls at z = 0 and H moving at ∓U: the steady profile u_x = U(2z/H − 1) is exact (1e-10 of U)."""
+    h, wall_u = 16, 0.01
+    config = Config((1, 1, h), collision=collision, precision="float64",
+                    boundaries=(Periodic(), Periodic(), NoSlip(velocity_low=(-wall_u, 0, 0), velocity_high=(wall_u, 0, 0))))
+    params = Params.create(1.0, dtype=jnp.float64)
+    state = run_steps(initial_state(config), params, config, 8000)
+    _, u = macroscopic(state, params, config)
+    z = np.arange(h) + 0.5
+    assert np.max(np.abs(np.asarray(u[0, 0, 0]) - wall_u * (2 * z / h - 1))) < 1e-10 * wall_u
+
+
+def test_make_boundary_keeps_wall_velocities():
+    """Scene wall velocities reach the no-slip object in the right slots (regression: positional fields)."""
+    from jaxbed.fluid import make_boundary
+
+    wall = make_boundary("no_slip", (-1.0, 0.0, 0.0), (2.0, 0.0, 0.0))
+    assert wall.velocity_low == (-1.0, 0.0, 0.0) and wall.velocity_high == (2.0, 0.0, 0.0) and wall.name == "no_slip"

@@ -6,16 +6,17 @@ first/last node and its (absent) outside neighbour: at 0 and n Δ, as DESIGN.md 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 AXES = "xyz"
 
 
 @dataclass(frozen=True)
 class Boundary:
-    """Base of the per-axis boundary kinds."""
+    """Base of the per-axis boundary kinds (`name` is a class constant, not a constructor argument)."""
 
-    name: str = "abstract"
+    name: ClassVar[str] = "abstract"
 
     @property
     def is_wall(self) -> bool:
@@ -26,14 +27,14 @@ class Boundary:
 class Periodic(Boundary):
     """Populations leaving through one face re-enter through the opposite one."""
 
-    name: str = "periodic"
+    name: ClassVar[str] = "periodic"
 
 
 @dataclass(frozen=True)
 class FreeSlip(Boundary):
     """Specular reflection at both walls of the axis: no penetration, no tangential stress."""
 
-    name: str = "free_slip"
+    name: ClassVar[str] = "free_slip"
 
     @property
     def is_wall(self) -> bool:
@@ -50,7 +51,7 @@ class NoSlip(Boundary):
 
     velocity_low: tuple[float, float, float] = (0.0, 0.0, 0.0)
     velocity_high: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    name: str = field(default="no_slip")
+    name: ClassVar[str] = "no_slip"
 
     @property
     def is_wall(self) -> bool:
@@ -69,5 +70,5 @@ def make_boundary(name: str, velocity_low=(0.0, 0.0, 0.0), velocity_high=(0.0, 0
     if name not in BOUNDARIES:
         raise ValueError(f"boundary {name!r} is not known; valid: {sorted(BOUNDARIES)}")
     if name == "no_slip":
-        return NoSlip(tuple(map(float, velocity_low)), tuple(map(float, velocity_high)))
+        return NoSlip(velocity_low=tuple(map(float, velocity_low)), velocity_high=tuple(map(float, velocity_high)))
     return BOUNDARIES[name]()
