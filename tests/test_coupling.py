@@ -163,3 +163,20 @@ def test_free_sphere_in_shear_rotates_at_half_the_shear_rate():
     omega_y = float(state.particles.omega[0, 1])
     assert abs(omega_y / (0.5 * shear_rate) - 1) < 0.05, (omega_y, 0.5 * shear_rate)  # measured −1.2 %
     assert float(jnp.max(jnp.abs(state.particles.velocity))) < 1e-3 * wall_u  # stays on the centre line
+
+
+def test_force_continuous_across_periodic_boundary():
+    """A settling sphere crossing the periodic z boundary: no step-to-step jump in the hydrodynamic force
+    larger than 1 % of its mean (measured 0.09 % at the wrap, 0.13 % elsewhere)."""
+    from jaxbed.rollout import rollout
+
+    config, params, state = _sphere_sim((16, 16, 32), 6.0, (8.0, 8.0, 1.2), density=1.5, tau=0.6,
+                                        gravity=(0, 0, -2e-4), collision=Regularized())
+    save = lambda s, p, c: (s.particles.position[0, 2], s.coupling.force[0, 2])  # noqa: E731
+    _, (z, fz) = jax.jit(lambda s, p: rollout(s, p, config, 1500, 1, save))(state, params)
+    z, fz = np.asarray(z), np.asarray(fz)
+    wraps = np.flatnonzero(np.diff(z) > 10) + 1
+    assert len(wraps) == 1 and 400 < wraps[0] < 1400  # it did cross, once, after the start-up transient
+    i = wraps[0]
+    mean = np.mean(np.abs(fz[i - 200:i + 50]))
+    assert np.max(np.abs(np.diff(fz[i - 50:i + 50]))) < 0.01 * mean
