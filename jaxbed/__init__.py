@@ -8,13 +8,16 @@ jaxbed never changes `jax.config` (x64 is the caller's choice).
 from importlib.metadata import PackageNotFoundError, version
 
 from .build import Simulation, build
-from .config import Config
+from .config import Config, ParticleConfig
 from .diagnostics import InstabilityError
 from .driver import RunReport, run_scene
 from .fluid import BGK, TRT, FreeSlip, NoSlip, Periodic, Regularized
+from .ibm import Markers, Peskin4, Roma3, TwoPoint
 from .io import RunWriter, load_checkpoint, read_run, save_checkpoint
 from .lattice import D3Q19, D3Q27, VelocitySet
 from .params import Params
+from .particles import ParticleProperties, ParticleState
+from .particles.coupling import attach_particles
 from .rollout import CheckpointedStep, GradientPolicy, PlainScan, advance, rollout, run_steps
 from .scene import Scene, SceneError, builtin_scenes, load_scene
 from .state import State, initial_state
@@ -27,7 +30,8 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0+unknown"
 
 __all__ = [
-    "BGK", "TRT", "CheckpointedStep", "Config", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
+    "BGK", "TRT", "CheckpointedStep", "Config", "Markers", "ParticleConfig", "ParticleProperties", "ParticleState",
+    "Peskin4", "Roma3", "TwoPoint", "attach_particles", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
     "InstabilityError", "LatticeUnits", "NoSlip", "Params", "Periodic", "PlainScan", "Regularized",
     "RunReport", "RunWriter", "Scene", "SceneError", "Simulation", "State", "VelocitySet",
     "advance", "build", "builtin_scenes", "initial_state", "kinetic_energy", "load_checkpoint",
