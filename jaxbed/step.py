@@ -56,7 +56,11 @@ def step(state: State, params: Params, config: Config) -> State:
 
 
 def macroscopic(state: State, params: Params, config: Config):
-    """Density (nx, ny, nz) and velocity (3, nx, ny, nz) at the state's time, lattice units."""
+    """Density (nx, ny, nz) and velocity (3, nx, ny, nz) at the state's time, lattice units.
+
+    The velocity carries the body force's half shift but not the immersed-boundary one (which needs
+    the particle stage); near particle surfaces it differs from the collision velocity by F_ibm/2ρ.
+    """
     _, drho, u, _ = streamed_fields(state, params, config)
     return 1.0 + drho, u
 
