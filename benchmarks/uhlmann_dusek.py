@@ -16,14 +16,12 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbed.config import Config, ParticleConfig
+from jaxbed.config import Config
 from jaxbed.fluid import Regularized
-from jaxbed.ibm.forcing import Markers
 from jaxbed.params import Params
-from jaxbed.particles import ParticleProperties, ParticleState, stencil_box
-from jaxbed.particles.coupling import attach_particles
+from jaxbed.particles import ParticleProperties, ParticleState
+from jaxbed.particles.coupling import add_particles
 from jaxbed.rollout import run_steps
-from jaxbed.scene import MARKER_RETRACTION
 from jaxbed.state import initial_state
 
 RE_REFERENCE = 185.08
@@ -34,12 +32,11 @@ def run(diameter, tau, ga=144.0, density=1.5, travel=12.0, max_steps=None, chunk
     g = (ga * nu) ** 2 / ((density - 1) * diameter**3)
     lateral = int(round(5.34 * diameter))
     shape = (lateral, lateral, int(round(16 * diameter)))
-    props = ParticleProperties.create(0, diameter, density=density)
-    config = Config(shape, collision=Regularized(), particles=ParticleConfig(1, box=stencil_box(props)))
-    markers = Markers.from_shapes(["sphere"], [diameter], [0.0], 0.6, MARKER_RETRACTION)
-    params = Params.create(tau, gravity=(0, 0, -g), particles=props, markers=markers)
+    config = Config(shape, collision=Regularized())
+    params = Params.create(tau, gravity=(0, 0, -g))
     start = ParticleState.create(jnp.asarray([[lateral / 2, lateral / 2, shape[2] - 2.0 * diameter]]))
-    state = attach_particles(initial_state(config), start, params, config)
+    config, params, state = add_particles(config, params, initial_state(config),
+                                          ParticleProperties.create(0, diameter, density=density), start)
     w_expected = RE_REFERENCE * nu / diameter
     n_steps = max_steps or int(travel * diameter / w_expected)
     t0, history = time.perf_counter(), []

@@ -17,7 +17,7 @@ from .io import RunWriter, load_checkpoint, read_run, save_checkpoint
 from .lattice import D3Q19, D3Q27, VelocitySet
 from .params import Params
 from .particles import ParticleProperties, ParticleState
-from .particles.coupling import attach_particles
+from .particles.coupling import add_particles, attach_particles
 from .rollout import CheckpointedStep, GradientPolicy, PlainScan, advance, rollout, run_steps
 from .scene import Scene, SceneError, builtin_scenes, load_scene
 from .state import State, initial_state
@@ -31,7 +31,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 __all__ = [
     "BGK", "TRT", "CheckpointedStep", "Config", "Markers", "ParticleConfig", "ParticleProperties", "ParticleState",
-    "Peskin4", "Roma3", "TwoPoint", "attach_particles", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
+    "Peskin4", "Roma3", "TwoPoint", "add_particles", "attach_particles", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
     "InstabilityError", "LatticeUnits", "NoSlip", "Params", "Periodic", "PlainScan", "Regularized",
     "RunReport", "RunWriter", "Scene", "SceneError", "Simulation", "State", "VelocitySet",
     "advance", "build", "builtin_scenes", "initial_state", "kinetic_energy", "load_checkpoint",

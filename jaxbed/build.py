@@ -8,16 +8,15 @@ import jax.numpy as jnp
 
 import numpy as np
 
-from .config import Config, ParticleConfig
+from .config import Config
 from .fluid.boundary import make_boundary
 from .fluid.collision import make_collision
 from .fluid.initial import INITIAL_FLOWS
-from .ibm.forcing import Markers
 from .ibm.kernels import make_kernel
 from .lattice import get_lattice
 from .params import Params
 from .particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
-from .particles.coupling import attach_particles
+from .particles.coupling import add_particles
 from .scene import Scene, SceneError
 from .state import State, initial_state
 from .units import LatticeUnits
@@ -38,7 +37,7 @@ def particle_groups(scene: Scene) -> list[str]:
 
 
 def build_particles(scene: Scene, dtype):
-    """(ParticleProperties, ParticleState, Markers) of the scene's [[particle]] tables, lattice units."""
+    """(ParticleProperties, ParticleState) of the scene's [[particle]] tables, lattice units."""
     u, groups = scene.units, particle_groups(scene)
     ps = scene.particles
     props = ParticleProperties.create(
@@ -51,14 +50,12 @@ def build_particles(scene: Scene, dtype):
         np.array([u.length_to_lattice(p.position) for p in ps]), np.array([p.orientation for p in ps]),
         np.array([u.velocity_to_lattice(p.velocity) for p in ps]),
         np.array([np.asarray(p.omega) * u.dt for p in ps]), dtype=dtype)
-    n = scene.numerics
-    markers = Markers.from_shapes([p.shape for p in ps], np.asarray(props.diameter), np.asarray(props.length),
-                                  n.marker_spacing, n.marker_retraction, dtype)
-    return props, state, markers
+    return props, state
 
 
 def build_config(scene: Scene) -> Config:
-    """Static configuration of a scene: lattice, collision object, walls (lattice-unit wall speeds)."""
+    """Static fluid configuration of a scene: lattice, collision object, walls (lattice-unit wall speeds).
+    Particles are added by `build` (`particles.coupling.add_particles`)."""
     n, units = scene.numerics, scene.units
     boundaries = []
     for axis in "xyz":
@@ -66,14 +63,6 @@ def build_config(scene: Scene) -> Config:
         low = scene.wall_velocity.get(f"{axis}_low", (0.0, 0.0, 0.0))
         high = scene.wall_velocity.get(f"{axis}_high", (0.0, 0.0, 0.0))
         boundaries.append(make_boundary(kind, units.velocity_to_lattice(low), units.velocity_to_lattice(high)))
-    particles = None
-    if scene.particles:
-        diam = [scene.units.length_to_lattice(p.diameter) for p in scene.particles]
-        length = [scene.units.length_to_lattice(p.length or 0.0) for p in scene.particles]
-        extent = max(float(np.hypot(d, ell)) if ell else d for d, ell in zip(diam, length))
-        particles = ParticleConfig(
-            n_particles=len(scene.particles), kernel=make_kernel(n.ibm_kernel), iterations=n.ibm_iterations,
-            box=int(np.ceil(extent)) + 2, has_cylinders=any(p.shape == "cylinder" for p in scene.particles))
     return Config(
         shape=tuple(scene.shape),
         lattice=get_lattice(n.lattice),
@@ -81,7 +70,6 @@ def build_config(scene: Scene) -> Config:
         boundaries=tuple(boundaries),
         precision=n.precision,
         body_force=any(scene.fluid.body_force),
-        particles=particles,
     )
 
 
@@ -92,14 +80,11 @@ def build(scene: Scene) -> Simulation:
                          "this version runs the fluid")
     config = build_config(scene)
     units = scene.units
-    props = pstate = markers = None
-    if scene.particles:
-        props, pstate, markers = build_particles(scene, config.dtype)
     params = Params.create(
         scene.tau,
         body_force=units.acceleration_to_lattice(scene.fluid.body_force),
         gravity=units.acceleration_to_lattice(scene.fluid.gravity),
-        dtype=config.dtype, particles=props, markers=markers,
+        dtype=config.dtype,
     )
     init = scene.fluid.initial
     u_background = units.velocity_to_lattice(init.velocity)
@@ -109,6 +94,10 @@ def build(scene: Scene) -> Simulation:
     else:
         rho, u = flow(config.shape, units.velocity_to_lattice(init.amplitude), u_background)
     state = initial_state(config, jnp.asarray(rho, config.dtype), jnp.asarray(u, config.dtype))
-    if pstate is not None:
-        state = attach_particles(state, pstate, params, config)
+    if scene.particles:
+        n = scene.numerics
+        props, pstate = build_particles(scene, config.dtype)
+        config, params, state = add_particles(config, params, state, props, pstate, kernel=make_kernel(n.ibm_kernel),
+                                              iterations=n.ibm_iterations, spacing=n.marker_spacing,
+                                              retraction=n.marker_retraction)
     return Simulation(config, params, state, units)

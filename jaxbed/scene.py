@@ -30,6 +30,7 @@ from .scene_schema import (
     fail,
     format_value,
 )
+from .ibm.markers import MARKER_RETRACTION
 from .units import LatticeUnits
 
 __all__ = ["Scene", "SceneError", "load_scene", "builtin_scenes", "apply_overrides", "settling_speed"]
@@ -45,10 +46,6 @@ TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "p
 DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
-MARKER_RETRACTION = 0.4
-"""Default inward shift of the markers (cells), calibrated on the Stokes drag of a periodic sphere array
-(Sangani & Acrivos 1982) — see benchmarks/RESULTS.md, "hydrodynamic radius"."""
-
 NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
                  "ibm_kernel", "ibm_iterations", "marker_spacing", "marker_retraction", "mach_limit", "mach_warn")
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",

@@ -1,7 +1,7 @@
 """Fluid–particle coupling against published numbers (VALIDATION.md, "Immersed boundary, one particle").
 
 Lattice units, float64. The marker retraction is the default calibrated on the Sangani–Acrivos array
-(`jaxbed.scene.MARKER_RETRACTION`).
+(`jaxbed.ibm.markers.MARKER_RETRACTION`).
 """
 
 from functools import partial
@@ -11,14 +11,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed.config import Config, ParticleConfig
-from jaxbed.fluid import TRT, Regularized
-from jaxbed.ibm.forcing import Markers
+from jaxbed.config import Config
+from jaxbed.fluid import TRT, NoSlip, Periodic, Regularized
 from jaxbed.params import Params
-from jaxbed.particles import ParticleProperties, ParticleState, stencil_box
-from jaxbed.particles.coupling import attach_particles
+from jaxbed.particles import ParticleProperties, ParticleState
+from jaxbed.particles.coupling import add_particles
 from jaxbed.rollout import advance, run_steps
-from jaxbed.scene import MARKER_RETRACTION
 from jaxbed.state import initial_state
 from jaxbed.step import macroscopic
 
@@ -41,17 +39,14 @@ def test_sangani_acrivos_check_values():
 
 
 def _sphere_sim(shape, diameter, position, *, density=1.0, fixed=False, tau=1.0, body_force=None, gravity=None,
-                collision=TRT(), retraction=MARKER_RETRACTION, dtype=jnp.float64):
-    props = ParticleProperties.create(0, diameter, density=density, fixed=fixed, dtype=dtype)
+                collision=TRT(), boundaries=None, u0=None, dtype=jnp.float64):
     config = Config(shape, collision=collision, precision="float64" if dtype == jnp.float64 else "float32",
-                    body_force=body_force is not None,
-                    particles=ParticleConfig(1, box=stencil_box(props)))
-    markers = Markers.from_shapes(["sphere"], [diameter], [0.0], 0.6, retraction, dtype)
+                    body_force=body_force is not None, boundaries=boundaries or (Periodic(),) * 3)
     params = Params.create(tau, body_force=body_force or (0.0, 0.0, 0.0), gravity=gravity or (0.0, 0.0, 0.0),
-                           dtype=dtype, particles=props, markers=markers)
-    state = attach_particles(initial_state(config), ParticleState.create(jnp.asarray([position]), dtype=dtype),
-                             params, config)
-    return config, params, state
+                           dtype=dtype)
+    props = ParticleProperties.create(0, diameter, density=density, fixed=fixed, dtype=dtype)
+    particles = ParticleState.create(jnp.asarray([position]), dtype=dtype)
+    return add_particles(config, params, initial_state(config, u=u0), props, particles)
 
 
 def _array_drag(d, box, steps):
@@ -142,22 +137,12 @@ def test_float32_scene_stays_float32_under_x64():
 
 def test_free_sphere_in_shear_rotates_at_half_the_shear_rate():
     """Neutrally buoyant free sphere midway between walls moving at ±U: ω_y → γ̇/2 (Stokes limit), 5 %."""
-    from jaxbed.fluid import NoSlip, Periodic
-
     h, wall_u, d = 24, 0.005, 6.0
-    props = ParticleProperties.create(0, d, density=1.0)
-    props = jax.tree.map(lambda x: x.astype(jnp.float64) if jnp.issubdtype(x.dtype, jnp.floating) else x, props)
-    config = Config((24, 12, h), collision=TRT(), precision="float64",
-                    boundaries=(Periodic(), Periodic(), NoSlip(velocity_low=(-wall_u, 0, 0), velocity_high=(wall_u, 0, 0))),
-                    particles=ParticleConfig(1, box=stencil_box(props)))
-    markers = Markers.from_shapes(["sphere"], [d], [0.0], 0.6, MARKER_RETRACTION, jnp.float64)
-    params = Params.create(1.0, dtype=jnp.float64, particles=props, markers=markers)
     z = np.arange(h) + 0.5
     u0 = np.zeros((3, 24, 12, h))
     u0[0] = (wall_u * (2 * z / h - 1))[None, None, :]  # start from the linear shear profile
-    state = attach_particles(initial_state(config, u=u0),
-                             ParticleState.create(jnp.asarray([[12.0, 6.0, h / 2]]), dtype=jnp.float64),
-                             params, config)
+    walls = (Periodic(), Periodic(), NoSlip(velocity_low=(-wall_u, 0, 0), velocity_high=(wall_u, 0, 0)))
+    config, params, state = _sphere_sim((24, 12, h), d, (12.0, 6.0, h / 2), boundaries=walls, u0=u0)
     state = run_steps(state, params, config, 4000)
     shear_rate = 2 * wall_u / h
     omega_y = float(state.particles.omega[0, 1])

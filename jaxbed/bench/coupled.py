@@ -35,12 +35,11 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats):
     import jax.numpy as jnp
     from jax import lax
 
-    from ..config import Config, ParticleConfig
+    from ..config import Config
     from ..fluid import Regularized
-    from ..ibm.forcing import Markers
     from ..params import Params
-    from ..particles import ParticleProperties, ParticleState, stencil_box
-    from ..particles.coupling import attach_particles, particle_stage
+    from ..particles import ParticleProperties, ParticleState
+    from ..particles.coupling import add_particles, particle_stage
     from ..state import initial_state
     from ..step import step, streamed_fields
 
@@ -65,13 +64,9 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats):
     length = 4 * diameter if shape_kind == "cylinder" else 0.0
     kind = 1 if shape_kind == "cylinder" else 0
     props = ParticleProperties.create([kind] * count, diameter, length, 1.5)
-    markers = Markers.from_shapes([shape_kind] * count, [diameter] * count, [length] * count)
-    config = Config(shape, collision=Regularized(),
-                    particles=ParticleConfig(count, box=stencil_box(props), has_cylinders=kind == 1))
-    params = Params.create(0.6, gravity=(0.0, 0.0, -1e-5), particles=props, markers=markers)
-    state = attach_particles(initial_state(config), ParticleState.create(jnp.asarray(pos, jnp.float32)), params,
-                             config)
-    row["markers"] = int(markers.owner.shape[0])
+    config, params, state = add_particles(base, params, state, props,
+                                          ParticleState.create(jnp.asarray(pos, jnp.float32)))
+    row["markers"] = int(params.markers.owner.shape[0])
     row["step_ms"] = _median_ms(scan(config), (state, params), steps, repeats)
     _, drho, u, _ = streamed_fields(state, params, config)
 

@@ -23,6 +23,11 @@ GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 """Azimuthal increment of the Fibonacci (golden-spiral) lattice, 2π(1 − 1/φ) rad."""
 
 
+MARKER_RETRACTION = 0.4
+"""Default inward shift of the markers (cells), calibrated on the Stokes drag of a periodic sphere array
+(Sangani & Acrivos 1982) — see benchmarks/RESULTS.md, "hydrodynamic radius"."""
+
+
 class MarkerTemplate(NamedTuple):
     """Marker points (M, 3) in the body frame and their nominal surface areas (M,)."""
 

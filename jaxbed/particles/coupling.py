@@ -8,12 +8,18 @@ internal-fluid momentum since t − 1; the bodies advance to t + 1 under these l
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 
-from ..ibm.forcing import direct_forcing, marker_kinematics
+from ..config import ParticleConfig
+from ..ibm.forcing import Markers, direct_forcing, marker_kinematics
+from ..ibm.kernels import Roma3
+from ..ibm.markers import MARKER_RETRACTION
 from .hydro import Coupling, internal_momentum, marker_reaction
 from .rigid import CYLINDER, integrate, net_gravity_force
+from .solid_fraction import stencil_box
 
 
 def _internal(rho, u, particles, params, config):
@@ -27,6 +33,26 @@ def initial_coupling(drho, u, particles, params, config) -> Coupling:
     p_int, l_int = _internal(1.0 + drho, u, particles, params, config)
     zeros = jnp.zeros_like(p_int)
     return Coupling(p_int, l_int, zeros, zeros)
+
+
+def add_particles(config, params, state, props, particles, *, kernel=None, iterations: int = 1,
+                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION):
+    """(Config, Params, State) of a fluid simulation with rigid particles added (lattice units).
+
+    `props` (ParticleProperties) and `particles` (ParticleState) describe the bodies; the static
+    ParticleConfig (solid-fraction box, whether cylinders occur) and the marker templates are derived
+    from them here, so no caller re-derives them.
+    """
+    kinds = np.asarray(props.kind)
+    has_cylinders = bool(np.any(kinds == CYLINDER))
+    pc = ParticleConfig(n_particles=int(kinds.shape[0]), kernel=kernel or Roma3(), iterations=iterations,
+                        box=stencil_box(props), has_cylinders=has_cylinders)
+    config = dataclasses.replace(config, particles=pc)
+    shapes = ["cylinder" if k == CYLINDER else "sphere" for k in kinds]
+    markers = Markers.from_shapes(shapes, np.asarray(props.diameter), np.asarray(props.length), spacing, retraction,
+                                  config.dtype)
+    params = dataclasses.replace(params, particles=props, markers=markers)
+    return config, params, attach_particles(state, particles, params, config)
 
 
 def attach_particles(state, particles, params, config):
