@@ -94,11 +94,28 @@ def cmd_demo(args) -> int:
 
 def cmd_plot(args) -> int:
     from .plot import plot_run
+    from .plots.sweep import PARAMETERS, plot_sweep
 
-    if not Path(args.run).exists():
-        return _error(f"run file {args.run} does not exist")
-    for p in plot_run(args.run, args.out):
-        print(p)
+    missing = [r for r in args.runs if not Path(r).exists()]
+    if missing:
+        return _error(f"run file {missing[0]} does not exist")
+    times = None
+    if args.times:
+        try:
+            times = [float(v) for v in args.times.split(",")]
+        except ValueError:
+            return _error(f"--times {args.times!r}: expected comma-separated times in s, e.g. 0.01,0.02")
+    try:
+        if args.sweep:
+            if args.sweep not in PARAMETERS:
+                return _error(f"--sweep {args.sweep!r}: valid parameters are {', '.join(PARAMETERS)}")
+            print(plot_sweep(args.runs, args.sweep, args.out or Path(args.runs[0]).parent))
+            return EXIT_OK
+        for run in args.runs:
+            for p in plot_run(run, args.out, times=times):
+                print(p)
+    except (ValueError, OSError) as err:
+        return _error(str(err))
     return EXIT_OK
 
 
@@ -146,9 +163,14 @@ def parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
 
-    pl = sub.add_parser("plot", help="plot a run file")
-    pl.add_argument("run")
-    pl.add_argument("--out", help="folder for the figures (default: next to the run file)")
+    pl = sub.add_parser("plot", help="plot run files (Derksen panels for runs with an alien and a bed), or a "
+                        "sweep of depth and final angle over several runs (--sweep)")
+    pl.add_argument("runs", nargs="+", metavar="run.h5")
+    pl.add_argument("--out", help="folder for the figures (default: next to the (first) run file)")
+    pl.add_argument("--sweep", metavar="PARAMETER", help="plot s and Psi_inf of all the run files against "
+                    "mu_ab, mu_bb or gamma (runs sharing a value are realizations: mean and std)")
+    pl.add_argument("--times", help="mid-plane velocity figures at these times, comma-separated, in s "
+                    "(default: four spread over the run)")
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`, `jaxbed bench coupled --help`, "

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import numpy as np
 from matplotlib.figure import Figure
 
 from .io import read_run
+from .plots.derksen import is_derksen, plot_derksen
+from .plots.shapes import cylinder_section_field
 
 
 def plot_diagnostics(run: dict, path) -> Path:
@@ -55,32 +58,44 @@ def plot_particles(run: dict, path) -> Path | None:
     return path
 
 
-def _outlines(ax, run: dict, axis: str, level: float):
-    """Draw the sections of spheres (circles) and cylinders (their centre) cut by the mid-plane."""
+def _outlines(ax, run: dict, axis: str, level: float, record: int = -1):
+    """Draw the sections of the particles cut by the plane normal to `axis` at `level` (m): spheres as
+    circles, cylinders as the contour of their exact section (an ellipse, a rectangle or between)."""
     series, static = run.get("series_particles"), run.get("particles")
     if not series or not static:
         return
     from matplotlib.patches import Circle
 
-    pos = np.asarray(series["position"])[-1]
+    pos = np.asarray(series["position"])[record]
+    quat = np.asarray(series["quaternion"])[record]
     a = "xyz".index(axis)
     plane_axes = [b for b in range(3) if b != a]
     for i, centre in enumerate(pos):
-        r = 0.5 * float(static["diameter"][i])
+        d = float(static["diameter"][i])
         gap = abs(centre[a] - level)
-        if str(static["shape"][i]) == "sphere" and gap < r:
-            ax.add_patch(Circle((centre[plane_axes[0]], centre[plane_axes[1]]), np.sqrt(r * r - gap * gap),
-                                fill=False, color="white", lw=1.2))
-        elif str(static["shape"][i]) != "sphere":
-            ax.plot(centre[plane_axes[0]], centre[plane_axes[1]], "w+")
+        u, v = centre[plane_axes[0]], centre[plane_axes[1]]
+        if str(static["shape"][i]) == "sphere":
+            if gap < 0.5 * d:
+                ax.add_patch(Circle((u, v), np.sqrt(0.25 * d * d - gap * gap), fill=False, color="white", lw=1.2))
+            continue
+        ell = float(static["length"][i])
+        reach = 0.5 * np.hypot(d, ell)
+        if gap >= reach:
+            continue
+        U, V = np.meshgrid(np.linspace(u - reach, u + reach, 160), np.linspace(v - reach, v + reach, 160))
+        f = cylinder_section_field(U, V, centre, quat[i], d, ell, axis, level)
+        if f.min() < 0:
+            ax.contour(U, V, f, levels=[0.0], colors="red" if str(static["group"][i]) == "alien" else "white",
+                       linewidths=1.5)
 
 
-def plot_velocity_slice(run: dict, path, axis: str = "y") -> Path | None:
-    """|u| on the mid-plane normal to `axis` of the last velocity snapshot, or None without snapshots."""
+def plot_velocity_slice(run: dict, path, axis: str = "y", velocity=None) -> Path | None:
+    """|u| on the mid-plane normal to `axis` of the last velocity snapshot (or of `velocity`,
+    (nz, ny, nx, 3) m/s, at the last snapshot time), or None without snapshots."""
     fields = run.get("fields")
-    if not fields or fields.get("velocity") is None or len(fields["time"]) == 0:
+    if not fields or len(fields["time"]) == 0 or (velocity is None and fields.get("velocity") is None):
         return None
-    u = np.asarray(fields["velocity"][-1])  # (nz, ny, nx, 3)
+    u = np.asarray(fields["velocity"][-1] if velocity is None else velocity)  # (nz, ny, nx, 3)
     speed = np.linalg.norm(u, axis=-1)
     dx = float(run["attrs"]["dx"])
     nz, ny, nx = speed.shape
@@ -95,25 +110,41 @@ def plot_velocity_slice(run: dict, path, axis: str = "y") -> Path | None:
     im = ax.imshow(plane, origin="lower", extent=extent, cmap="viridis")
     fig.colorbar(im, ax=ax, label="|u| (m/s)")
     level = {"x": (nx // 2 + 0.5) * dx, "y": (ny // 2 + 0.5) * dx, "z": (nz // 2 + 0.5) * dx}[axis]
-    _outlines(ax, run, axis, level)
-    ax.set(xlabel=labels[0], ylabel=labels[1], title=f"|u| at t = {fields['time'][-1]:.4g} s, mid-plane normal to {axis}")
+    t_field = float(fields["time"][-1])
+    record = int(np.argmin(np.abs(np.asarray(run["time"]) - t_field))) if len(run["time"]) else -1
+    _outlines(ax, run, axis, level, record)
+    ax.set(xlim=extent[:2], ylim=extent[2:], xlabel=labels[0], ylabel=labels[1],
+           title=f"|u| at t = {t_field:.4g} s, mid-plane normal to {axis}")
     path = Path(path)
     fig.savefig(path, dpi=120)
     return path
 
 
-def plot_run(run_path, out_dir=None) -> list[Path]:
-    """All figures of a run file, written next to it (or into `out_dir`); returns their paths."""
+def _last_snapshot(run_path):
+    """The last velocity snapshot (nz, ny, nx, 3) of a run file, or None (reads only that one)."""
+    with h5py.File(run_path, "r", swmr=True) as f:
+        if "fields" not in f:
+            return None
+        n = min(f["fields/time"].shape[0], f["fields/velocity"].shape[0])
+        return f["fields/velocity"][n - 1] if n else None
+
+
+def plot_run(run_path, out_dir=None, times=None) -> list[Path]:
+    """All figures of a run file, written next to it (or into `out_dir`); returns their paths.
+    Runs with particle groups "alien" and "bed" also get the Derksen figures (`jaxbed.plots.derksen`),
+    the mid-plane ones at the snapshots nearest to `times` (s; default: up to four spread over the run)."""
     run_path = Path(run_path)
     out_dir = Path(out_dir) if out_dir else run_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
-    run = read_run(run_path)
+    run = read_run(run_path, load_fields=False)  # snapshots are read plane by plane below
     stem = run_path.stem
     made = [plot_diagnostics(run, out_dir / f"{stem}_diagnostics.png")]
     particles_path = plot_particles(run, out_dir / f"{stem}_particles.png")
     if particles_path:
         made.append(particles_path)
-    slice_path = plot_velocity_slice(run, out_dir / f"{stem}_velocity.png")
-    if slice_path:
-        made.append(slice_path)
+    snapshot = _last_snapshot(run_path)
+    if snapshot is not None:
+        made.append(plot_velocity_slice(run, out_dir / f"{stem}_velocity.png", velocity=snapshot))
+    if is_derksen(run):
+        made += plot_derksen(run, out_dir, stem, run_path=run_path, times=times)
     return made
