@@ -33,12 +33,13 @@ from .scene_schema import (
 from .ibm.markers import MARKER_RETRACTION
 from .units import LatticeUnits
 
-__all__ = ["Scene", "SceneError", "load_scene", "builtin_scenes", "apply_overrides", "settling_speed"]
+__all__ = ["Scene", "SceneError", "load_scene", "preview_scene", "builtin_scenes", "apply_overrides",
+           "settling_speed"]
 
 AXES = ("x", "y", "z")
 BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
 WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
-SCENARIOS = ("generic",)
+SCENARIOS = ("generic", "derksen")
 LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}
 DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
 
@@ -47,7 +48,8 @@ DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
 NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
-                 "ibm_kernel", "ibm_iterations", "marker_spacing", "marker_retraction", "mach_limit", "mach_warn")
+                 "ibm_kernel", "ibm_iterations", "marker_spacing", "marker_retraction", "mach_limit", "mach_warn",
+                 "velocity_scale")
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
@@ -264,6 +266,26 @@ def load_scene(source, overrides=()) -> Scene:
     return resolve_scene(apply_overrides(data, overrides), default_name)
 
 
+def preview_scene(source, overrides=(), scale: float = 1.0):
+    """Like `load_scene`, but a scenario scene is validated and counted without being built (no bed):
+    a generic scene gives its `Scene`, a derksen scene a `scenarios.derksen_file.DerksenPreview`
+    (both have `summary()` and `to_toml()`). `scale` rescales the derksen run-time estimate."""
+    data, default_name = _read_source(source)
+    data = apply_overrides(data, overrides)
+    if _scenario(data) == "derksen":
+        from .scenarios.derksen_file import preview, read_spec
+
+        return preview(read_spec(data, default_name), scale)
+    return resolve_scene(data, default_name)
+
+
+def _scenario(data) -> str:
+    scenario = data.get("scenario", "generic") if isinstance(data, dict) else "generic"
+    if scenario not in SCENARIOS:
+        fail("scenario", scenario, f"scenario {scenario!r} is not available; valid: {', '.join(SCENARIOS)}")
+    return scenario
+
+
 # ------------------------------------------------------------------------------ sections
 def _domain(top: dict):
     if "domain" not in top:
@@ -437,7 +459,8 @@ def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, Lat
         t.number("marker_spacing", 0.6, ge=0.2, le=1.5, unit="cells"),
         t.number("marker_retraction", MARKER_RETRACTION, ge=0.0, le=1.5, unit="cells"),
         t.number("mach_limit", 0.3, gt=0),
-        t.number("mach_warn", 0.15, gt=0))
+        t.number("mach_warn", 0.15, gt=0),
+        t.number("velocity_scale", None, gt=0, unit="m/s"))
     if spec.mach_warn > spec.mach_limit:
         fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")
     return spec, units
@@ -553,11 +576,16 @@ def _velocity_scale(fluid, particles, size, boundaries, walls, duration, warning
 
 # ------------------------------------------------------------------------------ resolution
 def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
-    """Validate a scene dict (after overrides) and resolve it; raises SceneError."""
+    """Validate a scene dict (after overrides) and resolve it; raises SceneError.
+
+    A derksen scene (`scenario = "derksen"`) is built into its generic scene first — bed included
+    (`scenarios.derksen_file.resolve`; minutes at full size the first time, then cached)."""
+    if _scenario(data) == "derksen":
+        from .scenarios.derksen_file import read_spec, resolve
+
+        return resolve(read_spec(data, default_name))
     top = Table(data, "", TOP_KEYS)
     scenario = top.string("scenario", "generic")
-    if scenario not in SCENARIOS:
-        fail("scenario", scenario, f"scenario {scenario!r} is not available yet; valid: {', '.join(SCENARIOS)}")
     name, description = top.string("name", default_name), top.string("description", "")
     size, boundaries, walls = _domain(data)
     fluid = _fluid(data)
@@ -570,7 +598,10 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     shape = _grid(size, numerics)
     warnings: list[str] = []
     run, n_steps, record_every, field_every = _run(data, units.dt, warnings)
-    velocity, source = _velocity_scale(fluid, particles, size, boundaries, walls, run.duration, warnings)
+    if numerics.velocity_scale is not None:
+        velocity, source = numerics.velocity_scale, "numerics.velocity_scale"
+    else:
+        velocity, source = _velocity_scale(fluid, particles, size, boundaries, walls, run.duration, warnings)
     mach = units.mach(velocity)
     tau = numerics.tau
     if fluid.enabled:

@@ -49,7 +49,9 @@ class FluidSpec:
 class NumericsSpec:
     """Resolved numerics. `dx` (m), `dt` (s) and `tau` are always set; `cells_per_diameter` is the
     given resolution spec (None when `dx` was given) and `time_step_from` says which of "tau"/"dt"
-    the scene gave (the other one is derived). `tau` is None for a dry run (no fluid)."""
+    the scene gave (the other one is derived). `tau` is None for a dry run (no fluid).
+    `velocity_scale` (m/s), when given, is the expected largest speed and replaces the automatic
+    estimate of the Mach prediction (scenario builders that know their flow set it)."""
 
     dx: float
     dt: float
@@ -66,6 +68,7 @@ class NumericsSpec:
     marker_retraction: float
     mach_limit: float
     mach_warn: float
+    velocity_scale: float | None = None
 
 
 @dataclass(frozen=True)

@@ -178,7 +178,7 @@ def test_wall_velocity_rules():
 
 
 def test_scenario_not_available():
-    raises(scene(("scenario", "derksen")), "scenario", "derksen", "generic")
+    raises(scene(("scenario", "avalanche")), "scenario", "avalanche", "generic", "derksen")
 
 
 def test_dry_run_takes_dt_only():

@@ -75,10 +75,19 @@ vertical cylinder (ℓ_a = d_a = 2 d_b) released 1 d_b above it, Ar = 10³, τ =
 geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the paper's Ar = 1.1·10⁵)."""
 
 
+NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule")
+"""DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
+
+COLLISIONS = ("bgk", "trt", "regularized")
+PRECISIONS = ("float32", "float64")
+STIFFNESS_RULES = ("text", "formula")
+
+
 def _fail(field, value, reason):
     from ..scene import SceneError
 
-    raise SceneError(f"derksen.{field} = {value!r}: {reason}")
+    section = "numerics" if field in NUMERICS_FIELDS else "derksen"
+    raise SceneError(f"{section}.{field} = {value!r}: {reason}")
 
 
 def _check(c: DerksenCase):
@@ -94,6 +103,13 @@ def _check(c: DerksenCase):
         _fail("orientation", c.orientation, "valid: 'vertical', 'horizontal'")
     if c.bed_shape not in ("sphere", "cylinder"):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
+    for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES)):
+        if getattr(c, name) not in valid:
+            _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
+    if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
+        _fail("domain_db", list(c.domain_db), "expected three lengths (L_x, L_y, L_z) in d_b, each > 0")
+    if not c.bed_depth_db > 0:
+        _fail("bed_depth_db", c.bed_depth_db, "must be > 0")
     if (c.viscous_steps is None) == (c.tau is None):
         _fail("viscous_steps", c.viscous_steps, "give exactly one of viscous_steps or tau")
     if c.tau is not None and c.tau <= 0.5:
@@ -107,6 +123,9 @@ def _check(c: DerksenCase):
     if c.orientation == "horizontal" and length_db >= c.domain_db[0]:
         _fail("domain_db", list(c.domain_db), f"a horizontal cylinder of length {length_db:g} d_b does not fit the "
                                               f"periodic x extent {c.domain_db[0]:g} d_b")
+    if (n := bed_particle_count(c)) <= 10:
+        _fail("bed_depth_db", c.bed_depth_db, f"a {c.domain_db[0]:g} x {c.domain_db[1]:g} d_b bed this deep holds {n} "
+                                              "particles; more than 10 needed (z_bs is the mean of the 10 highest)")
     top = c.bed_depth_db + c.gap_db + (length_db if c.orientation == "vertical" else 1.0 / c.size_ratio)
     if top >= c.domain_db[2]:
         _fail("domain_db", list(c.domain_db), f"bed ({c.bed_depth_db:g} d_b) + gap + cylinder reach {top:g} d_b, "
@@ -133,8 +152,19 @@ def lattice_figures(c: DerksenCase) -> dict:
             "bed_spheres": bed_particle_count(c)}
 
 
-def bed_particle_count(c: DerksenCase, phi: float = 0.62) -> int:
-    """Spheres of a bed of depth `bed_depth_db` at packing fraction φ: φ L_x L_y h/(π/6) (4850 at the base)."""
+SPHERE_BED_PHI = 0.62
+CYLINDER_BED_PHI = 0.55
+
+
+def bed_particle_count(c: DerksenCase, phi: float | None = None) -> int:
+    """Particles of a bed of depth `bed_depth_db` at packing fraction φ: φ L_x L_y h/(π/6) (4850 at the base).
+
+    Every bed particle has the volume of a d_b sphere (the short cylinders have d_c = ℓ_c = (2/3)^⅓ d_b).
+    φ defaults to the paper's 0.62 for a sphere bed and its loose 0.55 for a cylinder bed (4302 cylinders
+    at 16·16 d_b, 16 d_b deep; shaking compacts the same bed to φ ≈ 0.59, so it ends lower).
+    """
+    if phi is None:
+        phi = CYLINDER_BED_PHI if c.bed_shape == "cylinder" else SPHERE_BED_PHI
     lx, ly, _ = c.domain_db
     return int(round(phi * lx * ly * c.bed_depth_db / (math.pi / 6.0)))
 
@@ -146,26 +176,45 @@ def base_duration(c: DerksenCase) -> float:
     return 3.0e4 * 0.01 * (d_a_si / 32.0) ** 2 / WATER_VISCOSITY
 
 
+def impact_speed_bound(c: DerksenCase) -> float:
+    """Upper bound (m/s) of the cylinder's speed when it reaches the bed, the Mach scale of the scene.
+
+    Free fall from rest over the gap h with buoyancy and added mass but no drag:
+    u = √(2 g h (γ − 1)/(γ + C_a)), C_a = 1 broadside (horizontal; the 2-D cylinder's added mass),
+    C_a = 0 vertical (the small axial added mass neglected, which only raises the bound); capped at
+    the Schiller–Naumann terminal speed of a sphere of the cylinder's volume (the generic estimate,
+    which alone gives Mach 0.45 at the base case against the paper's impact Mach ≈ 0.19).
+    """
+    from ..scene import settling_speed
+
+    fig = lattice_figures(c)
+    d_a = fig["d_a_si"]
+    h = c.gap_db * c.size_ratio * d_a
+    added = 1.0 if c.orientation == "horizontal" else 0.0
+    fall = math.sqrt(2.0 * G * h * (c.gamma - 1.0) / (c.gamma + added))
+    d_eq = (1.5 * c.aspect) ** (1.0 / 3.0) * d_a  # sphere of volume π/4 d_a² ℓ_a
+    return min(fall, settling_speed(d_eq, c.gamma * WATER_DENSITY, WATER_DENSITY, WATER_VISCOSITY, G))
+
+
 def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: float | None = None,
                   records: int = 300, progress: bool = False) -> dict:
     """The generic scene (a dict for `load_scene`, SI units) of a case, with its bed built or loaded.
 
-    The bed (n spheres of `bed_particle_count`) is grown, settled dry and cached by
+    The bed (n particles of `bed_particle_count`) is grown, settled dry and cached by
     `jaxbed.bed.prepare_bed` at the case's lattice resolution and gravity; the alien cylinder is
     released at rest with its lowest point `gap_db` d_b above z_bs, centred laterally (shifted by
     `offset_db` along x). Groups "bed" and "alien"; the walls take μ_bb (bed) and μ_ab (alien).
+    A cylinder bed is prepared in a box as high as its grown (loose) sphere packing needs, which can
+    exceed the domain; it settles well below `bed_depth_db` + the release height.
     """
     from ..bed import prepare_bed
 
     fig = lattice_figures(c)
-    d_b, d_a, ell = fig["d_b"], fig["d_a"], fig["length_a"]
-    nx, ny, nz = fig["shape"]
-    bed = prepare_bed(fig["bed_spheres"], d_b, lateral_db=c.domain_db[:2], height_db=c.domain_db[2],
+    height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
+    bed = prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
                       density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
                       seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress)
-    dx, dt = fig["dx"], fig["dt"]
-    half = 0.5 * ell if c.orientation == "vertical" else 0.5 * d_a
-    centre = [(0.5 * nx + c.offset_db * d_b) % nx, 0.5 * ny, bed.z_bs + c.gap_db * d_b + half]
+    dx = fig["dx"]
     bed_kind = "cylinder" if bed.kind == "cylinder" else "sphere"
     particles = []
     for x, q, fixed in zip(bed.positions, bed.quaternions, bed.fixed):
@@ -174,11 +223,26 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
         if bed_kind == "cylinder":
             p.update(length=bed.length * dx, orientation=[float(v) for v in q])
         particles.append(p)
+    return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
+
+
+def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: float | None = None,
+               records: int = 300) -> dict:
+    """The generic scene dict of a case around given bed particle tables (SI) and bed surface z_bs
+    (lattice units): the alien cylinder at `gap_db` above z_bs, the domain, fluid, numerics, contacts
+    and run. `derksen_scene` passes the prepared bed; a preview passes one representative particle."""
+    fig = lattice_figures(c)
+    d_b, d_a, ell = fig["d_b"], fig["d_a"], fig["length_a"]
+    nx, ny, nz = fig["shape"]
+    dx, dt = fig["dx"], fig["dt"]
+    half = 0.5 * ell if c.orientation == "vertical" else 0.5 * d_a
+    centre = [(0.5 * nx + c.offset_db * d_b) % nx, 0.5 * ny, z_bs + c.gap_db * d_b + half]
+    particles = list(bed_particles)
     particles.append({"shape": "cylinder", "diameter": d_a * dx, "length": ell * dx,
                       "density": c.gamma * WATER_DENSITY, "position": [v * dx for v in centre],
                       "orientation": c.orientation, "group": "alien"})
     duration = base_duration(c) if duration is None else duration
-    numerics = {"dx": dx, "collision": c.collision, "precision": c.precision}
+    numerics = {"dx": dx, "collision": c.collision, "precision": c.precision, "velocity_scale": impact_speed_bound(c)}
     numerics.update({"dt": dt} if c.tau is None else {"tau": fig["tau"]})
     return {
         "name": "derksen",

@@ -1,0 +1,150 @@
+"""Run-time and memory estimates of a coupled scene on this project's 2-core CPU, from a stated cost model.
+
+Per step, t = nodes · c_fluid + markers · c_ibm + c_contact(N), with constants from
+`benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2, quiet machine):
+
+- c_fluid = 1/MLUPS of the collision operator and precision, interpolated in log(nodes) between the
+  64³, 96³ and 128³ rows of the fluid table (clamped outside: lattices above 128³ take the 128³ figure).
+  TRT was not benchmarked and takes the regularized figures (it does less work: an upper bound).
+- c_ibm = 2 µs per marker per step: the particle stage (interpolation, direct forcing, spreading,
+  internal-fluid momentum, rigid-body update) of the coupled-step table, linear in the markers.
+- c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
+  interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted.
+
+The machine is shared and noisy (±20 % in RESULTS, more under load); the coupled Derksen bed of RESULTS
+ran its fluid-only step at ≈ 8.5 MLUPS against ≈ 15 in the periodic table, so read the figure as ±2×.
+`measure_scale` times a 64³ fluid step now and returns measured/table time, a factor applied to all
+three terms (the machine's present load).
+
+Memory: populations 2 · Q · nodes · itemsize, plus particle arrays — per marker 14 values (template
+points and area, owner, world position, target velocity, force), per particle 30 values (pose,
+velocities, forces, properties) and 60 of contact pairs (capacity 10 per particle · 6), plus the IBM
+stencil temporaries (27 nodes · index and weight per marker) that XLA holds during a step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+SIZES = (64, 96, 128)
+FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, medians of 5
+    ("bgk", "float32"): (49.4, 35.3, 27.9),
+    ("bgk", "float64"): (19.1, 16.1, 9.7),
+    ("regularized", "float32"): (21.3, 15.3, 11.9),
+    ("regularized", "float64"): (9.8, 5.9, 4.8),
+}
+IBM_SECONDS_PER_MARKER = 2.0e-6
+CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)
+MARKER_VALUES, PARTICLE_VALUES, PAIR_VALUES, STENCIL_VALUES = 14, 30, 60, 54
+BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, 2 µs per marker-step, "
+         "dry contact step 1.84/11.3/50.4 ms at 1e3/5e3/2e4 spheres; ±2x, bed preparation not included")
+
+
+def _interp_log(x: float, xs, ys) -> float:
+    """Piecewise-linear interpolation of log y against log x, extrapolated with the end segments."""
+    lx = [math.log(v) for v in xs]
+    ly = [math.log(v) for v in ys]
+    t = math.log(max(x, 1e-300))
+    k = 0 if t <= lx[1] else len(xs) - 2 if t >= lx[-2] else next(i for i in range(len(xs) - 1) if t <= lx[i + 1])
+    slope = (ly[k + 1] - ly[k]) / (lx[k + 1] - lx[k])
+    return math.exp(ly[k] + slope * (t - lx[k]))
+
+
+def fluid_mlups(collision: str, precision: str, nodes: int) -> float:
+    """Table MLUPS for a lattice of `nodes` (log-interpolated between 64³ and 128³, clamped outside)."""
+    rates = FLUID_MLUPS[("regularized" if collision == "trt" else collision, precision)]
+    cubes = [n**3 for n in SIZES]
+    if nodes <= cubes[0]:
+        return rates[0]
+    if nodes >= cubes[-1]:
+        return rates[-1]
+    return _interp_log(nodes, cubes, rates)
+
+
+def contact_seconds(n_particles: int) -> float:
+    """Dry contact step (s) for N particles, log-log through the RESULTS points."""
+    if n_particles <= 0:
+        return 0.0
+    return _interp_log(n_particles, [n for n, _ in CONTACT_STEP], [t for _, t in CONTACT_STEP])
+
+
+@dataclass(frozen=True)
+class StepCost:
+    """Seconds per step by stage and for the whole run."""
+
+    fluid: float
+    ibm: float
+    contacts: float
+    steps: int
+    scale: float
+
+    @property
+    def per_step(self) -> float:
+        return self.fluid + self.ibm + self.contacts
+
+    @property
+    def total(self) -> float:
+        return self.per_step * self.steps
+
+
+def step_cost(nodes: int, markers: int, particles: int, steps: int, collision: str, precision: str,
+              scale: float = 1.0, contacts: bool = True) -> StepCost:
+    """The cost model of the module docstring; `scale` multiplies every term (from `measure_scale`)."""
+    fluid = nodes / (fluid_mlups(collision, precision, nodes) * 1e6) if nodes else 0.0
+    return StepCost(scale * fluid, scale * markers * IBM_SECONDS_PER_MARKER,
+                    scale * (contact_seconds(particles) if contacts else 0.0), int(steps), scale)
+
+
+def memory_bytes(nodes: int, q: int, markers: int, particles: int, precision: str) -> dict:
+    """Bytes of the populations, the particle arrays and the IBM stencil temporaries (module docstring)."""
+    item = 4 if precision == "float32" else 8
+    out = {"populations": 2 * q * nodes * item,
+           "particles": (MARKER_VALUES * markers + (PARTICLE_VALUES + PAIR_VALUES) * particles) * item,
+           "stencils": STENCIL_VALUES * markers * item}
+    out["total"] = sum(out.values())
+    return out
+
+
+def format_bytes(n: float) -> str:
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def format_seconds(s: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if s >= size:
+            return f"{s / size:.3g} {unit}"
+    return f"{s:.3g} s"
+
+
+def measure_scale(collision: str = "regularized", size: int = 64, steps: int = 20, repeats: int = 3) -> float:
+    """Time `steps` fluid steps of a periodic `size`³ float32 lattice now; return measured / table time.
+
+    Compile time is excluded; the median of `repeats` runs is used. The table figure is the 64³ row of
+    the collision operator (TRT: regularized), so a factor above 1 means the machine is slower (busier)
+    now than in RESULTS.md."""
+    import jax
+    import numpy as np
+    from jax import lax
+
+    from .config import Config
+    from .fluid.collision import make_collision
+    from .params import Params
+    from .state import initial_state
+    from .step import step
+
+    config = Config((size, size, size), collision=make_collision(collision), precision="float32")
+    params, state = Params.create(0.6), initial_state(config)
+    run = jax.jit(lambda s, p: lax.scan(lambda s, _: (step(s, p, config), None), s, None, length=steps)[0].f)
+    jax.block_until_ready(run(state, params))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(run(state, params))
+        times.append(time.perf_counter() - t)
+    mlups = size**3 * steps / float(np.median(times)) / 1e6
+    return fluid_mlups(collision, "float32", size**3) / mlups

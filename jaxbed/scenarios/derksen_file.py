@@ -1,0 +1,306 @@
+"""Derksen scene files: `scenario = "derksen"` (DESIGN.md §4), read, previewed cheaply, or built in full.
+
+A derksen scene has the top-level keys name, description, scenario and three tables:
+
+    [derksen]   the paper's dimensionless inputs, the `DerksenCase` fields: archimedes, gamma,
+                bed_density, aspect, size_ratio, mu_bb, mu_ab, gap_db, domain_db, bed_depth_db,
+                orientation, offset_db, bed_shape, shaken (defaults: the base case)
+    [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule
+                ("text" | "formula"), and the generic IBM/lattice keys passed through unchanged:
+                lattice, trt_magic, ibm_kernel, ibm_iterations, marker_spacing, marker_retraction,
+                mach_limit, mach_warn, velocity_scale (m/s; default below). `viscous_steps = "none"` (or
+                `tau = "none"`) clears a value the file gives, so `--set numerics.viscous_steps=none
+                --set numerics.tau=0.6` switches a built-in scene to a given τ.
+    [run]       duration (s) or steps (lattice steps; default: the paper's ≈ 3·10⁴ steps from release
+                to rest, scaled to the case's d_a, `base_duration`), records (samples of the particle
+                series over the run, default 300), fields (velocity-field snapshots, default 0),
+                chunk_steps, checkpoint, max_mass_drift (as in a generic scene), seed (bed
+                realization, default 0), bed_cache (folder of the cached beds, default below).
+
+Bed cache: `[run] bed_cache`, else `$JAXBED_CACHE/beds`, else `$XDG_CACHE_HOME/jaxbed/beds`, else
+`~/.cache/jaxbed/beds`. A bed is stored under a hash of all its parameters (`jaxbed.bed.prepare_bed`).
+
+Two paths. `preview(spec)` validates everything and gives the figures (nodes, particles, markers,
+steps, memory, estimated run time) without building the bed: it resolves a skeleton generic scene
+(the alien plus one representative bed particle, z_bs taken as bed_depth_db) so that the lattice,
+Mach and run figures are the generic resolver's own. `resolve(spec)` builds (or loads) the bed with
+`derksen_scene` and resolves the full generic scene that `jaxbed run` executes.
+
+Mach: the velocity scale is `derksen.impact_speed_bound`, the drag-free fall over the gap h (Mach
+0.24 at the base case, the paper's impact Mach ≈ 0.19), not the generic estimate — the terminal speed
+of a sphere of the cylinder's volume (Mach 0.45), which the cylinder never reaches before the bed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..estimate import BASIS, format_bytes, format_seconds, memory_bytes, step_cost
+from ..scene_schema import SceneError, Table, dumps, fail, format_value
+from .derksen import NUMERICS_FIELDS, WATER_DENSITY, DerksenCase, base_duration, lattice_figures, scene_dict
+
+DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "run")
+DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
+PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", "marker_spacing",
+                        "marker_retraction", "mach_limit", "mach_warn", "velocity_scale")
+DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
+PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
+PAPER_CELLS_PER_DB, PAPER_VISCOUS_STEPS = 16.0, 25600.0
+TAU_WARN = 0.51  # below it at a reduced resolution, the preview suggests the viscous_steps of equal Mach
+DERKSEN_RUN_KEYS = ("duration", "steps", "records", "fields", "seed", "bed_cache") + PASSED_RUN_KEYS
+_DEFAULTS = DerksenCase()
+
+
+def default_bed_cache() -> Path:
+    """$JAXBED_CACHE/beds, else $XDG_CACHE_HOME/jaxbed/beds, else ~/.cache/jaxbed/beds."""
+    if os.environ.get("JAXBED_CACHE"):
+        return Path(os.environ["JAXBED_CACHE"]).expanduser() / "beds"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "jaxbed" / "beds"
+
+
+@dataclass(frozen=True)
+class DerksenSpec:
+    """A read derksen scene: the case, the run options (SI duration, record and field counts, bed seed
+    and cache folder) and the generic numerics/run keys passed through to the built scene."""
+
+    name: str
+    description: str
+    case: DerksenCase
+    duration: float
+    records: int
+    fields: int
+    seed: int
+    bed_cache: Path
+    numerics: dict
+    run: dict
+
+    @property
+    def figures(self) -> dict:
+        return lattice_figures(self.case)
+
+
+def _optional_number(t: Table, key: str, default, **bounds):
+    """A number, or None when the key is absent with default None or given as the string "none"."""
+    if t.data.get(key) == "none":
+        return None
+    return t.number(key, default, **bounds)
+
+
+def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
+    """Check a derksen scene dict (after overrides) and read it; raises SceneError naming the field."""
+    if not isinstance(data, dict):
+        fail("scene", data, "expected a table")
+    for key in data:
+        if key not in DERKSEN_TOP_KEYS:
+            raise SceneError(f"unknown key {key} = {format_value(data[key])} in a derksen scene: valid keys at top "
+                             f"level are {', '.join(DERKSEN_TOP_KEYS)} (the domain, fluid, particles and contacts "
+                             f"are built from [derksen])")
+    top = Table(data, "", DERKSEN_TOP_KEYS)
+    d = top.table("derksen", DERKSEN_KEYS)
+    case = {k: d.number(k, getattr(_DEFAULTS, k)) for k in
+            ("archimedes", "gamma", "bed_density", "aspect", "size_ratio", "mu_bb", "mu_ab", "gap_db",
+             "bed_depth_db", "offset_db")}
+    case["domain_db"] = d.vector("domain_db", _DEFAULTS.domain_db, unit="d_b")
+    case["orientation"] = d.choice("orientation", ("vertical", "horizontal"), _DEFAULTS.orientation)
+    case["bed_shape"] = d.choice("bed_shape", ("sphere", "cylinder"), _DEFAULTS.bed_shape)
+    case["shaken"] = d.boolean("shaken", _DEFAULTS.shaken)
+
+    n = top.table("numerics", DERKSEN_NUMERICS_KEYS)
+    case["cells_per_db"] = n.number("cells_per_db", _DEFAULTS.cells_per_db)
+    tau = _optional_number(n, "tau", None)
+    given_steps = n.has("viscous_steps")
+    viscous = _optional_number(n, "viscous_steps", _DEFAULTS.viscous_steps if tau is None else None)
+    if tau is not None and viscous is not None and not given_steps:
+        viscous = None
+    case.update(viscous_steps=viscous, tau=tau)
+    for key in ("collision", "precision", "stiffness_rule"):
+        case[key] = n.string(key, getattr(_DEFAULTS, key))
+    c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
+    numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
+
+    r = top.table("run", DERKSEN_RUN_KEYS)
+    if r.has("duration") and r.has("steps"):
+        raise SceneError(f"run: give at most one of duration (s) or steps; got run.duration = "
+                         f"{format_value(r.data['duration'])} and run.steps = {format_value(r.data['steps'])}")
+    steps = r.integer("steps", None, ge=1)
+    dt = lattice_figures(c)["dt"]
+    duration = steps * dt if steps is not None else r.number("duration", base_duration(c), gt=0, unit="s")
+    records, fields = r.integer("records", 300, ge=1), r.integer("fields", 0, ge=0)
+    seed = r.integer("seed", 0, ge=0)
+    cache = r.string("bed_cache", "") or None
+    return DerksenSpec(top.string("name", default_name), top.string("description", ""), c, duration, records,
+                       fields, seed, Path(cache).expanduser() if cache else default_bed_cache(), numerics,
+                       {k: r.data[k] for k in PASSED_RUN_KEYS if r.has(k)})
+
+
+def _finish(spec: DerksenSpec, data: dict) -> dict:
+    """The generic scene dict of `derksen_scene`/`scene_dict` with the spec's name and passed keys."""
+    data["name"] = spec.name
+    data["description"] = spec.description or data["description"]
+    data["numerics"].update(spec.numerics)
+    if spec.fields:
+        data["run"]["field_interval"] = spec.duration / spec.fields
+    data["run"].update(spec.run)
+    return data
+
+
+def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
+    """The full generic scene dict: builds (or loads from `spec.bed_cache`) the bed — minutes at full size."""
+    from .derksen import derksen_scene
+
+    data = derksen_scene(spec.case, seed=spec.seed, cache_dir=spec.bed_cache, duration=spec.duration,
+                         records=spec.records, progress=progress)
+    return _finish(spec, data)
+
+
+def resolve(spec: DerksenSpec, progress: bool = False):
+    """The runnable `Scene` (generic, bed included); says on stderr that the bed is being prepared."""
+    from ..scene import resolve_scene
+
+    print(f"jaxbed: derksen scene {spec.name!r}: preparing the bed ({preview(spec).n_bed} particles; built once, "
+          f"then loaded from {spec.bed_cache})", file=sys.stderr, flush=True)
+    return resolve_scene(generic_data(spec, progress), spec.name)
+
+
+def _skeleton(spec: DerksenSpec) -> dict:
+    """The generic scene with one representative bed particle (z_bs taken as bed_depth_db d_b)."""
+    c, fig = spec.case, spec.figures
+    d_b, dx = fig["d_b"], fig["dx"]
+    rep = {"shape": "sphere", "diameter": d_b * dx, "density": c.bed_density * WATER_DENSITY,
+           "position": [d_b * dx, d_b * dx, d_b * dx], "fixed": True, "group": "bed"}
+    if c.bed_shape == "cylinder":
+        from ..bed import equal_volume_cylinder_diameter
+
+        d_c = equal_volume_cylinder_diameter(d_b)
+        rep.update(diameter=d_c * dx, length=d_c * dx, shape="cylinder")
+    data = scene_dict(c, [rep], c.bed_depth_db * d_b, duration=spec.duration, records=spec.records)
+    return _finish(spec, data)
+
+
+@dataclass(frozen=True)
+class DerksenPreview:
+    """The figures of a derksen scene without its bed: `skeleton` is the resolved generic scene with one
+    representative bed particle (its lattice, run, Mach and warnings are the full scene's)."""
+
+    spec: DerksenSpec
+    skeleton: object
+    n_bed: int
+    bed_markers: int
+    alien_markers: int
+    scale: float = 1.0
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def n_particles(self) -> int:
+        return self.n_bed + 1
+
+    @property
+    def n_markers(self) -> int:
+        return self.n_bed * self.bed_markers + self.alien_markers
+
+    @property
+    def n_steps(self) -> int:
+        return self.skeleton.n_steps
+
+    @property
+    def warnings(self) -> tuple:
+        """The skeleton scene's warnings, plus τ close to ½ at a reduced resolution with a suggested fix."""
+        c, out = self.spec.case, list(self.skeleton.warnings)
+        tau = self.skeleton.tau
+        if tau < TAU_WARN and c.viscous_steps is not None:
+            keep = PAPER_VISCOUS_STEPS * c.cells_per_db / PAPER_CELLS_PER_DB
+            tau_keep = 0.5 + 3.0 * c.cells_per_db**2 / keep
+            out.append(f"tau = {tau:.5g} is close to 0.5 (numerics.viscous_steps = {c.viscous_steps:g} at "
+                       f"{c.cells_per_db:g} cells per d_b): the fluid may be unstable; numerics.viscous_steps = "
+                       f"{keep:g} keeps the Mach number of the paper's resolution at tau = {tau_keep:.4g}")
+        return tuple(out)
+
+    def cost(self):
+        s = self.skeleton
+        return step_cost(s.n_cells, self.n_markers, self.n_particles, s.n_steps, s.numerics.collision,
+                         s.numerics.precision, scale=self.scale)
+
+    def memory(self) -> dict:
+        from ..scene import LATTICE_Q
+
+        s = self.skeleton
+        return memory_bytes(s.n_cells, LATTICE_Q[s.numerics.lattice], self.n_markers, self.n_particles,
+                            s.numerics.precision)
+
+    def summary(self) -> str:
+        c, fig, s, n = self.spec.case, self.spec.figures, self.skeleton, self.skeleton.numerics
+        nx, ny, nz = s.shape
+        time_from = "tau" if c.tau is not None else f"viscous_steps d_b^2/(nu dt) = {c.viscous_steps:g}"
+        bed = f"{'cylinder' if c.bed_shape == 'cylinder' else 'sphere'} bed{' (shaken)' if c.shaken else ''}"
+        kind = "cylinders" if c.bed_shape == "cylinder" else "spheres"
+        cost, mem = self.cost(), self.memory()
+        scale = f", rescaled x{self.scale:.3g} by --measure" if self.scale != 1.0 else ""
+        source = "numerics.velocity_scale" if "velocity_scale" in self.spec.numerics else \
+            "the drag-free fall over h (impact speed bound)"
+        lines = [
+            f"scene {self.name!r}" + (f": {self.spec.description}" if self.spec.description else ""),
+            f"  scenario   derksen: {c.orientation} cylinder, Ar = {c.archimedes:g}, gamma = {c.gamma:g}, "
+            f"rho_b/rho = {c.bed_density:g}, l_a/d_a = {c.aspect:g}, d_b/d_a = {c.size_ratio:g}, "
+            f"mu_bb = {c.mu_bb:g}, mu_ab = {c.mu_ab:g}, h = {c.gap_db:g} d_b, x offset {c.offset_db:g} d_b, "
+            f"{bed} {c.bed_depth_db:g} d_b deep",
+            f"  lattice    {n.lattice}, {nx} x {ny} x {nz} = {s.n_cells} nodes "
+            f"({' x '.join(f'{v:g}' for v in c.domain_db)} d_b), d_b = {fig['d_b']:g}, d_a = {fig['d_a']:g}, "
+            f"l_a = {fig['length_a']:g} cells; dx = {n.dx:.6g} m, dt = {n.dt:.6g} s, {n.precision}",
+            f"  fluid      τ (tau) = {s.tau:.6g}, ν_lattice = {s.nu_lattice:.6g} (from {time_from}), "
+            f"g = {fig['gravity']:.4g} (lattice), collision {n.collision}",
+            f"  Mach       {s.mach:.3g} predicted (limit {n.mach_limit:g}, warn {n.mach_warn:g}) from {source} "
+            f"{s.velocity_scale:.4g} m/s",
+            f"  particles  {self.n_particles} = {self.n_bed} bed {kind} + 1 alien cylinder",
+            f"  markers    {self.n_markers} = {self.n_bed} x {self.bed_markers} (bed) + {self.alien_markers} "
+            f"(alien); spacing {n.marker_spacing:g}, retraction {n.marker_retraction:g} cells",
+            f"  steps      {s.n_steps} ({s.run.duration:.4g} s), {s.n_steps // s.record_every} records every "
+            f"{s.record_every} steps" + (f", field snapshot every {s.field_every} steps" if s.field_every else ""),
+            f"  memory     {format_bytes(mem['total'])}: populations {format_bytes(mem['populations'])}, particle "
+            f"arrays {format_bytes(mem['particles'])}, IBM stencil temporaries {format_bytes(mem['stencils'])}",
+            f"  estimate   {format_seconds(cost.total)} on this machine (estimate for the 2-core CPU{scale}): "
+            f"{format_seconds(cost.per_step)} per step = fluid {format_seconds(cost.fluid)} + IBM "
+            f"{format_seconds(cost.ibm)} + contacts {format_seconds(cost.contacts)}",
+            f"             cost model: nodes x 1/MLUPS + markers x 2 µs + contact step(N); basis {BASIS}",
+            f"  bed        seed {self.spec.seed}, cache {self.spec.bed_cache} (built on first run: dry "
+            f"settling, minutes at full size)",
+        ]
+        warnings = self.warnings
+        lines += ["  warnings:"] + [f"    - {w}" for w in warnings] if warnings else ["  warnings   none"]
+        return "\n".join(lines)
+
+    def to_toml(self) -> str:
+        """The derksen scene with every default filled in (a scene file that reads back the same)."""
+        sp, c = self.spec, self.spec.case
+        case = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(c).items()}
+        numerics = {k: case.pop(k) for k in NUMERICS_FIELDS}
+        numerics.update(sp.numerics)
+        run = {"duration": sp.duration, "records": sp.records, "fields": sp.fields, "seed": sp.seed,
+               "bed_cache": None if sp.bed_cache == default_bed_cache() else str(sp.bed_cache), **sp.run}
+        data = {"name": sp.name, "description": sp.description, "scenario": "derksen", "derksen": case,
+                "numerics": numerics, "run": run}
+        return dumps(data, f"jaxbed derksen scene (defaults filled in): {self.n_particles} particles, "
+                           f"{self.skeleton.n_cells} nodes, {self.n_steps} steps")
+
+
+def preview(spec: DerksenSpec, scale: float = 1.0) -> DerksenPreview:
+    """Validate and count without building the bed (fast: no JAX, no settling)."""
+    from ..ibm.markers import marker_count
+    from ..scene import resolve_scene
+    from .derksen import bed_particle_count
+
+    skeleton = resolve_scene(_skeleton(spec), spec.name)
+    c, fig, n = spec.case, spec.figures, skeleton.numerics
+    ret = dict(spacing=n.marker_spacing, retraction=n.marker_retraction)
+    bed = skeleton.particles[0]
+    bed_markers = marker_count(bed.shape, bed.diameter / n.dx, None if bed.length is None else bed.length / n.dx,
+                               **ret)
+    alien = marker_count("cylinder", fig["d_a"], fig["length_a"], **ret)
+    return DerksenPreview(spec, skeleton, bed_particle_count(c), bed_markers, alien, scale)
