@@ -33,15 +33,25 @@ def _report(report) -> int:
 def cmd_scenes(args) -> int:
     from .scene import builtin_scenes
 
-    for name, description in builtin_scenes().items():
-        print(f"{name:20s} {description}")
+    scenes = builtin_scenes()
+    width = max(map(len, scenes), default=0)
+    for name, description in scenes.items():
+        print(f"{name:{width}s}  {description}")
     return EXIT_OK
 
 
 def cmd_show(args) -> int:
-    from .scene import load_scene
+    """The resolved scene; a scenario scene (derksen) is previewed without building its bed, with an
+    estimate of its run time on this machine (`jaxbed.estimate`; --measure rescales it)."""
+    from .scene import preview_scene
 
-    scene = load_scene(args.scene, args.set)
+    scale = 1.0
+    if args.measure:
+        from .estimate import measure_scale
+
+        scale = measure_scale()
+        print(f"measured: a 64^3 regularized fluid step runs {scale:.3g}x the RESULTS.md time now")
+    scene = preview_scene(args.scene, args.set, scale=scale)
     print(scene.summary())
     if args.toml:
         print("\n" + scene.to_toml())
@@ -158,6 +168,8 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("scene")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     s.add_argument("--toml", action="store_true", help="also print the resolved scene as TOML")
+    s.add_argument("--measure", action="store_true", help="time a few fluid steps of a 64^3 lattice first and "
+                   "rescale the run-time estimate of a derksen scene by it")
     s.set_defaults(func=cmd_show)
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")

@@ -1,0 +1,204 @@
+"""Derksen scene files (`scenario = "derksen"`) and the built-in scenes of every case of the paper
+(issue 5): the cheap preview path against the paper's published figures (DESIGN.md §1), overrides,
+errors that name the field before anything is built, `jaxbed show`/`scenes`, and one tiny scene
+resolved in full (bed built into a temporary cache)."""
+
+import math
+
+import pytest
+
+from jaxbed.cli import main
+from jaxbed.estimate import contact_seconds, fluid_mlups, step_cost
+from jaxbed.ibm.markers import marker_count
+from jaxbed.scenarios.derksen import MINI_CASE, DerksenCase
+from jaxbed.scene import SceneError, builtin_scenes, load_scene, preview_scene
+
+# Each built-in case as changes to the paper's base case (DESIGN.md §1, Table 1 and the results table).
+# The horizontal series keeps the cylinder, liquid and gravity, so Ar = 1.1e5 (gamma - 1).
+HORIZONTAL = dict(orientation="horizontal")
+CASES = {
+    "base_case": {},
+    "friction_15_15": dict(mu_bb=0.15, mu_ab=0.15),
+    "friction_15_25": dict(mu_bb=0.15, mu_ab=0.25),
+    "friction_25_25": dict(mu_bb=0.25, mu_ab=0.25),
+    "friction_50_25": dict(mu_bb=0.5, mu_ab=0.25),
+    **{f"horizontal_gamma{g}": dict(HORIZONTAL, gamma=float(g), archimedes=1.1e5 * (g - 1)) for g in (2, 3, 4, 6)},
+    **{f"lateral_{n}": dict(domain_db=(float(n), float(n), 28.0)) for n in (8, 16, 24)},
+    "cylinder_bed_horizontal": dict(HORIZONTAL, gamma=4.0, archimedes=3.3e5, bed_shape="cylinder"),
+    "cylinder_bed_vertical": dict(bed_shape="cylinder"),
+    "cylinder_bed_shaken": dict(HORIZONTAL, gamma=4.0, archimedes=3.3e5, bed_shape="cylinder", shaken=True),
+}
+
+
+def _same_case(a: DerksenCase, b: DerksenCase):
+    for name in a.__dataclass_fields__:
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x == pytest.approx(y, rel=1e-12)) if isinstance(x, float) else x == y, (name, x, y)
+
+
+def test_every_case_of_the_paper_is_built_in_and_listed(capsys):
+    names = builtin_scenes()
+    assert set(CASES) | {"derksen_mini"} <= set(names)
+    assert main(["scenes"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in CASES)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_builtin_previews_match_the_paper(name):
+    """Paper resolution: d_b = 16 cells, d_b²/(νΔt) = 25 600 → ν = 0.01, τ = 0.53, d_a = 32 cells, and the
+    generic resolver's lattice agrees with the domain in d_b."""
+    p = preview_scene(name)
+    _same_case(p.spec.case, DerksenCase(**CASES[name]))
+    c, s = p.spec.case, p.skeleton
+    assert s.tau == pytest.approx(0.53, rel=1e-12) and s.nu_lattice == pytest.approx(0.01, rel=1e-12)
+    assert s.shape == tuple(round(16 * v) for v in c.domain_db)
+    assert s.units.dx == pytest.approx(0.5 * 2.24e-3 / 16, rel=0.01)  # d_a = 2.24 mm from Ar (DESIGN §1)
+    alien = s.particles[-1]
+    assert alien.group == "alien" and alien.diameter / s.units.dx == pytest.approx(32)
+    assert alien.length / alien.diameter == pytest.approx(4.0)
+    assert alien.density / 1000.0 == pytest.approx(c.gamma)
+    assert s.n_steps == pytest.approx(3e4, rel=1e-6)  # the paper's ≈ 3·10⁴ steps from release to rest
+    assert s.contact.friction_between("alien", "bed") == c.mu_ab
+    assert s.contact.friction_between("bed", "bed") == c.mu_bb
+    assert s.mach < 0.3 and p.n_particles == p.n_bed + 1
+
+
+def test_base_case_figures():
+    """256·256·448 nodes, 4850 bed spheres, g ≈ 3.36·10⁻⁴ (DESIGN.md §1), markers from the templates."""
+    p = preview_scene("base_case")
+    s = p.skeleton
+    assert s.shape == (256, 256, 448) and s.n_cells == 29_360_128
+    assert abs(p.n_bed - 4850) <= 1
+    assert p.spec.figures["gravity"] == pytest.approx(3.36e-4, rel=2e-3)
+    assert -s.units.acceleration_to_lattice(s.fluid.gravity)[2] == pytest.approx(3.36e-4, rel=2e-3)
+    assert p.bed_markers == round(math.pi * (16 - 2 * 0.4) ** 2 / 0.6**2)  # Fibonacci sphere, retracted 0.4
+    assert p.alien_markers == marker_count("cylinder", 32, 128, 0.6, 0.4)
+    assert p.n_markers == p.n_bed * p.bed_markers + p.alien_markers
+    assert p.memory()["populations"] == 2 * 19 * 29_360_128 * 4
+    # the paper's impact Mach ≈ 0.19 (u ≈ 0.11); the drag-free fall over h bounds it from above
+    assert 0.19 < s.mach < 0.3
+
+
+def test_lateral_and_cylinder_bed_counts():
+    """Bed particles scale with the lateral area (4850 at 16·16 d_b); the loose cylinder bed holds the
+    volume of φ = 0.55 in the same 16 d_b depth (each cylinder has the volume of a d_b sphere)."""
+    for n in (8, 24):
+        assert abs(preview_scene(f"lateral_{n}").n_bed - 4850 * (n / 16) ** 2) <= 1
+    cyl = preview_scene("cylinder_bed_vertical")
+    assert abs(cyl.n_bed - 4850 * 0.55 / 0.62) <= 2
+    assert cyl.skeleton.particles[0].shape == "cylinder"
+    d_c = cyl.skeleton.particles[0].diameter / cyl.skeleton.units.dx
+    assert d_c == pytest.approx((2 / 3) ** (1 / 3) * 16, rel=1e-9)
+
+
+def test_horizontal_series_keeps_the_cylinder_and_gravity():
+    base = preview_scene("horizontal_gamma2").skeleton
+    for g in (3, 4, 6):
+        s = preview_scene(f"horizontal_gamma{g}").skeleton
+        assert s.units.dx == pytest.approx(base.units.dx, rel=1e-12) and s.units.dt == pytest.approx(base.units.dt)
+        assert s.particles[-1].axis == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+
+
+def test_derksen_mini_equals_the_demo_case():
+    p = preview_scene("derksen_mini")
+    _same_case(p.spec.case, DerksenCase(**MINI_CASE))
+    assert p.n_bed == 47 and p.n_steps == 1200 and p.skeleton.record_every == 20 and p.skeleton.field_every == 200
+
+
+def test_overrides():
+    p = preview_scene("base_case", ["numerics.cells_per_db=6", "derksen.mu_ab=0.15"])
+    s = p.skeleton
+    assert s.shape == (96, 96, 168) and s.particles[-1].diameter / s.units.dx == pytest.approx(12)
+    assert s.tau == pytest.approx(0.5 + 3 * 36 / 25600, rel=1e-12)
+    assert s.contact.friction_between("alien", "bed") == 0.15 and s.contact.friction_between("bed", "bed") == 0.25
+    assert any("viscous_steps = 9600" in w for w in p.warnings)  # τ → ½: the equal-Mach alternative
+    q = preview_scene("base_case", ["numerics.cells_per_db=6", "numerics.viscous_steps=none", "numerics.tau=0.52",
+                                    "run.steps=500", "run.records=10", "numerics.mach_limit=0.9"])
+    assert q.skeleton.tau == pytest.approx(0.52) and q.n_steps == 500 and q.skeleton.record_every == 50
+    r = preview_scene("base_case", ["derksen.orientation=horizontal", "derksen.offset_db=4"])
+    assert r.skeleton.particles[-1].position[0] / r.skeleton.units.dx == pytest.approx(128 + 64)
+
+
+def test_preview_toml_round_trip():
+    p = preview_scene("cylinder_bed_shaken", ["numerics.cells_per_db=6", "run.seed=2"])
+    again = preview_scene(p.to_toml())
+    assert again.spec == p.spec and again.skeleton == p.skeleton
+
+
+@pytest.mark.parametrize("override, fragments", [
+    ("derksen.bogus=1", ("derksen.bogus", "archimedes", "shaken")),
+    ("numerics.dx=1e-4", ("numerics.dx", "cells_per_db", "viscous_steps")),
+    ("run.bogus=1", ("run.bogus", "bed_cache", "records")),
+    ("domain.size=[1, 1, 1]", ("domain", "derksen")),
+    ("derksen.gamma=0.9", ("derksen.gamma", "0.9", "heavier")),
+    ("derksen.mu_bb=-0.1", ("derksen.mu_bb", ">= 0")),
+    ("derksen.mu_ab=high", ("derksen.mu_ab", "high", "number")),
+    ("derksen.orientation=sideways", ("derksen.orientation", "sideways", "vertical")),
+    ("derksen.gap_db=-1", ("derksen.gap_db", "inside the bed")),
+    ("derksen.domain_db=[16, 16, 20]", ("derksen.domain_db", "domain height")),
+    ("numerics.cells_per_db=1.5", ("numerics.cells_per_db", "1.5", "4 cells per d_a")),
+    ("numerics.collision=lbgk", ("numerics.collision", "lbgk", "regularized")),
+    ("numerics.tau=0.6", ("numerics.viscous_steps", "exactly one")),
+    ("numerics.ibm_kernel=gauss", ("numerics.ibm_kernel", "gauss", "roma3")),
+    ("run.steps=0", ("run.steps", ">= 1")),
+])
+def test_bad_input_names_the_field_before_building(override, fragments, tmp_path):
+    with pytest.raises(SceneError) as info:
+        load_scene("base_case", [override, f"run.bed_cache={tmp_path / 'beds'}"])  # the full path
+    for fragment in fragments:
+        assert fragment in str(info.value), f"{fragment!r} not in: {info.value}"
+    assert not (tmp_path / "beds").exists()  # nothing was built
+
+
+def test_horizontal_cylinder_must_fit_the_periodic_box():
+    with pytest.raises(SceneError, match="does not fit"):
+        preview_scene("horizontal_gamma4", ["derksen.domain_db=[8, 8, 28]"])
+
+
+def test_default_bed_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("JAXBED_CACHE", str(tmp_path))
+    assert preview_scene("base_case").spec.bed_cache == tmp_path / "beds"
+    monkeypatch.delenv("JAXBED_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert preview_scene("base_case").spec.bed_cache == tmp_path / "xdg" / "jaxbed" / "beds"
+    assert preview_scene("base_case", ["run.bed_cache=here"]).spec.bed_cache.name == "here"
+
+
+def test_show_prints_the_figures_and_the_estimate(capsys):
+    assert main(["show", "base_case", "--set", "numerics.cells_per_db=6"]) == 0
+    out = capsys.readouterr().out
+    for fragment in ("96 x 96 x 168 = 1548288 nodes", "4851 = 4850 bed spheres + 1 alien cylinder", "markers",
+                     "30000", "MiB", "estimate", "2-core CPU", "RESULTS.md", "per step"):
+        assert fragment in out, fragment
+    assert main(["show", "taylor_green"]) == 0 and "32 x 32 x 32" in capsys.readouterr().out  # generic unchanged
+    assert main(["show", "base_case", "--set", "derksen.gamma=0.5"]) == 2
+    assert "derksen.gamma" in capsys.readouterr().err
+
+
+def test_cost_model_follows_the_benchmarks():
+    """The constants are RESULTS.md's: regularized float32 11.9 MLUPS at 128³ (and above), 2 µs per
+    marker-step, dry contact step 11.3 ms at 5000 spheres; interpolation stays between the points."""
+    assert fluid_mlups("regularized", "float32", 128**3) == 11.9 == fluid_mlups("regularized", "float32", 256**3)
+    assert 11.9 < fluid_mlups("regularized", "float32", 110**3) < 15.3
+    assert contact_seconds(5000) == pytest.approx(11.3e-3) and 1.84e-3 < contact_seconds(2000) < 11.3e-3
+    cost = step_cost(128**3, 10**5, 5000, 1000, "regularized", "float32")
+    assert cost.per_step == pytest.approx(128**3 / 11.9e6 + 0.2 + 11.3e-3)
+    assert cost.total == pytest.approx(1000 * cost.per_step)
+    assert step_cost(128**3, 0, 0, 1, "bgk", "float64", scale=2.0).fluid == pytest.approx(2 * 128**3 / 9.7e6)
+
+
+def test_tiny_scene_resolves_in_full(tmp_path):
+    """derksen_mini with the bed built into a temporary cache (≈ 10 s): a runnable generic scene whose
+    figures are the preview's, with the bed in groups "bed" and the cylinder in "alien"."""
+    over = [f"run.bed_cache={tmp_path}", "run.steps=100", "run.records=5"]
+    scene, p = load_scene("derksen_mini", over), preview_scene("derksen_mini", over)
+    assert list(tmp_path.glob("*.h5"))
+    groups = [q.group for q in scene.particles]
+    assert groups.count("bed") == p.n_bed == 47 and groups[-1] == "alien" and groups.count("alien") == 1
+    assert (scene.shape, scene.n_steps, scene.record_every, scene.tau) == \
+        (p.skeleton.shape, p.n_steps, p.skeleton.record_every, p.skeleton.tau)
+    assert scene.name == "derksen_mini" and scene.mach == pytest.approx(p.skeleton.mach)
+    alien, top = scene.particles[-1], max(q.position[2] for q in scene.particles[:-1])
+    assert alien.position[2] - 0.5 * alien.length > top  # released above the bed
+    assert any(q.fixed for q in scene.particles)  # the bottom layer
