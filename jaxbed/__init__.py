@@ -7,8 +7,9 @@ jaxbed never changes `jax.config` (x64 is the caller's choice).
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import bed, contacts, metrics
+from . import bed, calibration, contacts, metrics, plots
 from .build import Simulation, build
+from .calibration import FitParameter, ForwardMode, ReverseMode, Target, fit, make_target
 from .contacts import ContactParams, add_contacts, dry_simulation
 from .config import Config, ParticleConfig
 from .diagnostics import InstabilityError
@@ -20,8 +21,8 @@ from .lattice import D3Q19, D3Q27, VelocitySet
 from .params import Params
 from .particles import ParticleProperties, ParticleState
 from .particles.coupling import add_particles, attach_particles
-from .rollout import CheckpointedStep, GradientPolicy, PlainScan, advance, rollout, run_steps
-from .scene import Scene, SceneError, builtin_scenes, load_scene
+from .rollout import CheckpointedChunks, CheckpointedStep, GradientPolicy, PlainScan, advance, rollout, run_steps
+from .scene import Scene, SceneError, builtin_scenes, load_scene, preview_scene
 from .state import State, initial_state
 from .step import kinetic_energy, macroscopic, step
 from .units import LatticeUnits
@@ -32,8 +33,9 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0+unknown"
 
 __all__ = [
-    "BGK", "TRT", "CheckpointedStep", "Config", "ContactParams", "add_contacts", "bed", "contacts", "dry_simulation",
-    "metrics", "Markers", "ParticleConfig", "ParticleProperties", "ParticleState",
+    "BGK", "TRT", "CheckpointedChunks", "CheckpointedStep", "Config", "ContactParams", "FitParameter", "ForwardMode",
+    "ReverseMode", "Target", "add_contacts", "bed", "calibration", "contacts", "dry_simulation", "fit", "make_target",
+    "metrics", "plots", "preview_scene", "Markers", "ParticleConfig", "ParticleProperties", "ParticleState",
     "Peskin4", "Roma3", "TwoPoint", "add_particles", "attach_particles", "D3Q19", "D3Q27", "FreeSlip", "GradientPolicy",
     "InstabilityError", "LatticeUnits", "NoSlip", "Params", "Periodic", "PlainScan", "Regularized",
     "RunReport", "RunWriter", "Scene", "SceneError", "Simulation", "State", "VelocitySet",

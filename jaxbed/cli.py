@@ -130,9 +130,10 @@ def cmd_plot(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import contacts, coupled, fluid
+    from .bench import calibration, contacts, coupled, fluid
 
-    benches = {"fluid": fluid.main, "coupled": coupled.main, "contacts": contacts.main}
+    benches = {"fluid": fluid.main, "coupled": coupled.main, "contacts": contacts.main,
+               "calibration": calibration.main}
     if args.what not in benches:
         return _error(f"bench {args.what!r} is not available; valid: {sorted(benches)}")
     benches[args.what](args.rest)
@@ -140,7 +141,24 @@ def cmd_bench(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    return _error("calibrate is not available yet: friction calibration needs the particle and contact stages")
+    """Fit contact parameters to measured outcomes (a calibration TOML file; `jaxbed.calibration.config`)."""
+    if not Path(args.config).exists():
+        return _error(f"calibration file {args.config} does not exist")
+    if args.x64:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+    from .calibration.config import run_calibration
+
+    try:
+        result = run_calibration(args.config, progress=not args.quiet)
+    except ValueError as err:
+        return _error(str(err))
+    except FloatingPointError as err:
+        print(f"jaxbed: calibration failed: {err}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    print(result.summary())
+    return EXIT_OK
 
 
 def parser() -> argparse.ArgumentParser:
@@ -186,13 +204,16 @@ def parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`, `jaxbed bench coupled --help`, "
-                       "`jaxbed bench contacts --help`)")
-    b.add_argument("what", help="which benchmark: fluid, coupled or contacts")
+                       "`jaxbed bench contacts --help`, `jaxbed bench calibration --help`)")
+    b.add_argument("what", help="which benchmark: fluid, coupled, contacts or calibration")
     b.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the benchmark")
     b.set_defaults(func=cmd_bench)
 
-    c = sub.add_parser("calibrate", help="friction calibration (not available yet)")
-    c.add_argument("config", nargs="?")
+    c = sub.add_parser("calibrate", help="fit friction (and other contact parameters) to measured depths, "
+                       "angles or z_a(t) curves by gradient")
+    c.add_argument("config", help="calibration TOML file (format: jaxbed.calibration.config)")
+    c.add_argument("--x64", action="store_true", help="enable float64 in JAX (for scenes with precision float64)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=cmd_calibrate)
     return p
 

@@ -112,6 +112,12 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
     z_bs = surface_height(pos[0][bed], free_bed[bed])  # jaxbed.bed.metrics
     size = np.asarray(run["attrs"]["shape"], float) * dx
     gaps = bed_gaps(pos[:, a], quat[:, a], 0.5 * d_a, 0.5 * ell, pos[:, bed], 0.5 * d_b, lateral=size[:2])
-    nu = float(run["attrs"]["lattice_viscosity"]) * dx**2 / float(run["attrs"]["dt"])
+    attrs = run["attrs"]
+    if "lattice_viscosity" in attrs:
+        nu = float(attrs["lattice_viscosity"]) * dx**2 / float(attrs["dt"])
+    else:  # a dry run: no lattice fluid, Re_i with the scene's (nominal) liquid viscosity
+        import tomllib
+
+        nu = float(tomllib.loads(str(attrs["scene"]))["fluid"]["viscosity"])
     return outcome(run["time"], pos[:, a, 2], vel[:, a], quat[:, a], gaps, d_a=d_a, d_b=d_b, nu=nu, z_bs=z_bs,
                    contact_range=contact_range_cells * dx)

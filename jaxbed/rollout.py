@@ -7,6 +7,7 @@ every `save_every` steps and only its output is stacked (STYLE.md §9).
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from functools import partial
 from typing import Callable
@@ -27,6 +28,10 @@ class GradientPolicy(abc.ABC):
     def wrap(self, body: Callable) -> Callable:
         """Return the scan body used for one block of steps."""
 
+    def scan(self, body: Callable, state, n_steps: int):
+        """Run `body(state, None) -> (state, None)` `n_steps` times; returns the final state."""
+        return lax.scan(self.wrap(body), state, None, length=n_steps)[0]
+
 
 @dataclass(frozen=True)
 class PlainScan(GradientPolicy):
@@ -46,13 +51,50 @@ class CheckpointedStep(GradientPolicy):
         return jax.checkpoint(body)
 
 
+@dataclass(frozen=True)
+class CheckpointedChunks(GradientPolicy):
+    """Nested checkpointing for long reverse-mode horizons: an outer scan over chunks of `chunk`
+    steps, each chunk rematerialised in the backward pass, each step inside it checkpointed too.
+
+    Reverse mode then stores ⌈n/chunk⌉ States at the chunk boundaries plus `chunk` States while one
+    chunk is replayed, instead of one per step: `chunk` ≈ √n minimises the sum; a smaller number of
+    stored boundary States (larger `chunk`) costs no extra time (every step is recomputed once either
+    way) but more memory during the replay. `for_states(n, k)` picks `chunk` for k boundary States.
+    """
+
+    chunk: int
+
+    def __post_init__(self):
+        if int(self.chunk) < 1:
+            raise ValueError(f"CheckpointedChunks.chunk = {self.chunk}; must be >= 1")
+
+    @staticmethod
+    def for_states(n_steps: int, stored_states: int) -> "CheckpointedChunks":
+        """The policy that keeps about `stored_states` chunk-boundary States over `n_steps` steps."""
+        return CheckpointedChunks(max(1, math.ceil(n_steps / max(1, int(stored_states)))))
+
+    def wrap(self, body):
+        return jax.checkpoint(body)
+
+    def scan(self, body, state, n_steps):
+        inner = jax.checkpoint(body)
+        n_chunks, rest = divmod(int(n_steps), int(self.chunk))
+
+        @jax.checkpoint
+        def one_chunk(s, _):
+            return lax.scan(inner, s, None, length=self.chunk)[0], None
+
+        state = lax.scan(one_chunk, state, None, length=n_chunks)[0]
+        return lax.scan(inner, state, None, length=rest)[0] if rest else state
+
+
 def advance(state: State, params: Params, config: Config, n_steps: int, policy: GradientPolicy = PlainScan()):
     """`n_steps` steps with no output; returns the final State."""
 
     def body(s, _):
         return step(s, params, config), None
 
-    return lax.scan(policy.wrap(body), state, None, length=n_steps)[0]
+    return policy.scan(body, state, n_steps)
 
 
 def rollout(

@@ -79,3 +79,21 @@ def test_tiny_derksen_run_end_to_end(tmp_path):
     run = read_run(tmp_path / "run.h5", load_fields=False)
     assert run["series_particles"]["position"].shape == (61, 48, 3)
     assert float(run["attrs"]["dx"]) > 0
+
+
+def test_dry_derksen_run_writes_its_outcome(tmp_path):
+    """The twin case without the fluid through the driver: in 600 steps the cylinder reaches the bed
+    (the fall over h = 2 d_b = 12 cells under the net acceleration g(γ − 1)/γ = 1.6·10⁻⁴ takes ≈ 390
+    steps), and /results gets a finite depth and an impact Reynolds number (the scene's nominal ν)."""
+    from jaxbed.calibration import TWIN_CASE, dry_scene
+    from jaxbed.driver import run_scene
+    from jaxbed.scenarios.derksen import derksen_scene
+    from jaxbed.scene import load_scene
+
+    data = dry_scene(derksen_scene(DerksenCase(**TWIN_CASE), cache_dir=tmp_path))
+    dt = load_scene(data).units.dt
+    scene = load_scene(data, [f"run.duration={600 * dt}", f"run.record_interval={10 * dt}"])
+    report = run_scene(scene, tmp_path / "dry.h5", progress=False)
+    assert report.ok, report.message
+    res = report.results
+    assert np.isfinite(res["penetration_depth"]) and res["impact_reynolds"] > 0

@@ -14,7 +14,7 @@ import pytest
 from jaxbed.config import Config
 from jaxbed.fluid import BGK, TRT, FreeSlip, NoSlip, Periodic, Regularized
 from jaxbed.params import Params
-from jaxbed.rollout import CheckpointedStep, PlainScan, advance
+from jaxbed.rollout import CheckpointedChunks, CheckpointedStep, PlainScan, advance
 from jaxbed.state import initial_state
 from jaxbed.step import kinetic_energy
 
@@ -66,5 +66,6 @@ def test_checkpointed_gradient_equals_plain():
     config, state = _setup(Regularized(), (Periodic(), Periodic(), FreeSlip()))
     x0 = (jnp.float64(1.0 / 0.7), jnp.float64(1e-5))
     plain = jax.grad(partial(_loss, config=config, state=state, policy=PlainScan()), argnums=(0, 1))(*x0)
-    ckpt = jax.grad(partial(_loss, config=config, state=state, policy=CheckpointedStep()), argnums=(0, 1))(*x0)
-    np.testing.assert_allclose(np.array(ckpt), np.array(plain), rtol=1e-12)
+    for policy in (CheckpointedStep(), CheckpointedChunks(7), CheckpointedChunks.for_states(50, 4)):
+        ckpt = jax.grad(partial(_loss, config=config, state=state, policy=policy), argnums=(0, 1))(*x0)
+        np.testing.assert_allclose(np.array(ckpt), np.array(plain), rtol=1e-12, err_msg=str(policy))

@@ -1,0 +1,26 @@
+"""Calibration benchmark (issue 6): depth s(μ_bb) against the AD slope for hard and smoothed friction
+over several bed realizations, a twin-experiment fit of μ_bb, and the time and memory of forward- and
+reverse-mode gradients against a forward run (dry and wet).
+
+    python benchmarks/calibration.py [--parts sweep twin cost] [--seeds 0 1 2] [--steps 3000]
+                                     [--widths 0 0.05 0.2] [--cost-steps 200]
+                                     [--out calibration.json] [--markdown calibration.md]
+
+Writes the JSON report (default calibration.json) and prints the Markdown tables; `jaxbed bench
+calibration` runs the same code (`jaxbed/bench/calibration.py`, where the cases are described).
+"""
+
+import sys
+
+from jaxbed.bench import calibration
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not any(a in ("--out", "--json") or a.startswith(("--out=", "--json=")) for a in argv):
+        argv += ["--out", "calibration.json"]
+    calibration.main(argv)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,206 @@
+"""Calibration benchmark (issue 6): is the gradient informative, does a twin fit recover μ, what it costs.
+
+    jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1 2] [--steps 3000] [--widths 0 0.05 0.2]
+                             [--cost-steps 200] [--out calibration.json] [--markdown calibration.md]
+
+Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
+(ℓ_a = d_a = 2 d_b, γ = 4, Ar = 10³) released 2 d_b above an 85-sphere bed, 6 cells per d_b, float64;
+run dry (no fluid, bodies under net weight with lubrication) for the sweep and the twin fit, from
+release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10⁻³ of its impact speed).
+
+  sweep  depth s(μ_bb) at 9 values 0.1 … 0.5 for each seed and friction width w (0 = the paper's hard
+         Coulomb switch; w > 0 the smoothed saturation): the AD slope ds/dμ (forward mode) at each point,
+         the slope of the least-squares line through s(μ), and their agreement; the realization spread.
+  twin   depths simulated at μ* = 0.25 for the seeds are the measurements (σ = 0.05 d_b); fitting μ_bb
+         from 0.45 (Adam, learning rate 0.1, cosine decay, 30 iterations): the recovered value, its
+         iteration, the Gauss–Newton σ.
+  cost   wall time (median of 3 after compilation) and compiled temporary memory (XLA
+         `memory_analysis`) of a forward run, one forward-mode gradient (1 parameter) and one
+         reverse-mode gradient (checkpointed, √n stored States; and every step checkpointed), dry over
+         `--steps` and wet (the same scene with the fluid) over `--cost-steps`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import statistics
+import time
+
+import numpy as np
+
+MU_GRID = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
+MU_TRUE, MU_START = 0.25, 0.45
+
+
+def _targets(seeds, steps, width=0.0, dry=True, cache=None):
+    from ..calibration import TWIN_CASE, FitParameter, twin_targets
+    from ..scenarios.derksen_file import default_bed_cache
+
+    params = (FitParameter("mu_bb", MU_START, 0.0, 1.0),)
+    targets, measured = twin_targets(TWIN_CASE, params, [MU_TRUE], seeds=seeds, n_steps=steps, dry=dry,
+                                     cache_dir=cache or default_bed_cache(), overrides=[f"contact.friction_width={width}"])
+    return params, targets, measured
+
+
+def sweep(seeds, steps, widths, cache) -> list:
+    import jax
+    import jax.numpy as jnp
+
+    from ..calibration import evaluate_observables, theta_of
+
+    rows = []
+    for w in widths:
+        params, targets, _ = _targets(seeds, steps, w, cache=cache)
+        for seed, tg in zip(seeds, targets):
+            s, ad = [], []
+            for mu in MU_GRID:
+                th = theta_of(params, [mu])
+                d, dd = jax.jvp(lambda t: evaluate_observables(t, tg, params)["depth"], (th,), (jnp.ones_like(th),))
+                s.append(float(d))
+                ad.append(float(dd) / float(jax.grad(params[0].to_physical)(th[0])))
+            line = float(np.polyfit(MU_GRID, s, 1)[0])
+            fd = list(np.gradient(np.asarray(s), np.asarray(MU_GRID)))
+            rows.append({"width": w, "seed": seed, "mu": MU_GRID, "depth": s, "ad_slope": ad, "line_slope": line,
+                         "mean_ad_slope": float(np.mean(ad)), "fd_grid_slope": [float(v) for v in fd],
+                         "sign_agreement": float(np.mean(np.sign(ad) == np.sign(fd)))})
+            print(f"sweep w={w} seed={seed}: s = {np.round(s, 3).tolist()}, line {line:+.3f}, mean AD "
+                  f"{np.mean(ad):+.3f}", flush=True)
+    return rows
+
+
+def twin(seeds, steps, cache, iterations=30) -> dict:
+    import optax
+
+    from ..calibration import fit
+
+    params, targets, measured = _targets(seeds, steps, cache=cache)
+    result = fit(targets, params, optimiser=optax.adam(optax.cosine_decay_schedule(0.1, iterations)),
+                 iterations=iterations, progress=False)
+    mu = [r["mu_bb"] for r in result.history]
+    within = next((r["iteration"] for r in result.history if abs(r["mu_bb"] / MU_TRUE - 1) < 0.1), None)
+    out = {"mu_true": MU_TRUE, "mu_start": MU_START, "seeds": list(seeds), "measured_depth": [m["depth"] for m in measured],
+           "fitted": result.values["mu_bb"], "sigma": result.sigma["mu_bb"], "best_iteration": result.best_iteration,
+           "loss": result.loss, "first_iteration_within_10pct": within, "history_mu": mu,
+           "history_loss": [r["loss"] for r in result.history], "wall_s": result.wall_s}
+    print(f"twin: fitted mu_bb = {out['fitted']:.4f} ± {out['sigma']:.3f} (true {MU_TRUE}), within 10 % from "
+          f"iteration {within}, {result.wall_s:.0f} s", flush=True)
+    return out
+
+
+def _timed(fn, *args, repeats=3):
+    """Compile `fn(*args)` ahead of time; (median wall time, compile time, XLA temporary bytes)."""
+    import jax
+
+    lowered = jax.jit(fn).lower(*args)
+    t = time.perf_counter()
+    compiled = lowered.compile()
+    compile_s = time.perf_counter() - t
+    mem = compiled.memory_analysis()
+    temp = getattr(mem, "temp_size_in_bytes", None) if mem is not None else None
+    jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t)
+    return {"median_s": statistics.median(times), "compile_s": compile_s, "temp_bytes": temp}
+
+
+def cost(steps_dry, steps_wet, cache) -> list:
+    import jax
+
+    from ..calibration import ForwardMode, ReverseMode, theta_of
+    from ..calibration.fitting import target_residuals
+
+    rows = []
+    for dry, steps in ((True, steps_dry), (False, steps_wet)):
+        params, targets, _ = _targets((0,), steps, dry=dry, cache=cache)
+        tg = targets[0]
+        th = theta_of(params, [0.3])
+        state_bytes = sum(np.asarray(v).nbytes for v in jax.tree_util.tree_leaves(tg.state))
+
+        def forward(t, target):
+            return target_residuals(t, target, params, ForwardMode())
+
+        def grad_with(mode):
+            return lambda t, target: mode.residuals_and_jacobian(
+                lambda u: target_residuals(u, target, params, mode), t)[1]
+
+        k = max(1, round(math.sqrt(steps)))
+        cases = {"forward run": forward, "forward-mode gradient": grad_with(ForwardMode()),
+                 f"reverse-mode gradient ({k} stored States)": grad_with(ReverseMode(stored_states=k)),
+                 "reverse-mode gradient (every step checkpointed)": grad_with(ReverseMode())}
+        base = None
+        for name, fn in cases.items():
+            r = _timed(fn, th, tg)
+            base = base or r
+            row = {"scene": "dry" if dry else "wet", "steps": steps, "case": name, **r, "state_bytes": state_bytes,
+                   "time_ratio": r["median_s"] / base["median_s"],
+                   "memory_ratio": (r["temp_bytes"] / base["temp_bytes"]) if r["temp_bytes"] and base["temp_bytes"]
+                   else None}
+            rows.append(row)
+            print(f"cost {row['scene']} {name}: {r['median_s']:.3f} s ({row['time_ratio']:.2f}x), temp "
+                  f"{(r['temp_bytes'] or 0) / 2**20:.1f} MiB, State {state_bytes / 2**20:.2f} MiB", flush=True)
+    return rows
+
+
+def markdown(report) -> str:
+    out = []
+    if report.get("sweep"):
+        out += ["| w | seed | s(μ = 0.1 … 0.5) (d_b) | line slope ds/dμ | mean AD slope | AD/grid sign agreement |",
+                "|---|---|---|---|---|---|"]
+        for r in report["sweep"]:
+            out.append(f"| {r['width']:g} | {r['seed']} | {', '.join(f'{v:.3f}' for v in r['depth'])} | "
+                       f"{r['line_slope']:+.3f} | {r['mean_ad_slope']:+.3f} | {r['sign_agreement']:.2f} |")
+    if report.get("twin"):
+        t = report["twin"]
+        out += ["", f"Twin: μ* = {t['mu_true']}, start {t['mu_start']}, seeds {t['seeds']}: fitted "
+                    f"{t['fitted']:.4f} ± {t['sigma']:.3f} (best iteration {t['best_iteration']}), within 10 % from "
+                    f"iteration {t['first_iteration_within_10pct']}, {t['wall_s']:.0f} s"]
+    if report.get("cost"):
+        out += ["", "| scene | steps | case | time (s) | × forward | temp memory (MiB) | × forward |",
+                "|---|---|---|---|---|---|---|"]
+        for r in report["cost"]:
+            mem = (r["temp_bytes"] or 0) / 2**20
+            ratio = f"{r['memory_ratio']:.2f}" if r["memory_ratio"] else "–"
+            out.append(f"| {r['scene']} | {r['steps']} | {r['case']} | {r['median_s']:.3f} | {r['time_ratio']:.2f} | "
+                       f"{mem:.1f} | {ratio} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> dict:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # a benchmark process: the gradient checks are float64
+    p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
+    p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"], choices=["sweep", "twin", "cost"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
+    p.add_argument("--widths", type=float, nargs="+", default=[0.0, 0.05, 0.2], help="friction widths of the sweep")
+    p.add_argument("--cost-steps", type=int, default=200, help="horizon of the wet cost case")
+    p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
+    p.add_argument("--out", "--json", dest="out")
+    p.add_argument("--markdown")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    report = {"benchmark": "calibration", "device": str(jax.devices()[0]), "jax": jax.__version__,
+              "python": platform.python_version(), "dtype": "float64", "steps": args.steps}
+    if "sweep" in args.parts:
+        report["sweep"] = sweep(args.seeds, args.steps, args.widths, args.cache)
+    if "twin" in args.parts:
+        report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
+    if "cost" in args.parts:
+        report["cost"] = cost(args.steps, args.cost_steps, args.cache)
+    report["wall_s"] = time.perf_counter() - t0
+    text = markdown(report)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(report, f, indent=1)
+    if args.markdown:
+        with open(args.markdown, "w") as f:
+            f.write(text + "\n")
+    return report

@@ -1,0 +1,251 @@
+"""Gradient-based calibration with optax: fit Params so that simulated outcomes match measured ones.
+
+The loss of targets k (realizations, scenes) with normalised residuals r_k = (simulated − measured)/σ is
+
+    L(θ) = ½ Σ_k |r_k(θ)|²,      ∇_θ L = Σ_k J_kᵀ r_k,      J_k = ∂r_k/∂θ
+
+with θ the unconstrained parameters (`FitParameter`). The result is the iterate with the lowest loss
+(an optimiser with momentum may pass the minimum and come back); there the Gauss–Newton curvature
+H = Σ J_xᵀ J_x in the physical parameters x gives the covariance H⁻¹ and the quoted uncertainty
+√diag(H⁻¹) — the linearised one of a least-squares fit with the targets' σ.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from .gradients import ForwardMode, GradientMode
+from .parameters import FitParameter, apply_parameter
+from .targets import Target, residuals, simulated
+
+
+def physical_values(parameters, theta):
+    """x (P,) of the unconstrained θ (P,)."""
+    return jnp.stack([p.to_physical(theta[i]) for i, p in enumerate(parameters)])
+
+
+def fitted_params(theta, target: Target, parameters: tuple):
+    """The target's Params with the fitted values x(θ) written in."""
+    x = physical_values(parameters, theta)
+    params = target.params
+    for i, p in enumerate(parameters):
+        params = apply_parameter(params, target.groups, p.name, x[i])
+    return params
+
+
+def target_residuals(theta, target: Target, parameters: tuple, mode: GradientMode):
+    """r(θ) of one target: the fitted values written into its Params, its rollout, its misfits."""
+    return residuals(target, fitted_params(theta, target, parameters), mode.scan_policy(target.n_steps))
+
+
+def _evaluate(theta, target: Target, parameters: tuple, mode: GradientMode):
+    """(r, J) of one target at θ; `evaluate` is its jitted form (recompiled only for a new Config,
+    horizon or parameter set)."""
+    return mode.residuals_and_jacobian(lambda t: target_residuals(t, target, parameters, mode), theta)
+
+
+evaluate = eqx.filter_jit(_evaluate)
+
+
+@eqx.filter_jit
+def evaluate_batch(theta, targets: Target, parameters: tuple, mode: GradientMode):
+    """(r, J) of realizations stacked along a leading axis (same Config), by `jax.vmap`.
+
+    Under vmap the neighbour-list `lax.cond` becomes a select: the rebuild branch runs every step.
+    """
+    return jax.vmap(lambda tg: _evaluate(theta, tg, parameters, mode))(targets)
+
+
+@eqx.filter_jit
+def evaluate_residuals(theta, target: Target, parameters: tuple):
+    """r of one target at θ without derivatives (plain scan), jitted."""
+    return target_residuals(theta, target, parameters, ForwardMode())
+
+
+@eqx.filter_jit
+def evaluate_observables(theta, target: Target, parameters: tuple):
+    """The simulated observables {depth, angle[, curve]} of one target at θ, jitted."""
+    return simulated(target, fitted_params(theta, target, parameters))
+
+
+def _batches(targets, batch: bool):
+    """Groups of target indices that can share one vmapped evaluation (same tree and leaf shapes)."""
+    if not batch:
+        return [[i] for i in range(len(targets))]
+    groups: dict = {}
+    for i, t in enumerate(targets):
+        leaves, tree = jax.tree_util.tree_flatten(t)
+        key = (tree, tuple((np.shape(v), str(np.asarray(v).dtype)) for v in leaves))
+        groups.setdefault(key, []).append(i)
+    return list(groups.values())
+
+
+@dataclasses.dataclass
+class FitResult:
+    """Outcome of `fit`: the values of the best iterate (lowest loss) with their Gauss–Newton
+    uncertainty, its loss and normalised residuals, and the history of every evaluation."""
+
+    names: tuple
+    values: dict
+    sigma: dict
+    covariance: np.ndarray
+    loss: float
+    history: list
+    iterations: int
+    best_iteration: int
+    wall_s: float
+    residuals: np.ndarray
+
+    def summary(self) -> str:
+        lines = [f"calibration: {self.iterations} iterations, best {self.best_iteration} with loss {self.loss:.4g}, "
+                 f"{self.wall_s:.1f} s"]
+        for n in self.names:
+            lines.append(f"  {n:20s} = {self.values[n]:.5g} ± {self.sigma[n]:.2g}  (Gauss–Newton, 1σ)")
+        return "\n".join(lines)
+
+
+def _check(targets, parameters):
+    if not targets:
+        raise ValueError("fit: give at least one target")
+    if not parameters:
+        raise ValueError("fit: give at least one parameter to fit")
+    names = [p.name for p in parameters]
+    if len(set(names)) != len(names):
+        raise ValueError(f"fit: parameters {names} repeat a name")
+    for p in parameters:
+        if p.name != "lubrication_range":
+            continue
+        for t in targets:
+            reach = t.config.contacts.grid.reach + t.config.contacts.grid.skin
+            if p.upper is None or p.upper > reach:
+                raise ValueError(f"parameter lubrication_range: upper = {p.upper} must be <= the neighbour reach "
+                                 f"{reach:g} cells of target {t.name!r} (lubrication range + skin of the scene)")
+
+
+def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: GradientMode = ForwardMode(),
+        batch: bool = False, tolerance: float = 0.0, log=None, progress: bool = True, callback=None) -> FitResult:
+    """Fit `parameters` (FitParameter, ...) to the measured outcomes of `targets` (Target, ...).
+
+    optimiser  an optax GradientTransformation on θ (default: Adam, learning rate 0.1 with a cosine decay
+               to 0 over `iterations`, which damps the overshoot of the momentum near the minimum)
+    iterations optimiser steps (the loss is evaluated iterations + 1 times, the last for the result)
+    mode       ForwardMode() (default) or ReverseMode(stored_states=...)
+    batch      vmap realizations that share a Config (memory × realizations; see `evaluate_batch`)
+    tolerance  stop early once the loss is below it
+    log        a CSV path: one row per evaluation (iteration, loss, wall time, values, gradients)
+    callback   called with each history row (a dict)
+    """
+    targets, parameters = tuple(targets), tuple(parameters)
+    _check(targets, parameters)
+    if optimiser is None:
+        optimiser = optax.adam(optax.cosine_decay_schedule(0.1, max(1, iterations)))
+    dtype = targets[0].config.dtype
+    theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
+    opt_state = optimiser.init(theta)
+    groups = _batches(targets, batch)
+    stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[targets[i] for i in g])
+               for g in groups if len(g) > 1}
+    history, start, best = [], time.perf_counter(), None
+    writer = _CsvLog(log, [p.name for p in parameters]) if log else None
+    bar = tqdm(total=iterations + 1, unit="eval", disable=not progress, dynamic_ncols=True, desc="calibrate")
+    try:
+        for it in range(iterations + 1):
+            r_all, j_all = [], []
+            for g in groups:
+                if len(g) == 1:
+                    r, j = evaluate(theta, targets[g[0]], parameters, mode)
+                else:
+                    r, j = evaluate_batch(theta, stacked[tuple(g)], parameters, mode)
+                    r, j = r.reshape(-1), j.reshape(-1, len(parameters))
+                r_all.append(np.asarray(r, np.float64))
+                j_all.append(np.asarray(j, np.float64))
+            r, j_theta = np.concatenate(r_all), np.concatenate(j_all)
+            if not (np.all(np.isfinite(r)) and np.all(np.isfinite(j_theta))):
+                raise FloatingPointError(f"fit: non-finite residuals or Jacobian at iteration {it} "
+                                         f"(values {np.asarray(physical_values(parameters, theta)).tolist()})")
+            loss = 0.5 * float(r @ r)
+            grad_theta = j_theta.T @ r
+            dx_dtheta = np.asarray([float(jax.grad(p.to_physical)(theta[i])) for i, p in enumerate(parameters)])
+            x = np.asarray(physical_values(parameters, theta), np.float64)
+            row = {"iteration": it, "loss": loss, "wall_s": time.perf_counter() - start,
+                   **{p.name: float(x[i]) for i, p in enumerate(parameters)},
+                   **{f"dloss/d{p.name}": float(grad_theta[i] / dx_dtheta[i]) for i, p in enumerate(parameters)}}
+            history.append(row)
+            if best is None or loss < best[0]:
+                best = (loss, x, j_theta, dx_dtheta, r, it)
+            if writer:
+                writer.write(row)
+            if callback:
+                callback(row)
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss:.3g}", **{p.name: f"{x[i]:.4g}" for i, p in enumerate(parameters)})
+            if it == iterations or loss < tolerance:
+                break
+            updates, opt_state = optimiser.update(jnp.asarray(grad_theta, dtype), opt_state, theta)
+            theta = optax.apply_updates(theta, updates)
+    finally:
+        bar.close()
+        if writer:
+            writer.close()
+    loss, x, j_theta, dx_dtheta, r, it_best = best
+    j_x = j_theta / dx_dtheta[None, :]
+    cov = np.linalg.pinv(j_x.T @ j_x)
+    sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    names = tuple(p.name for p in parameters)
+    return FitResult(names, {n: float(x[i]) for i, n in enumerate(names)},
+                     {n: float(sigma[i]) for i, n in enumerate(names)}, cov, loss, history, it, it_best,
+                     time.perf_counter() - start, r)
+
+
+class _CsvLog:
+    """Append-and-flush CSV log: a fit that stops early keeps every row written so far."""
+
+    def __init__(self, path, names):
+        self.columns = ["iteration", "loss", "wall_s", *names, *[f"dloss/d{n}" for n in names]]
+        self.file = open(path, "w", encoding="utf-8")
+        self.file.write(",".join(self.columns) + "\n")
+
+    def write(self, row):
+        self.file.write(",".join(repr(row[c]) if isinstance(row[c], float) else str(row[c]) for c in self.columns)
+                        + "\n")
+        self.file.flush()
+
+    def close(self):
+        self.file.close()
+
+
+def read_log(path) -> dict:
+    """The CSV log of a fit as {column: array}."""
+    data = np.genfromtxt(path, delimiter=",", names=True, deletechars="")
+    return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
+
+
+def theta_of(parameters, x, dtype=jnp.float64):
+    """Unconstrained θ of physical values x."""
+    return jnp.asarray([p.to_unconstrained(v) for p, v in zip(parameters, x)], dtype)
+
+
+def finite_difference(target: Target, parameters, x, index: int, step: float):
+    """Central difference (R,) of the residuals of `target` with respect to physical parameter `index` at x."""
+    parameters = tuple(parameters)
+
+    def at(value):
+        return np.asarray(evaluate_residuals(theta_of(parameters, value, target.config.dtype), target, parameters),
+                          np.float64)
+
+    plus, minus = list(x), list(x)
+    plus[index] += step
+    minus[index] -= step
+    return (at(plus) - at(minus)) / (2.0 * step)
+
+
+__all__ = ["FitParameter", "FitResult", "evaluate", "evaluate_observables", "evaluate_residuals", "finite_difference", "fit", "read_log",
+           "theta_of"]

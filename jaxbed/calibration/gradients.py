@@ -1,0 +1,90 @@
+"""Gradient policies of a calibration (STYLE.md §8): how the Jacobian of the residuals is obtained.
+
+A calibration needs J = ∂r/∂θ of the normalised residuals r (R,) with respect to the P fitted
+parameters: the gradient of the loss ½|r|² is Jᵀr and the Gauss–Newton curvature JᵀJ.
+
+    ForwardMode   P forward-mode passes (`jax.jacfwd`, vmapped tangents) through a plain scan:
+                  the memory of about P + 1 forward runs and no stored history. The default for a
+                  handful of parameters.
+    ReverseMode   R reverse-mode passes (`jax.jacrev`) through a checkpointed rollout: every step
+                  rematerialised, and `stored_states` States kept at chunk boundaries
+                  (`CheckpointedChunks`; None: one State per step, `CheckpointedStep`;
+                  `checkpoint=False`: a plain scan storing every intermediate, for short horizons
+                  and for checking the checkpointed ones). For many parameters and few residuals.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+
+from ..rollout import CheckpointedChunks, CheckpointedStep, GradientPolicy, PlainScan
+
+
+class GradientMode(abc.ABC):
+    """How (r, J) of a residual function θ ↦ r is computed, and which scan policy the rollout uses."""
+
+    @abc.abstractmethod
+    def scan_policy(self, n_steps: int) -> GradientPolicy:
+        """The rollout policy for a horizon of `n_steps` steps."""
+
+    @abc.abstractmethod
+    def residuals_and_jacobian(self, fn: Callable, theta):
+        """(r (R,), J (R, P)) of the residual function `fn` at θ (P,); `fn` runs its rollout with
+        `scan_policy`."""
+
+
+@dataclass(frozen=True)
+class ForwardMode(GradientMode):
+    """Forward mode: one tangent per parameter, all in one vmapped pass."""
+
+    def scan_policy(self, n_steps):
+        return PlainScan()
+
+    def residuals_and_jacobian(self, fn, theta):
+        def both(t):
+            r = fn(t)
+            return r, r
+
+        jac, r = jax.jacfwd(both, has_aux=True)(theta)
+        return r, jac
+
+
+@dataclass(frozen=True)
+class ReverseMode(GradientMode):
+    """Reverse mode through a checkpointed rollout; `stored_states` the number of chunk-boundary States."""
+
+    stored_states: int | None = None
+    checkpoint: bool = True
+
+    def __post_init__(self):
+        if self.stored_states is not None and int(self.stored_states) < 1:
+            raise ValueError(f"ReverseMode.stored_states = {self.stored_states}; must be >= 1 (or None)")
+
+    def scan_policy(self, n_steps):
+        if not self.checkpoint:
+            return PlainScan()
+        if self.stored_states is None:
+            return CheckpointedStep()
+        return CheckpointedChunks.for_states(n_steps, self.stored_states)
+
+    def residuals_and_jacobian(self, fn, theta):
+        def both(t):
+            r = fn(t)
+            return r, r
+
+        jac, r = jax.jacrev(both, has_aux=True)(theta)
+        return r, jac
+
+
+MODES = {"forward": ForwardMode, "reverse": ReverseMode}
+
+
+def make_mode(name: str, stored_states: int | None = None) -> GradientMode:
+    """A mode by its name in a calibration file: "forward" or "reverse" (with `stored_states`)."""
+    if name not in MODES:
+        raise ValueError(f"gradient.mode = {name!r}; valid: {', '.join(MODES)}")
+    return ForwardMode() if name == "forward" else ReverseMode(stored_states)

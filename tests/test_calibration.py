@@ -1,0 +1,198 @@
+"""Calibration (issue 6): parameter transforms, differentiable observables, forward and reverse
+gradients of the depth through a coupled rollout against central finite differences, the fit loop.
+float64 throughout; lattice units."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from jaxbed.calibration import (FitParameter, ForwardMode, ReverseMode, apply_parameter, current_value, evaluate,
+                                finite_difference, fit, make_target, read_log, theta_of, tilt_degrees)
+from jaxbed.config import Config
+from jaxbed.contacts import ContactParams, add_contacts, dry_simulation
+from jaxbed.fluid import FreeSlip, Periodic, TRT
+from jaxbed.params import Params
+from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
+from jaxbed.particles import quaternion as quat
+from jaxbed.particles.coupling import add_particles
+from jaxbed.state import initial_state
+
+jax.config.update("jax_enable_x64", True)
+F64 = jnp.float64
+GROUPS = ("bed", "alien")
+SHAPE = (16, 16, 14)
+
+
+def _bodies():
+    """16 free spheres (d = 3.6, ρ_p/ρ = 3) on the bottom wall in a 4 × 4 square lattice of spacing 4, and
+    a horizontal cylinder (d = 4, ℓ = 8, ρ_p/ρ = 4, axis along x) lying on the row y = 6, all slightly in
+    contact (gaps 0.05 < δ₀)."""
+    xy = [(2.0 + 4 * i, 2.0 + 4 * j) for j in range(4) for i in range(4)]
+    centres = [(x, y, 1.85) for x, y in xy] + [(8.0, 6.0, 5.75)]
+    kinds = [SPHERE] * 16 + [CYLINDER]
+    props = ParticleProperties.create(kinds, [3.6] * 16 + [4.0], [0.0] * 16 + [8.0], [3.0] * 16 + [4.0],
+                                      group=[0] * 16 + [1], dtype=F64)
+    horizontal = quat.from_axis_angle(jnp.asarray([0.0, 1.0, 0.0], F64), jnp.asarray(0.5 * math.pi, F64))
+    q = jnp.concatenate([quat.identity((16,), F64), horizontal[None]])
+    return props, ParticleState.create(jnp.asarray(centres, F64), q, dtype=F64)
+
+
+def _contact_params(mu=0.3, width=0.0):
+    return ContactParams.create(1.0, mu, n_groups=2, viscosity=0.1, friction_width=width, dtype=F64)
+
+
+# gravity tilted along x beyond the friction angle (tan θ = 0.6 > μ): the cylinder slides along its axis,
+# and across the row (y), so that it rolls or slides off the sphere tops toward the groove and sinks
+GRAVITY = (6e-4, 3e-4, -1e-3)
+# μ small enough that the tangential springs reach the Coulomb limit within a few steps (k_t|s| grows by
+# about k_t|Δu|Δt ≈ 1e-3 per step against μF_n ≈ 0.17 μ): the contacts slide, and the depth depends on μ
+MU_SLIDE = 0.05
+
+
+def _wet(mu=0.3):
+    config = Config(SHAPE, collision=TRT(), precision="float64", boundaries=(Periodic(), Periodic(), FreeSlip()))
+    params = Params.create(0.8, gravity=GRAVITY, dtype=F64)
+    props, bodies = _bodies()
+    config, params, state = add_particles(config, params, initial_state(config), props, bodies)
+    return add_contacts(config, params, state, _contact_params(mu))
+
+
+def _dry(mu=0.3, width=0.0):
+    props, bodies = _bodies()
+    return dry_simulation(SHAPE, props, bodies, _contact_params(mu, width), gravity=GRAVITY, precision="float64")
+
+
+def test_transforms_round_trip_and_respect_bounds():
+    for p in (FitParameter("mu_ab", 0.45, 0.0, 1.0), FitParameter("stiffness_scale", 2.0, 0.0),
+              FitParameter("lubrication_range", 1.0)):
+        for x in (0.01, 0.45, 0.99):
+            assert math.isclose(float(p.to_physical(jnp.asarray(p.to_unconstrained(x), F64))), x, rel_tol=1e-12)
+    bounded = FitParameter("mu_bb", 0.3, 0.1, 0.6)
+    for theta in (-50.0, 0.0, 50.0):
+        assert 0.1 <= float(bounded.to_physical(jnp.asarray(theta, F64))) <= 0.6
+    with pytest.raises(ValueError, match="strictly inside"):
+        FitParameter("mu_ab", 1.5, 0.0, 1.0)
+    with pytest.raises(ValueError, match="not known"):
+        FitParameter("mu_xy", 0.2)
+
+
+def test_parameter_names_address_the_right_friction_entries():
+    _, params, _ = _dry()
+    cp = apply_parameter(params, GROUPS, "mu_ab", 0.7).contacts
+    np.testing.assert_array_equal(np.asarray(cp.friction), [[0.3, 0.7], [0.7, 0.3]])
+    np.testing.assert_array_equal(np.asarray(cp.wall_friction), [0.3, 0.7])
+    cp = apply_parameter(params, GROUPS, "mu_bb", 0.1).contacts
+    np.testing.assert_array_equal(np.asarray(cp.friction), [[0.1, 0.3], [0.3, 0.3]])
+    np.testing.assert_array_equal(np.asarray(cp.wall_friction), [0.1, 0.3])
+    cp = apply_parameter(params, GROUPS, "friction:alien-wall", 0.9).contacts
+    np.testing.assert_array_equal(np.asarray(cp.wall_friction), [0.3, 0.9])
+    scaled = apply_parameter(params, GROUPS, "stiffness_scale", 2.0)
+    assert float(scaled.contacts.stiffness) == 2.0 and float(scaled.contacts.tangential_stiffness) == 2.0
+    assert current_value(apply_parameter(params, GROUPS, "mu_ab", 0.7), GROUPS, "mu_ab") == 0.7
+    with pytest.raises(ValueError, match="group 'lid'"):
+        apply_parameter(params, GROUPS, "friction:lid-bed", 0.2)
+
+
+def test_tilt_angle_and_its_gradient_at_the_vertical():
+    for angle in (0.0, 0.3, 1.2, 0.5 * math.pi):
+        q = quat.from_axis_angle(jnp.asarray([1.0, 1.0, 0.0], F64) / math.sqrt(2), jnp.asarray(angle, F64))
+        assert math.isclose(float(tilt_degrees(q)), math.degrees(min(angle, math.pi - angle)), abs_tol=1e-9)
+    upside_down = quat.from_axis_angle(jnp.asarray([0.0, 1.0, 0.0], F64), jnp.asarray(math.pi, F64))
+    assert abs(float(tilt_degrees(upside_down))) < 1e-6  # the axis is a line: 180° is vertical
+    g = jax.grad(lambda a: tilt_degrees(quat.from_axis_angle(jnp.asarray([1.0, 0.0, 0.0], F64), a)))
+    assert np.isfinite(float(g(jnp.asarray(0.0, F64))))
+    assert math.isclose(float(g(jnp.asarray(0.4, F64))), math.degrees(1.0), rel_tol=1e-9)
+
+
+def test_target_needs_alien_and_bed_groups_and_a_measurement():
+    sim = _dry()
+    with pytest.raises(ValueError, match="groups 'alien' and 'bed'"):
+        make_target(sim, ("a", "b"), 10, depth=0.1)
+    with pytest.raises(ValueError, match="measured depth"):
+        make_target(sim, GROUPS, 10)
+    t = make_target(sim, GROUPS, 10, depth=0.1)
+    assert math.isclose(float(t.z_bs), 1.85, rel_tol=1e-12) and float(t.d_b) == 3.6  # 10 highest of 16 at 1.85
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_depth_gradient_through_a_coupled_sliding_rollout():
+    """d(depth)/dμ_ab and d(depth)/dμ_bb at μ = 0.05 over 60 coupled steps (fluid 16·16·14, 17 bodies, the cylinder
+    sliding along its axis on the bed): forward and reverse mode agree to 1e-8, both match central
+    finite differences to 1e-4; the checkpointed reverse Jacobian (4 stored States) equals the plain one."""
+    sim = _wet(mu=MU_SLIDE)
+    target = make_target(sim, GROUPS, 60, depth=0.0, depth_sigma=1.0, angle=0.0, angle_sigma=1.0)
+    parameters = (FitParameter("mu_ab", MU_SLIDE, 0.0, 1.0), FitParameter("mu_bb", MU_SLIDE, 0.0, 1.0))
+    theta = theta_of(parameters, [MU_SLIDE, MU_SLIDE])
+    r_f, j_f = evaluate(theta, target, parameters, ForwardMode())
+    r_r, j_r = evaluate(theta, target, parameters, ReverseMode(checkpoint=False))
+    _, j_c = evaluate(theta, target, parameters, ReverseMode(stored_states=4))
+    j_f, j_r, j_c = (np.asarray(j) for j in (j_f, j_r, j_c))
+    np.testing.assert_allclose(np.asarray(r_r), np.asarray(r_f), rtol=1e-12)
+    np.testing.assert_allclose(j_r, j_f, rtol=1e-8, atol=1e-8 * np.abs(j_f).max())
+    np.testing.assert_allclose(j_c, j_r, rtol=1e-10, atol=1e-12 * np.abs(j_r).max())
+    dxdtheta = np.asarray([float(jax.grad(p.to_physical)(theta[i])) for i, p in enumerate(parameters)])
+    for i in range(2):
+        fd = finite_difference(target, parameters, [MU_SLIDE, MU_SLIDE], i, 1e-6)
+        ad = j_f[:, i] / dxdtheta[i]
+        assert np.all(np.abs(fd) > 1e-7), f"the outcomes do not depend on {parameters[i].name} here: {fd}"
+        for k, what in enumerate(("depth", "angle")):  # each outcome on its own scale
+            assert abs(ad[k] / fd[k] - 1) < 1e-4, (parameters[i].name, what, ad[k], fd[k])
+
+
+def test_fit_recovers_friction_of_a_dry_sliding_cylinder(tmp_path):
+    """Twin experiment on a smooth problem (dry, 150 steps of sliding): depth and angle 'measured' at
+    μ_ab = 0.25 are fitted from μ_ab = 0.45 to within 1 % in ≤ 30 Adam steps; the log has every row."""
+    parameters = (FitParameter("mu_ab", 0.45, 0.0, 1.0),)
+    probe = make_target(_dry(), GROUPS, 150, depth=0.0, depth_sigma=1.0)
+    from jaxbed.calibration import evaluate_observables
+
+    true = evaluate_observables(theta_of(parameters, [0.25]), probe, parameters)
+    target = make_target(_dry(), GROUPS, 150, depth=float(true["depth"]), depth_sigma=1e-3,
+                         angle=float(true["angle"]), angle_sigma=0.1)
+    log = tmp_path / "fit.csv"
+    result = fit([target], parameters, optimiser=optax.adam(0.2), iterations=30, tolerance=1e-8, log=log,
+                 progress=False)
+    assert abs(result.values["mu_ab"] / 0.25 - 1) < 0.01, result.history
+    rows = read_log(log)
+    assert len(rows["loss"]) == len(result.history) and rows["loss"][-1] < rows["loss"][0]
+    assert 0 < result.sigma["mu_ab"] < 0.05
+
+
+CALIBRATION = """
+[parameters]
+mu_bb = {{ initial = 0.45, lower = 0.0, upper = 1.0 }}
+[optimiser]
+iterations = 2
+[output]
+log = "fit.csv"
+plot = "fit.png"
+[twin]
+values = {{ mu_bb = 0.25 }}
+[[target]]
+scene = "derksen_twin"
+dry = true
+set = ["run.steps=300", "run.bed_cache='{cache}'"]
+observe = ["depth"]
+"""
+
+
+def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsys):
+    from jaxbed.cli import main
+
+    cfg = tmp_path / "cal.toml"
+    cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds"))
+    assert main(["calibrate", str(cfg), "--x64", "--quiet"]) == 0
+    assert "mu_bb" in capsys.readouterr().out
+    assert len(read_log(tmp_path / "fit.csv")["loss"]) == 3 and (tmp_path / "fit.png").stat().st_size > 0
+    cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("iterations = 2", "iteration = 2"))
+    assert main(["calibrate", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "optimiser.iteration" in err and "valid: name, learning_rate" in err
+    cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("upper = 1.0", "upper = 0.3"))
+    assert main(["calibrate", str(cfg)]) == 2
+    assert "strictly inside" in capsys.readouterr().err
