@@ -97,7 +97,8 @@ def contact_params(scene: Scene, props: ParticleProperties, dtype) -> ContactPar
     return ContactParams.create(stiffness, mu, mu_wall, n_groups=len(groups), contact_range=c.spring_range,
                                 lubrication_range=c.lubrication_range,
                                 viscosity=units.viscosity_to_lattice(scene.fluid.viscosity),
-                                damping=c.damping * units.dt, friction_width=c.friction_width, dtype=dtype)
+                                damping=c.damping * units.dt, friction_width=c.friction_width,
+                                contact_width=c.contact_width, dtype=dtype)
 
 
 def _with_contacts(scene: Scene, config, params, state):

@@ -53,7 +53,7 @@ NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision"
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
-                "spring_range", "lubrication_range", "skin", "damping", "friction_width")
+                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width")
 RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift")
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -415,7 +415,8 @@ def _contact(top: dict, groups: set[str]) -> ContactSpec:
                        t.choice("stiffness_rule_prefactor", ("text", "formula"), "text"),
                        t.boolean("enabled", "contact" in top), spring_range, lubrication_range,
                        t.number("skin", 1.0, gt=0, unit="cells"), t.number("damping", 0.0, ge=0, unit="1/s"),
-                       t.number("friction_width", 0.0, ge=0, le=1, unit=""))
+                       t.number("friction_width", 0.0, ge=0, le=1, unit=""),
+                       t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"))
 
 
 def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:

@@ -108,8 +108,8 @@ class ContactSpec:
     for every pair, per-group-pair overrides keyed "a-b" (symmetric; "wall" is the domain walls),
     lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
     "text" (π/6 d³) or "formula" (2/3 d³); spring range δ₀ and lubrication range δ_d (cells), the
-    neighbour-list skin (cells), velocity damping for dry runs (1/s) and the Coulomb smoothing width
-    (0 = the paper's hard switch)."""
+    neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
+    (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard)."""
 
     friction: float
     friction_pairs: dict[str, float]
@@ -122,6 +122,7 @@ class ContactSpec:
     skin: float = 1.0
     damping: float = 0.0
     friction_width: float = 0.0
+    contact_width: float = 0.0
 
     def friction_between(self, group_a: str, group_b: str) -> float:
         """μ for a pair of groups (order does not matter)."""

@@ -347,6 +347,52 @@ def test_smoothed_coulomb_limit_recovers_the_hard_law_and_is_differentiable():
     assert np.isfinite(float(g0))  # no NaN at a zero limit (contact just opening)
 
 
+def test_smoothed_spring_onset_recovers_the_hard_law_and_has_no_kink():
+    """w·softplus((δ₀ − δ)/w) differs from max(δ₀ − δ, 0) by at most w ln 2, and its slope in δ is
+    continuous at δ₀ (the hard law jumps from −k to 0 there)."""
+    from jaxbed.contacts.laws import spring_force
+
+    gaps = jnp.linspace(-0.2, 0.6, 161, dtype=F64)
+    normal = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 1.0], F64), (161, 3))
+    hard = spring_force(gaps, normal, ContactParams.create(1.2, dtype=F64))[1]
+    errors = []
+    for w in (0.04, 0.01, 0.0025):
+        cp = ContactParams.create(1.2, contact_width=w, dtype=F64)
+        smooth = spring_force(gaps, normal, cp, smooth=True)[1]
+        errors.append(float(jnp.max(jnp.abs(smooth - hard))))
+        assert errors[-1] <= 1.2 * w * math.log(2.0) * (1 + 1e-9)
+        slope = jax.vmap(jax.grad(lambda g: spring_force(g, normal[0], cp, smooth=True)[1]))
+        d = np.asarray(slope(jnp.asarray([0.1 - 1e-9, 0.1 + 1e-9], F64)))
+        assert abs(d[0] - d[1]) < 1e-6 and math.isclose(d[0], -0.6, rel_tol=1e-6)  # −k/2 at δ₀
+    assert errors[0] > errors[1] > errors[2]
+    with pytest.raises(ValueError, match="contact_width"):
+        ContactParams.create(1.2, contact_width=0.2)
+
+
+def test_smoothed_onset_collision_rebounds_and_differentiates():
+    """Head-on collision (no lubrication, e = 1 for the hard law) with contact_width = 0.01: the rebound
+    speed stays within 1 % of the approach speed, and d(separation after 300 steps)/dk — through the
+    contact time π√(m*/k) — matches finite differences."""
+    from jaxbed.contacts.setup import dry_simulation as dry
+
+    props = ParticleProperties.create([SPHERE, SPHERE], 8.0, density=2.0, dtype=F64)
+    ps = ParticleState.create([[12.0, 16.0, 16.0], [20.5, 16.0, 16.0]], velocity=[[0.01, 0, 0], [-0.01, 0, 0]],
+                              dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=0.0, contact_width=0.01, dtype=F64)
+    config, params, state = dry((40, 32, 32), props, ps, cp, precision="float64", lubrication=False,
+                                friction=False)
+    assert config.contacts.smooth_contact
+
+    def final(k):
+        p = eqx_set(params, lambda p: p.contacts.stiffness, k)
+        return jax.lax.fori_loop(0, 300, lambda _, s: step(s, p, config), state).particles
+
+    out = jax.jit(final)(jnp.asarray(1.2))
+    assert abs(float(out.velocity[1, 0] - out.velocity[0, 0]) / 0.02 - 1) < 0.01
+    separation = jax.jit(lambda k: (lambda q: q.position[1, 0] - q.position[0, 0])(final(k)))
+    _check_gradient(separation, jnp.asarray(1.2), 1e-6, 1e-5)
+
+
 def test_pair_list_with_a_big_body_matches_brute_force():
     """One long cylinder among small spheres: left out of the cells and tested against every body."""
     rng = np.random.default_rng(7)

@@ -20,7 +20,8 @@ from jax import Array
 
 from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState, angular_momentum
 from . import geometry
-from .laws import ContactParams, lubrication_coefficient, lubrication_force, spring_force, tangential_spring
+from .laws import (SMOOTH_REACH, ContactParams, lubrication_coefficient, lubrication_force, spring_force,
+                   tangential_spring)
 from .neighbours import NeighbourGrid, PairList, build_pairs, minimum_image, needs_rebuild, remap
 
 
@@ -35,6 +36,7 @@ class ContactConfig:
     smooth_friction compile the smoothed Coulomb saturation (`ContactParams.friction_width` > 0)
     has_cylinders   any body is a cylinder (else only sphere–sphere and sphere–wall code is traced)
     cylinder_pairs  two or more cylinders (compiles the marker-based cylinder–cylinder geometry)
+    smooth_contact  compile the smoothed spring onset (`ContactParams.contact_width` > 0)
     """
 
     grid: NeighbourGrid
@@ -44,11 +46,18 @@ class ContactConfig:
     smooth_friction: bool = False
     has_cylinders: bool = False
     cylinder_pairs: bool = False
+    smooth_contact: bool = False
+
+    def closed(self, gap, cp: ContactParams):
+        """Where a contact is closed (springs and friction act): δ < δ₀, or δ < δ₀ + 8w when smoothed."""
+        if self.smooth_contact:
+            return gap < cp.contact_range + SMOOTH_REACH * cp.contact_width
+        return gap < cp.contact_range
 
     @staticmethod
     def create(props: ParticleProperties, lengths, periodic, walls=None, skin: float = 1.0, reach: float = 1.0,
                lubrication: bool = True, friction: bool = True, capacity=None, cell_capacity=None,
-               smooth_friction: bool = False):
+               smooth_friction: bool = False, smooth_contact: bool = False):
         """Derive the static flags and the grid from the bodies; walls default to the non-periodic axes."""
         kinds = np.asarray(props.kind)
         n_cyl = int(np.sum(kinds == CYLINDER))
@@ -62,7 +71,8 @@ class ContactConfig:
         small = np.setdiff1d(np.arange(len(radius)), big)
         grid = NeighbourGrid.create(lengths, periodic, float(radius[small].max()), len(kinds), skin, reach,
                                     capacity, cell_capacity, min_radius=float(radius.min()), big=tuple(big.tolist()))
-        return ContactConfig(grid, tuple(walls), lubrication, friction, smooth_friction, n_cyl > 0, n_cyl > 1)
+        return ContactConfig(grid, tuple(walls), lubrication, friction, smooth_friction, n_cyl > 0, n_cyl > 1,
+                             smooth_contact)
 
 
 class ContactState(eqx.Module):
@@ -130,13 +140,13 @@ def _pair_loads(a, b, xb, spring, p: ParticleState, props: ParticleProperties, c
                                         xb, p.quaternion[b], props.kind[b], r[b], h[b], markers, config)
     du = _surface_velocity(p.velocity[b], p.omega[b], xb, point) - _surface_velocity(p.velocity[a], p.omega[a], xa,
                                                                                        point)
-    force, fn_mag = spring_force(gap, normal, cp)
+    force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
         k_lub = lubrication_coefficient(r[a], r[b], nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
         mu = cp.friction[props.group[a], props.group[b]]
-        spring, friction = tangential_spring(spring, normal, du, gap < cp.contact_range, fn_mag, mu, cp,
+        spring, friction = tangential_spring(spring, normal, du, config.closed(gap, cp), fn_mag, mu, cp,
                                              smooth=config.smooth_friction)
         force = force + friction
     return force, point, spring
@@ -151,12 +161,12 @@ def _wall_loads(x, q, v, w, kind, r, h, group, spring, wall, cp: ContactParams, 
         cyl = kind == CYLINDER
         gap, normal, point = jnp.where(cyl, g_c, gap), jnp.where(cyl, n_c, normal), jnp.where(cyl, p_c, point)
     du = -_surface_velocity(v, w, x, point)
-    force, fn_mag = spring_force(gap, normal, cp)
+    force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
         k_lub = lubrication_coefficient(r, None, nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
-        spring, friction = tangential_spring(spring, normal, du, gap < cp.contact_range, fn_mag,
+        spring, friction = tangential_spring(spring, normal, du, config.closed(gap, cp), fn_mag,
                                              cp.wall_friction[group], cp, smooth=config.smooth_friction)
         force = force + friction
     return force, point, spring

@@ -9,6 +9,8 @@ body 2 receives the opposite force at the same point (Newton's third law is buil
                kⁿ = 6πρν a*², a* = a₁a₂/(a₁ + a₂) (a wall: a* = a₁); equal spheres of diameter d give
                the paper's (3/8)πρν d²; cylinders enter with their radius.
   spring       F₁ = −k (δ₀ − δ) n                    for δ < δ₀
+               (`contact_width` w > 0: −k w softplus((δ₀ − δ)/w) n, smooth at the onset of contact,
+               the hard law as w → 0)
   friction     s ← P_t(s) + Δu_t Δt,  F₁ = k_t s,  |k_t s| ≤ μ|Fⁿ| (s truncated to the Coulomb limit);
                P_t turns s into the current tangent plane keeping |s|; s = 0 once the contact opens.
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -39,6 +42,8 @@ class ContactParams(eqx.Module):
     viscosity             ν used by lubrication in runs without fluid (wet runs use the fluid's ν)
     damping               γ, velocity damping force −γ m u (and torque −γ L) for dry settling [1/Δt]
     friction_width        0: hard Coulomb switch; > 0: smoothed saturation of that relative width
+    contact_width         0: the spring starts with a kink at δ = δ₀; > 0: smoothed onset over that gap
+                          width [Δx] (see `spring_force`)
     cylinder_markers      (M, 3) body-frame surface points of the cylinders (cylinder–cylinder pairs
                           only), or None
     """
@@ -53,12 +58,13 @@ class ContactParams(eqx.Module):
     viscosity: Array
     damping: Array
     friction_width: Array
+    contact_width: Array
     cylinder_markers: Array | None = None
 
     @staticmethod
     def create(stiffness, friction=0.25, wall_friction=None, tangential_stiffness=None, n_groups: int = 1,
                contact_range=0.1, lubrication_range=1.0, lubrication_min_gap=None, viscosity=0.0, damping=0.0,
-               friction_width=0.0, cylinder_markers=None, dtype=jnp.float32):
+               friction_width=0.0, contact_width=0.0, cylinder_markers=None, dtype=jnp.float32):
         """Scalars broadcast: `friction` to (G, G), `wall_friction` (default: friction of group 0) to (G,)."""
         mu = jnp.broadcast_to(jnp.asarray(friction, dtype), (n_groups, n_groups))
         if float(jnp.max(jnp.abs(mu - mu.T))) > 0:
@@ -68,13 +74,16 @@ class ContactParams(eqx.Module):
         mu_w = mu[0, 0] if wall_friction is None else wall_friction
         if float(stiffness) <= 0:
             raise ValueError(f"ContactParams.stiffness = {stiffness}; must be > 0")
+        if not 0 <= float(contact_width) <= 0.5 * float(contact_range):
+            raise ValueError(f"ContactParams.contact_width = {contact_width}; must lie in [0, contact_range/2 = "
+                             f"{0.5 * float(contact_range)}]")
         if not 0 < float(contact_range) <= float(lubrication_range):
             raise ValueError(f"contact_range = {contact_range} must lie in (0, lubrication_range = {lubrication_range}]")
         min_gap = contact_range if lubrication_min_gap is None else lubrication_min_gap
         kt = stiffness if tangential_stiffness is None else tangential_stiffness
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
-                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width),
+                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width),
                              None if cylinder_markers is None else f(cylinder_markers))
 
 
@@ -111,8 +120,23 @@ def lubrication_force(gap, normal, du_n, k_lub, params: ContactParams):
     return jnp.where(gap < params.lubrication_range, mag, 0.0)[..., None] * normal
 
 
-def spring_force(gap, normal, params: ContactParams):
-    """Radial linear spring on body 1 (Eq. 2): −k(δ₀ − δ) n below δ₀; returns (force, |Fⁿ|)."""
+SMOOTH_REACH = 8.0
+"""With a smoothed onset, a contact counts as closed (friction acts) below δ₀ + 8w, where the spring
+force has fallen to k w e⁻⁸ ≈ 3·10⁻⁴ k w."""
+
+
+def spring_force(gap, normal, params: ContactParams, smooth: bool = False):
+    """Radial linear spring on body 1 (Eq. 2): −k(δ₀ − δ) n below δ₀; returns (force, |Fⁿ|).
+
+    `smooth` (static) with `contact_width` w > 0: the compression is w·softplus((δ₀ − δ)/w), which
+    differs from max(δ₀ − δ, 0) by at most w ln 2 (at δ = δ₀) and is smooth in δ, for gradients through
+    the onset of contact.
+    """
+    if smooth:
+        w = jnp.maximum(params.contact_width, 1e-12)
+        overlap = w * jax.nn.softplus((params.contact_range - gap) / w)
+        mag = params.stiffness * overlap
+        return -mag[..., None] * normal, mag
     overlap = jnp.maximum(params.contact_range - gap, 0.0)
     mag = params.stiffness * overlap
     return -mag[..., None] * normal, mag

@@ -35,7 +35,8 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     `skin`; `capacity` (pairs) and
     `cell_capacity` default to generous bounds and are enlarged by the driver on overflow. Walls default
     to the planes bounding each non-periodic axis. Lubrication and friction can be compiled out; the
-    smoothed Coulomb law is compiled only if `contact_params.friction_width` > 0 (a host value here).
+    smoothed Coulomb law is compiled only if `contact_params.friction_width` > 0, the smoothed spring onset
+    only if `contact_params.contact_width` > 0 (host values here).
     """
     if config.particles is None or params.particles is None:
         raise ValueError("add_contacts: the simulation has no particles; add them first")
@@ -43,7 +44,8 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     reach = float(contact_params.lubrication_range if lubrication else contact_params.contact_range)
     cc = ContactConfig.create(props, tuple(float(n) for n in config.shape), config.periodic, walls, skin,
                               reach, lubrication, friction, capacity, cell_capacity,
-                              smooth_friction=float(contact_params.friction_width) > 0)
+                              smooth_friction=float(contact_params.friction_width) > 0,
+                              smooth_contact=float(contact_params.contact_width) > 0)
     if cc.cylinder_pairs and contact_params.cylinder_markers is None:
         markers = _cylinder_markers(props, marker_spacing)
         contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype))
