@@ -78,21 +78,25 @@ def cmd_run(args) -> int:
 
 def cmd_demo(args) -> int:
     """The embedded default job: the two analytic fluid scenes, then a miniature Derksen intrusion
-    (a short cylinder falling into a 47-sphere bed; `scenarios.derksen.MINI_CASE`)."""
+    (a short cylinder falling into a 47-sphere bed; the built-in `derksen_mini`, `MINI_CASE`).
+    `--quick`: only the Derksen intrusion, 600 steps (to first contact and a little beyond)."""
     from .driver import run_scene
     from .plot import plot_run
-    from .scenarios.derksen import MINI_CASE, DerksenCase, derksen_scene
     from .scene import load_scene
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print("preparing the miniature Derksen bed (dry settling, cached in the output folder) ...")
-    mini = derksen_scene(DerksenCase(**MINI_CASE), cache_dir=out / "bed-cache")
-    dt = load_scene(mini).units.dt
-    mini_overrides = [f"run.duration={1200 * dt}", f"run.record_interval={20 * dt}", f"run.field_interval={200 * dt}"]
+    mini = [f"run.bed_cache='{(out / 'bed-cache').as_posix()}'"]
+    if args.quick:
+        mini += ["run.steps=600", "run.records=30", "run.fields=2"]
+    jobs = [("derksen_mini", "derksen_mini", mini)]
+    if not args.quick:
+        jobs = [("taylor_green", "taylor_green", ["run.field_interval=0.0325"]), ("poiseuille", "poiseuille", []),
+                *jobs]
     code = EXIT_OK
-    for name, source, overrides in [("taylor_green", "taylor_green", ["run.field_interval=0.0325"]),
-                                    ("poiseuille", "poiseuille", []), ("derksen_mini", mini, mini_overrides)]:
+    for name, source, overrides in jobs:
+        if name == "derksen_mini":
+            print("\npreparing the miniature Derksen bed (dry settling, cached in the output folder) ...")
         scene = load_scene(source, overrides)
         print(f"\n== {name}: {scene.description}")
         report = run_scene(scene, out / f"{name}.h5", progress=not args.quiet)
@@ -169,6 +173,7 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the embedded default scenes and print their errors")
     d.add_argument("--out", default="jaxbed-demo", help="output folder (default: ./jaxbed-demo)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.add_argument("--quick", action="store_true", help="only the Derksen intrusion, 600 steps (about a minute)")
     d.set_defaults(func=cmd_demo)
 
     r = sub.add_parser("run", help="run a scene file or built-in scene")

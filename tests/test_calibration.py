@@ -196,3 +196,17 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("upper = 1.0", "upper = 0.3"))
     assert main(["calibrate", str(cfg)]) == 2
     assert "strictly inside" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
+    """Issue 6 acceptance on the reduced scene (`derksen_twin`, dry, release to rest in 3000 steps):
+    depths simulated at μ_bb* = 0.25 on two bed realizations (σ = 0.05 d_b); from μ_bb = 0.45 the
+    forward-mode fit recovers μ_bb* within 10 % in ≤ 30 iterations (about 5 minutes on 2 cores)."""
+    from jaxbed.calibration import TWIN_CASE, twin_targets
+
+    parameters = (FitParameter("mu_bb", 0.45, 0.0, 1.0),)
+    targets, measured = twin_targets(TWIN_CASE, parameters, [0.25], seeds=(0, 1), n_steps=3000, cache_dir=tmp_path)
+    assert abs(measured[0]["depth"] - measured[1]["depth"]) < 0.5  # two realizations of one bed
+    result = fit(targets, parameters, iterations=30, progress=False)
+    assert abs(result.values["mu_bb"] / 0.25 - 1) < 0.10, result.history

@@ -56,29 +56,38 @@ def test_metrics_on_a_synthetic_trajectory():
 
 @pytest.mark.slow
 @pytest.mark.ci
-def test_tiny_derksen_run_end_to_end(tmp_path):
-    """6 cells per d_b, 47-sphere bed (4·4 d_b, 2.5 d_b deep), a short vertical cylinder (ℓ_a = d_a = 2 d_b)
-    released 1 d_b above the bed, Ar = 10³, τ = 0.6: 600 steps (≈ 1.5 min on 2 cores). The cylinder must
-    reach the bed, with a finite impact Reynolds number and depth, and the run file must be complete."""
-    from jaxbed.driver import run_scene
+def test_demo_quick_runs_the_tiny_derksen_case_end_to_end(tmp_path, capsys):
+    """`jaxbed demo --quick`: the built-in derksen_mini (6 cells per d_b, 47-sphere bed 4·4 d_b, 2.5 d_b
+    deep, ℓ_a = d_a = 2 d_b released 1 d_b above it, Ar = 10³, τ = 0.6) for 600 steps: the cylinder
+    reaches the bed with a finite impact Reynolds number and depth, the run file is complete and the
+    plots are written."""
+    from jaxbed.cli import main
     from jaxbed.io import read_run
-    from jaxbed.scenarios.derksen import derksen_scene
+
+    assert main(["demo", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
+    assert "Re_i" in capsys.readouterr().out
+    run = read_run(tmp_path / "derksen_mini.h5", load_fields=False)
+    res = run["results"]
+    assert res["status"] == "completed" and res["steps"] == 600
+    assert res["impact_reynolds"] > 0 and np.isfinite(res["penetration_depth"])
+    assert 0 < res["first_contact_time"] < 600 * float(run["attrs"]["dt"])
+    assert run["series_particles"]["position"].shape[1:] == (48, 3)
+    assert len(list(tmp_path.glob("derksen_mini*.png"))) >= 3
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_gradient_of_depth_through_the_tiny_derksen_run(tmp_path):
+    """d s/dμ_bb by forward mode through the same 600 coupled steps (float32): finite."""
+    from jaxbed.build import build, particle_groups
+    from jaxbed.calibration import FitParameter, ForwardMode, evaluate, make_target, theta_of
     from jaxbed.scene import load_scene
 
-    from jaxbed.scenarios.derksen import MINI_CASE
-
-    case = DerksenCase(**MINI_CASE)
-    data = derksen_scene(case, cache_dir=tmp_path)
-    dt = load_scene(data).units.dt
-    scene = load_scene(data, overrides=[f"run.duration={600 * dt}", f"run.record_interval={10 * dt}"])
-    report = run_scene(scene, tmp_path / "run.h5", progress=False)
-    assert report.ok, report.message
-    res = report.results
-    assert res["impact_reynolds"] > 0 and np.isfinite(res["penetration_depth"])
-    assert 0 < res["first_contact_time"] < 600 * dt
-    run = read_run(tmp_path / "run.h5", load_fields=False)
-    assert run["series_particles"]["position"].shape == (61, 48, 3)
-    assert float(run["attrs"]["dx"]) > 0
+    scene = load_scene("derksen_mini", [f"run.bed_cache='{tmp_path.as_posix()}'", "run.steps=600", "run.records=6"])
+    target = make_target(build(scene), particle_groups(scene), scene.n_steps, depth=0.0, depth_sigma=1.0)
+    mu = (FitParameter("mu_bb", 0.25, 0.0, 1.0),)
+    r, j = evaluate(theta_of(mu, [0.25], target.config.dtype), target, mu, ForwardMode())
+    assert np.isfinite(float(r[0])) and np.isfinite(float(j[0, 0]))
 
 
 def test_dry_derksen_run_writes_its_outcome(tmp_path):
