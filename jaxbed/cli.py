@@ -65,6 +65,10 @@ def cmd_run(args) -> int:
     scene = load_scene(args.scene, args.set)
     for w in scene.warnings:
         print(f"warning: {w}", file=sys.stderr)
+    if scene.numerics.precision == "float64":
+        import jax
+
+        jax.config.update("jax_enable_x64", True)  # the application's choice for a float64 scene
     out = Path(args.out or f"{scene.name}.h5")
     report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
     code = _report(report)
@@ -134,10 +138,10 @@ def cmd_plot(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import calibration, contacts, coupled, fluid
+    from .bench import calibration, contacts, coupled, fluid, physics
 
     benches = {"fluid": fluid.main, "coupled": coupled.main, "contacts": contacts.main,
-               "calibration": calibration.main}
+               "calibration": calibration.main, "physics": physics.main}
     if args.what not in benches:
         return _error(f"bench {args.what!r} is not available; valid: {sorted(benches)}")
     benches[args.what](args.rest)
@@ -148,10 +152,9 @@ def cmd_calibrate(args) -> int:
     """Fit contact parameters to measured outcomes (a calibration TOML file; `jaxbed.calibration.config`)."""
     if not Path(args.config).exists():
         return _error(f"calibration file {args.config} does not exist")
-    if args.x64:
-        import jax
+    import jax
 
-        jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_enable_x64", True)  # the application's choice: gradients and fits in float64
     from .calibration.config import run_calibration
 
     try:
@@ -217,7 +220,6 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("calibrate", help="fit friction (and other contact parameters) to measured depths, "
                        "angles or z_a(t) curves by gradient")
     c.add_argument("config", help="calibration TOML file (format: jaxbed.calibration.config)")
-    c.add_argument("--x64", action="store_true", help="enable float64 in JAX (for scenes with precision float64)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=cmd_calibrate)
     return p

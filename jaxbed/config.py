@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 
 from .fluid.boundary import Boundary, Periodic
@@ -25,6 +26,7 @@ class ParticleConfig:
     solid_groups    ((indices, box, has_cylinders), ...): particles whose solid fractions share a box
                     size and shape code; empty = one group of all particles with `box`. A bed of small
                     spheres and one long cylinder then evaluates the big box for the cylinder only.
+                    Fixed particles are in no group (they need no internal-fluid momentum).
     balance_weight  apply the particles' net weight, with opposite sign, as a uniform force on the fluid
                     along periodic axes: without walls to carry it, the net weight would otherwise
                     accelerate the whole periodic box and settling would never reach a terminal velocity
@@ -75,6 +77,10 @@ class Config:
             raise ValueError(f"Config.shape = {self.shape} must be three positive cell counts")
         if self.precision not in ("float32", "float64"):
             raise ValueError(f"Config.precision = {self.precision!r}; valid: 'float32', 'float64'")
+        if self.precision == "float64" and not jax.config.read("jax_enable_x64"):
+            raise ValueError("Config.precision = 'float64' needs 64-bit JAX: call "
+                             "jax.config.update('jax_enable_x64', True) before building (jaxbed never sets it; "
+                             "`jaxbed run`/`jaxbed calibrate` do it for float64 scenes), or use 'float32'")
         if not self.fluid and self.particles is None:
             raise ValueError("Config.fluid = False (a dry run) needs particles")
         for axis, b in zip("xyz", self.boundaries):

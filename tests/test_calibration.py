@@ -186,7 +186,7 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
 
     cfg = tmp_path / "cal.toml"
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds"))
-    assert main(["calibrate", str(cfg), "--x64", "--quiet"]) == 0
+    assert main(["calibrate", str(cfg), "--quiet"]) == 0
     assert "mu_bb" in capsys.readouterr().out
     assert len(read_log(tmp_path / "fit.csv")["loss"]) == 3 and (tmp_path / "fit.png").stat().st_size > 0
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("iterations = 2", "iteration = 2"))
