@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 
 from ..lattice import CS2, VelocitySet
-from .equilibrium import equilibrium_q
+from .equilibrium import c_dot, equilibrium_q
 from .forcing import dot3, guo_source_q
 
 
@@ -100,8 +100,13 @@ class Regularized(CollisionOperator):
     """Regularized BGK (Latt & Chopard 2006): the non-equilibrium part is replaced by its projection on
     the second-order Hermite moment before relaxation,
 
-        f*_q = f^eq_q + (1 − ω) w_q/(2 c_s⁴) (c_q c_q − c_s² I) : Π^neq + (1 − ω/2) S_q,
+        f*_q = f^eq_q + (1 − ω) w_q/(2 c_s⁴) (c_q c_q − c_s² I) : Π^neq + (1 − ω/2) S_q
+               − (1 − ω) w_q (c_q · F)/(2 c_s²),
         Π^neq = Σ_q c_q c_q (f_q − f^eq_q).
+
+    With a force F the last term is the relaxed first-order non-equilibrium moment j − ρu = −F/2
+    (u carries Guo's half shift), which the projection would otherwise drop; it keeps the momentum
+    gained per step at F for every ω, as in BGK and TRT.
 
     Ghost moments are reset to equilibrium every step — the practical equivalent of the moment
     scheme of Somers (1993) that Derksen uses, and what keeps τ ≈ 0.53 stable.
@@ -141,7 +146,11 @@ class Regularized(CollisionOperator):
                 projected[key] = relax * (float(lattice.w[q]) / (2.0 * CS2 * CS2)) * qpi
             post = equilibrium_q(lattice, q, drho, u, usq) + projected[key]
             if force is not None:
-                post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf)
+                # f̃ − f^eq(u) carries the first moment j − ρu = −F/2 (u is half-shifted); BGK relaxes
+                # it by (1 − ω), the projection above drops it: restore it so that the momentum
+                # gained per step is F for every ω, not (3 − ω) F/2.
+                first = (1.0 - omega) * (float(lattice.w[q]) / (2.0 * CS2)) * c_dot(lattice, q, force)
+                post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf) - first
             out.append(post)
         return tuple(out)
 
