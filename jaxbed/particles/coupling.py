@@ -36,6 +36,8 @@ def _internal(rho, u, particles, params, config):
     p_int = jnp.zeros_like(particles.position)
     l_int = jnp.zeros_like(particles.position)
     for indices, box, has_cyl in groups:
+        if not indices:  # every particle fixed
+            continue
         idx = np.asarray(indices, np.int32)
         props = jax.tree.map(lambda a: a[idx], params.particles)
         p_g, l_g = internal_momentum(momentum, particles.position[idx], particles.quaternion[idx], props,
@@ -45,13 +47,20 @@ def _internal(rho, u, particles, params, config):
 
 
 def solid_groups(props) -> tuple:
-    """Static solid-fraction groups of ParticleProperties: particles of one kind and one box size."""
+    """Static solid-fraction groups of ParticleProperties: free particles of one kind and one box size.
+
+    Fixed particles belong to no group: they never move, so their internal-fluid momentum (which
+    only enters their own, unused, Newton–Euler update) is not evaluated; their `Coupling.force` is
+    the marker reaction alone. With every particle fixed the result is one empty group.
+    """
     kinds = np.asarray(props.kind)
+    free = ~np.asarray(props.fixed, bool)
     d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
     boxes = np.ceil(np.where(kinds == CYLINDER, np.hypot(d, ell), d)).astype(int) + 2  # as `stencil_box`
-    keys = sorted(set(zip(kinds.tolist(), boxes.tolist())))
-    return tuple((tuple(int(i) for i in np.nonzero((kinds == k) & (boxes == b))[0]), int(b), bool(k == CYLINDER))
-                 for k, b in keys)
+    keys = sorted(set(zip(kinds[free].tolist(), boxes[free].tolist())))
+    groups = tuple((tuple(int(i) for i in np.nonzero(free & (kinds == k) & (boxes == b))[0]), int(b),
+                    bool(k == CYLINDER)) for k, b in keys)
+    return groups or (((), 1, False),)
 
 
 def initial_coupling(drho, u, particles, params, config) -> Coupling:
@@ -74,7 +83,7 @@ def add_particles(config, params, state, props, particles, *, kernel=None, itera
     groups = solid_groups(props)
     pc = ParticleConfig(n_particles=int(kinds.shape[0]), kernel=kernel or Roma3(), iterations=iterations,
                         box=stencil_box(props), has_cylinders=has_cylinders,
-                        solid_groups=groups if len(groups) > 1 else ())
+                        solid_groups=groups if (len(groups) > 1 or np.any(np.asarray(props.fixed))) else ())
     config = dataclasses.replace(config, particles=pc)
     shapes = ["cylinder" if k == CYLINDER else "sphere" for k in kinds]
     markers = Markers.from_shapes(shapes, np.asarray(props.diameter), np.asarray(props.length), spacing, retraction,
