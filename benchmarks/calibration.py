@@ -10,17 +10,8 @@ Writes the JSON report (default calibration.json) and prints the Markdown tables
 calibration` runs the same code (`jaxbed/bench/calibration.py`, where the cases are described).
 """
 
-import sys
-
 from jaxbed.bench import calibration
-
-
-def main(argv=None):
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not any(a in ("--out", "--json") or a.startswith(("--out=", "--json=")) for a in argv):
-        argv += ["--out", "calibration.json"]
-    calibration.main(argv)
-
+from jaxbed.bench.output import script
 
 if __name__ == "__main__":
-    main()
+    script(calibration.main, "calibration.json")

@@ -9,17 +9,8 @@ Writes the JSON report (default contacts.json) and prints the Markdown tables; `
 runs the same code (`jaxbed/bench/contacts.py`, where the cases are described) without a default file.
 """
 
-import sys
-
 from jaxbed.bench import contacts
-
-
-def main(argv=None):
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not any(a in ("--out", "--json") or a.startswith(("--out=", "--json=")) for a in argv):
-        argv += ["--out", "contacts.json"]
-    contacts.main(argv)
-
+from jaxbed.bench.output import script
 
 if __name__ == "__main__":
-    main()
+    script(contacts.main, "contacts.json")

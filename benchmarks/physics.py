@@ -9,17 +9,8 @@ Writes the JSON report (default physics.json) and prints the Markdown table; `ja
 runs the same code (`jaxbed/bench/physics.py`, where the cases are described) without a default file.
 """
 
-import sys
-
 from jaxbed.bench import physics
-
-
-def main(argv=None):
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not any(a in ("--out", "--json") or a.startswith(("--out=", "--json=")) for a in argv):
-        argv += ["--out", "physics.json"]
-    physics.main(argv)
-
+from jaxbed.bench.output import script
 
 if __name__ == "__main__":
-    main()
+    script(physics.main, "physics.json")

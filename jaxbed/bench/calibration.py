@@ -23,13 +23,14 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 import statistics
 import time
 
 import numpy as np
+
+from .output import publish
 
 MU_GRID = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
 MU_TRUE, MU_START = 0.25, 0.45
@@ -195,12 +196,4 @@ def main(argv=None) -> dict:
     if "cost" in args.parts:
         report["cost"] = cost(args.steps, args.cost_steps, args.cache)
     report["wall_s"] = time.perf_counter() - t0
-    text = markdown(report)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            json.dump(report, f, indent=1)
-    if args.markdown:
-        with open(args.markdown, "w") as f:
-            f.write(text + "\n")
-    return report
+    return publish(report, markdown(report), args.out, args.markdown)

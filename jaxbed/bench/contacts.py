@@ -33,12 +33,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import platform
 import time
 
 import numpy as np
+
+from .output import publish
 
 D_BED = 4.0  # sphere diameter, lattice units
 PHI = 0.6
@@ -378,16 +379,7 @@ def main(argv=None) -> dict:
     report["coupled"] = None if args.skip_coupled else coupled_case(args.bed_spheres, args.steps, args.repeats,
                                                                     args.packing)
     report["wall_s"] = time.perf_counter() - t0
-    text = markdown(report)
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "w") as fh:
-            fh.write(text + "\n")
-    if args.out:
-        with open(args.out, "w") as fh:
-            json.dump(report, fh, indent=2)
-        print(f"written {args.out}")
-    return report
+    return publish(report, markdown(report), args.out, args.markdown)
 
 
 if __name__ == "__main__":

@@ -32,13 +32,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
 
 import numpy as np
 
 from .contacts import _compile, _measure
+
+from .output import publish
 
 WET = ("all_on", "no_lubrication", "no_friction", "sphere_alien", "sphere_alien_cyl_code", "fixed_evaluated",
        "no_contacts", "fluid_only")
@@ -201,16 +202,7 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     report = run(args.scene, args.steps, args.dry_steps, args.repeats)
     report["wall_s"] = time.perf_counter() - t0
-    text = markdown(report)
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "w") as fh:
-            fh.write(text + "\n")
-    if args.out:
-        with open(args.out, "w") as fh:
-            json.dump(report, fh, indent=2)
-        print(f"written {args.out}")
-    return report
+    return publish(report, markdown(report), args.out, args.markdown)
 
 
 if __name__ == "__main__":
