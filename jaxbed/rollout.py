@@ -70,8 +70,11 @@ class CheckpointedChunks(GradientPolicy):
 
     @staticmethod
     def for_states(n_steps: int, stored_states: int) -> "CheckpointedChunks":
-        """The policy that keeps about `stored_states` chunk-boundary States over `n_steps` steps."""
-        return CheckpointedChunks(max(1, math.ceil(n_steps / max(1, int(stored_states)))))
+        """The policy that keeps about `stored_states` chunk-boundary States over `n_steps` steps; a chunk
+        that divides `n_steps` (up to twice as long) is preferred, which avoids compiling a remainder scan."""
+        chunk = max(1, math.ceil(n_steps / max(1, int(stored_states))))
+        exact = next((c for c in range(chunk, 2 * chunk + 1) if n_steps % c == 0), None)
+        return CheckpointedChunks(exact or chunk)
 
     def wrap(self, body):
         return jax.checkpoint(body)

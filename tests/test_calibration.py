@@ -210,3 +210,31 @@ def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
     assert abs(measured[0]["depth"] - measured[1]["depth"]) < 0.5  # two realizations of one bed
     result = fit(targets, parameters, iterations=30, progress=False)
     assert abs(result.values["mu_bb"] / 0.25 - 1) < 0.10, result.history
+
+
+def test_batched_realizations_match_the_loop():
+    """Two realizations sharing a Config, vmapped (`fit(batch=True)`), give the loop's residuals and Jacobian."""
+    from jaxbed.calibration.fitting import _batches, evaluate_batch
+
+    parameters = (FitParameter("mu_ab", 0.3, 0.0, 1.0),)
+    bodies = _bodies()
+    shifted = (bodies[0], eqx_shift(bodies[1], 0.3))
+    sims = [dry_simulation(SHAPE, *b, _contact_params(0.3), gravity=GRAVITY, precision="float64")
+            for b in (bodies, shifted)]
+    targets = [make_target(s, GROUPS, 80, depth=d, angle=90.0) for s, d in zip(sims, (-1.0, -0.9))]
+    assert _batches(targets, True) == [[0, 1]]
+    theta = theta_of(parameters, [0.3])
+    loop = [evaluate(theta, t, parameters, ForwardMode()) for t in targets]
+    stacked = jax.tree_util.tree_map(lambda *v: jnp.stack(v), *targets)
+    r_b, j_b = evaluate_batch(theta, stacked, parameters, ForwardMode())
+    for k in range(2):
+        np.testing.assert_allclose(np.asarray(r_b[k]), np.asarray(loop[k][0]), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(j_b[k]), np.asarray(loop[k][1]), rtol=1e-8, atol=1e-12)
+    assert not np.allclose(np.asarray(r_b[0]), np.asarray(r_b[1]))  # two different realizations
+
+
+def eqx_shift(particles, dx):
+    """The same bodies with the cylinder moved by dx along x (another 'realization')."""
+    import equinox as eqx
+
+    return eqx.tree_at(lambda p: p.position, particles, particles.position.at[16, 0].add(dx))

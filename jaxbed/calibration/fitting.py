@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -47,33 +48,45 @@ def target_residuals(theta, target: Target, parameters: tuple, mode: GradientMod
 
 
 def _evaluate(theta, target: Target, parameters: tuple, mode: GradientMode):
-    """(r, J) of one target at θ; `evaluate` is its jitted form (recompiled only for a new Config,
-    horizon or parameter set)."""
     return mode.residuals_and_jacobian(lambda t: target_residuals(t, target, parameters, mode), theta)
 
 
-evaluate = eqx.filter_jit(_evaluate)
+def _anonymous(target: Target) -> Target:
+    """The target without its (static) name, so that realizations share one compilation."""
+    return dataclasses.replace(target, name="")
 
 
-@eqx.filter_jit
+_evaluate_jit = eqx.filter_jit(_evaluate)
+_batch_jit = eqx.filter_jit(lambda theta, targets, parameters, mode: jax.vmap(
+    lambda tg: _evaluate(theta, tg, parameters, mode))(targets))
+_residuals_jit = eqx.filter_jit(lambda theta, target, parameters: target_residuals(theta, target, parameters,
+                                                                                  ForwardMode()))
+_observables_jit = eqx.filter_jit(lambda theta, target, parameters: simulated(
+    target, fitted_params(theta, target, parameters)))
+
+
+def evaluate(theta, target: Target, parameters: tuple, mode: GradientMode):
+    """(r, J) of one target at θ, jitted (compiled once per Config, horizon and parameter set; targets
+    that differ only in their bodies, measurements or names share it)."""
+    return _evaluate_jit(theta, _anonymous(target), tuple(parameters), mode)
+
+
 def evaluate_batch(theta, targets: Target, parameters: tuple, mode: GradientMode):
     """(r, J) of realizations stacked along a leading axis (same Config), by `jax.vmap`.
 
     Under vmap the neighbour-list `lax.cond` becomes a select: the rebuild branch runs every step.
     """
-    return jax.vmap(lambda tg: _evaluate(theta, tg, parameters, mode))(targets)
+    return _batch_jit(theta, _anonymous(targets), tuple(parameters), mode)
 
 
-@eqx.filter_jit
 def evaluate_residuals(theta, target: Target, parameters: tuple):
     """r of one target at θ without derivatives (plain scan), jitted."""
-    return target_residuals(theta, target, parameters, ForwardMode())
+    return _residuals_jit(theta, _anonymous(target), tuple(parameters))
 
 
-@eqx.filter_jit
 def evaluate_observables(theta, target: Target, parameters: tuple):
     """The simulated observables {depth, angle[, curve]} of one target at θ, jitted."""
-    return simulated(target, fitted_params(theta, target, parameters))
+    return _observables_jit(theta, _anonymous(target), tuple(parameters))
 
 
 def _batches(targets, batch: bool):
@@ -82,7 +95,7 @@ def _batches(targets, batch: bool):
         return [[i] for i in range(len(targets))]
     groups: dict = {}
     for i, t in enumerate(targets):
-        leaves, tree = jax.tree_util.tree_flatten(t)
+        leaves, tree = jax.tree_util.tree_flatten(_anonymous(t))
         key = (tree, tuple((np.shape(v), str(np.asarray(v).dtype)) for v in leaves))
         groups.setdefault(key, []).append(i)
     return list(groups.values())
@@ -151,7 +164,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     opt_state = optimiser.init(theta)
     groups = _batches(targets, batch)
-    stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[targets[i] for i in g])
+    stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[_anonymous(targets[i]) for i in g])
                for g in groups if len(g) > 1}
     history, start, best = [], time.perf_counter(), None
     writer = _CsvLog(log, [p.name for p in parameters]) if log else None
@@ -210,6 +223,7 @@ class _CsvLog:
 
     def __init__(self, path, names):
         self.columns = ["iteration", "loss", "wall_s", *names, *[f"dloss/d{n}" for n in names]]
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.file = open(path, "w", encoding="utf-8")
         self.file.write(",".join(self.columns) + "\n")
 

@@ -30,5 +30,6 @@ def plot_history(result, path) -> Path:
         ax.set(xlabel="iteration", ylabel=name, title=name)
         ax.legend(loc="best", fontsize="small")
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
