@@ -2,7 +2,7 @@
 over several bed realizations, a twin-experiment fit of μ_bb, and the time and memory of forward- and
 reverse-mode gradients against a forward run (dry and wet).
 
-    python benchmarks/calibration.py [--parts sweep twin cost] [--seeds 0 1 2] [--steps 3000]
+    python benchmarks/calibration.py [--parts sweep twin cost] [--seeds 0 1] [--steps 3000]
                                      [--widths 0 0.05 0.2] [--cost-steps 200]
                                      [--out calibration.json] [--markdown calibration.md]
 

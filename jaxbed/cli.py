@@ -30,6 +30,15 @@ def _report(report) -> int:
     return EXIT_OK if report.ok else EXIT_RUN_FAILED
 
 
+def _precision(precision: str):
+    """64-bit JAX for the duration of a float64 command (`jax.enable_x64`, scoped: nothing global)."""
+    import contextlib
+
+    import jax
+
+    return jax.enable_x64(True) if precision == "float64" else contextlib.nullcontext()
+
+
 def cmd_scenes(args) -> int:
     from .scene import builtin_scenes
 
@@ -65,12 +74,9 @@ def cmd_run(args) -> int:
     scene = load_scene(args.scene, args.set)
     for w in scene.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    if scene.numerics.precision == "float64":
-        import jax
-
-        jax.config.update("jax_enable_x64", True)  # the application's choice for a float64 scene
     out = Path(args.out or f"{scene.name}.h5")
-    report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
+    with _precision(scene.numerics.precision):
+        report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
     code = _report(report)
     if args.plot:
         from .plot import plot_run
@@ -152,13 +158,11 @@ def cmd_calibrate(args) -> int:
     """Fit contact parameters to measured outcomes (a calibration TOML file; `jaxbed.calibration.config`)."""
     if not Path(args.config).exists():
         return _error(f"calibration file {args.config} does not exist")
-    import jax
-
-    jax.config.update("jax_enable_x64", True)  # the application's choice: gradients and fits in float64
     from .calibration.config import run_calibration
 
     try:
-        result = run_calibration(args.config, progress=not args.quiet)
+        with _precision("float64"):  # gradients and fits in float64 (float32 scenes keep their dtype)
+            result = run_calibration(args.config, progress=not args.quiet)
     except ValueError as err:
         return _error(str(err))
     except FloatingPointError as err:

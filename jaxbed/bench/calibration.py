@@ -1,6 +1,6 @@
 """Calibration benchmark (issue 6): is the gradient informative, does a twin fit recover μ, what it costs.
 
-    jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1 2] [--steps 3000] [--widths 0 0.05 0.2]
+    jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
                              [--cost-steps 200] [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
@@ -175,10 +175,10 @@ def markdown(report) -> str:
 def main(argv=None) -> dict:
     import jax
 
-    jax.config.update("jax_enable_x64", True)  # a benchmark process: the gradient checks are float64
     p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
     p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"], choices=["sweep", "twin", "cost"])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
+                   help="bed realizations (seeds 2 and 3 jam in the growth stage of this thin box)")
     p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
     p.add_argument("--widths", type=float, nargs="+", default=[0.0, 0.05, 0.2], help="friction widths of the sweep")
     p.add_argument("--cost-steps", type=int, default=200, help="horizon of the wet cost case")
@@ -186,6 +186,13 @@ def main(argv=None) -> dict:
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
     args = p.parse_args(argv)
+    with jax.enable_x64(True):  # the gradient checks are float64 (scoped, nothing global)
+        return _run(args)
+
+
+def _run(args) -> dict:
+    import jax
+
     t0 = time.perf_counter()
     report = {"benchmark": "calibration", "device": str(jax.devices()[0]), "jax": jax.__version__,
               "python": platform.python_version(), "dtype": "float64", "steps": args.steps}

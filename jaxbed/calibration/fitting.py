@@ -210,8 +210,10 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
             writer.close()
     loss, x, j_theta, dx_dtheta, r, it_best = best
     j_x = j_theta / dx_dtheta[None, :]
-    cov = np.linalg.pinv(j_x.T @ j_x)
-    sigma = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    curvature = j_x.T @ j_x
+    cov = np.linalg.pinv(curvature)
+    # a parameter the residuals do not depend on is not identified: infinite, not zero, uncertainty
+    sigma = np.where(np.diag(curvature) > 0, np.sqrt(np.clip(np.diag(cov), 0.0, None)), np.inf)
     names = tuple(p.name for p in parameters)
     return FitResult(names, {n: float(x[i]) for i, n in enumerate(names)},
                      {n: float(sigma[i]) for i, n in enumerate(names)}, cov, loss, history, it, it_best,

@@ -25,7 +25,10 @@ def plot_history(result, path) -> Path:
         x = np.array([r[name] for r in h])
         ax.plot(it, x, marker="o", ms=3)
         v, s = result.values[name], result.sigma[name]
-        ax.axhspan(v - s, v + s, color="C1", alpha=0.2, label=f"best {v:.4g} ± {s:.2g}")
+        if np.isfinite(s):
+            ax.axhspan(v - s, v + s, color="C1", alpha=0.2, label=f"best {v:.4g} ± {s:.2g}")
+        else:  # the residuals do not depend on it: not identified
+            ax.axhline(v, color="C1", label=f"best {v:.4g} (not identified)")
         ax.axvline(result.best_iteration, color="0.6", ls=":")
         ax.set(xlabel="iteration", ylabel=name, title=name)
         ax.legend(loc="best", fontsize="small")
