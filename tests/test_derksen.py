@@ -76,9 +76,9 @@ def test_demo_quick_runs_the_tiny_derksen_case_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.ci
 def test_gradient_of_depth_through_the_tiny_derksen_run(tmp_path):
-    """d s/dμ_bb by forward mode through the same 600 coupled steps (float32): finite."""
+    """d s/dμ_bb by forward mode through the same 600 coupled steps (float32): finite. Slow only (≈ 2 min);
+    CI checks coupled gradients against finite differences in `test_calibration.py`."""
     from jaxbed.build import build, particle_groups
     from jaxbed.calibration import FitParameter, ForwardMode, evaluate, make_target, theta_of
     from jaxbed.scene import load_scene
