@@ -37,6 +37,12 @@ class GradientMode(abc.ABC):
         `scan_policy`."""
 
 
+def _residuals_and(jacobian, fn, theta):
+    """(r, J) with one evaluation of fn: the residuals ride along as the Jacobian's auxiliary output."""
+    jac, r = jacobian(lambda t: (lambda v: (v, v))(fn(t)), has_aux=True)(theta)
+    return r, jac
+
+
 @dataclass(frozen=True)
 class ForwardMode(GradientMode):
     """Forward mode: one tangent per parameter, all in one vmapped pass."""
@@ -45,12 +51,7 @@ class ForwardMode(GradientMode):
         return PlainScan()
 
     def residuals_and_jacobian(self, fn, theta):
-        def both(t):
-            r = fn(t)
-            return r, r
-
-        jac, r = jax.jacfwd(both, has_aux=True)(theta)
-        return r, jac
+        return _residuals_and(jax.jacfwd, fn, theta)
 
 
 @dataclass(frozen=True)
@@ -72,12 +73,7 @@ class ReverseMode(GradientMode):
         return CheckpointedChunks.for_states(n_steps, self.stored_states)
 
     def residuals_and_jacobian(self, fn, theta):
-        def both(t):
-            r = fn(t)
-            return r, r
-
-        jac, r = jax.jacrev(both, has_aux=True)(theta)
-        return r, jac
+        return _residuals_and(jax.jacrev, fn, theta)
 
 
 MODES = {"forward": ForwardMode, "reverse": ReverseMode}
