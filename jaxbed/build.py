@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config
-from .contacts import ContactParams, add_contacts, dry_system, paper_stiffness
+from .contacts import ContactParams, add_contacts, dry_system
 from .fluid.boundary import make_boundary
 from .fluid.collision import make_collision
 from .fluid.initial import INITIAL_FLOWS
@@ -34,7 +34,7 @@ class Simulation(NamedTuple):
 
 def particle_groups(scene: Scene) -> list[str]:
     """Group names in order of first appearance; a particle's group index points into this list."""
-    return list(dict.fromkeys(p.group for p in scene.particles))
+    return scene.particle_groups()
 
 
 def build_particles(scene: Scene, dtype):
@@ -81,19 +81,7 @@ def contact_params(scene: Scene, props: ParticleProperties, dtype) -> ContactPar
     groups = particle_groups(scene)
     mu = [[c.friction_between(a, b) for b in groups] for a in groups]
     mu_wall = [c.friction_between(a, "wall") for a in groups]
-    if c.stiffness == "weight_rule":
-        g = float(np.linalg.norm(units.acceleration_to_lattice(scene.fluid.gravity)))
-        counts = [sum(p.group == name for p in scene.particles) for name in groups]
-        ref = next(p for p in scene.particles if p.group == groups[int(np.argmax(counts))])
-        density_ratio = ref.density / scene.fluid.density
-        if g == 0 or density_ratio == 1.0:
-            raise SceneError(f"contact.stiffness = 'weight_rule' needs a net weight of a {ref.group!r} particle, "
-                             f"but gravity = {list(scene.fluid.gravity)} m/s^2 and density ratio = "
-                             f"{density_ratio:g}; give contact.stiffness in N/m")
-        stiffness = paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g, c.spring_range,
-                                    c.stiffness_rule_prefactor)
-    else:
-        stiffness = units.stiffness_to_lattice(c.stiffness)
+    stiffness = scene.contact_stiffness()
     return ContactParams.create(stiffness, mu, mu_wall, n_groups=len(groups), contact_range=c.spring_range,
                                 lubrication_range=c.lubrication_range,
                                 viscosity=units.viscosity_to_lattice(scene.fluid.viscosity),

@@ -143,14 +143,15 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-def cmd_bench(args) -> int:
-    from .bench import calibration, contacts, coupled, fluid, physics
+BENCHMARKS = ("fluid", "coupled", "contacts", "physics", "calibration", "tradeoff", "stability")
 
-    benches = {"fluid": fluid.main, "coupled": coupled.main, "contacts": contacts.main,
-               "calibration": calibration.main, "physics": physics.main}
-    if args.what not in benches:
-        return _error(f"bench {args.what!r} is not available; valid: {sorted(benches)}")
-    benches[args.what](args.rest)
+
+def cmd_bench(args) -> int:
+    import importlib
+
+    if args.what not in BENCHMARKS:
+        return _error(f"bench {args.what!r} is not available; valid: {', '.join(BENCHMARKS)}")
+    importlib.import_module(f".bench.{args.what}", __package__).main(args.rest)
     return EXIT_OK
 
 
@@ -215,9 +216,8 @@ def parser() -> argparse.ArgumentParser:
                     "(default: four spread over the run)")
     pl.set_defaults(func=cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks (`jaxbed bench fluid --help`, `jaxbed bench coupled --help`, "
-                       "`jaxbed bench contacts --help`, `jaxbed bench calibration --help`)")
-    b.add_argument("what", help="which benchmark: fluid, coupled, contacts or calibration")
+    b = sub.add_parser("bench", help="benchmarks (`jaxbed bench WHAT --help`; WHAT: " + ", ".join(BENCHMARKS) + ")")
+    b.add_argument("what", help="which benchmark: " + ", ".join(BENCHMARKS))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of the benchmark")
     b.set_defaults(func=cmd_bench)
 

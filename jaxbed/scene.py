@@ -13,6 +13,7 @@ import math
 import os
 import re
 import tomllib
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,6 +93,31 @@ class Scene:
     @property
     def n_cells(self) -> int:
         return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def particle_groups(self) -> list[str]:
+        """Group names in order of first appearance; a particle's group index points into this list."""
+        return list(dict.fromkeys(p.group for p in self.particles))
+
+    def contact_stiffness(self) -> float:
+        """Normal spring stiffness in lattice units: contact.stiffness (N/m) converted, or the weight
+        rule of DESIGN §1 (0.6 δ₀ compression under the net weight of one particle of the most
+        numerous group; `contacts.paper_stiffness`)."""
+        from .contacts.laws import paper_stiffness
+
+        c, units = self.contact, self.units
+        if c.stiffness != "weight_rule":
+            return units.stiffness_to_lattice(c.stiffness)
+        g = math.hypot(*units.acceleration_to_lattice(self.fluid.gravity))
+        names = self.particle_groups()
+        counts = [sum(p.group == name for p in self.particles) for name in names]
+        ref = next(p for p in self.particles if p.group == names[counts.index(max(counts))])
+        density_ratio = ref.density / self.fluid.density
+        if g == 0 or density_ratio == 1.0:
+            raise SceneError(f"contact.stiffness = 'weight_rule' needs a net weight of a {ref.group!r} particle, "
+                             f"but gravity = {list(self.fluid.gravity)} m/s^2 and density ratio = "
+                             f"{density_ratio:g}; give contact.stiffness in N/m")
+        return paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g, c.spring_range,
+                               c.stiffness_rule_prefactor)
 
     @property
     def population_bytes(self) -> int:
@@ -625,9 +651,12 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
             warnings.append("fluid.initial.kind = 'shear_wave' is periodic in z but domain.boundaries.z is not")
     if particles and (dmin := min(p.diameter for p in particles)) / numerics.dx < 4:
         warnings.append(f"smallest particle diameter {dmin:g} m is only {dmin / numerics.dx:.3g} cells (< 4)")
-    return Scene(
+    scene = Scene(
         name=name, description=description, scenario=scenario, domain_size=size, boundaries=boundaries,
         wall_velocity=walls, fluid=fluid, numerics=numerics, particles=particles, contact=contact, run=run,
         units=units, shape=shape, tau=tau, nu_lattice=None if tau is None else (tau - 0.5) / 3.0,
         n_steps=n_steps, record_every=record_every, field_every=field_every, velocity_scale=velocity,
         velocity_source=source, mach=mach, warnings=tuple(warnings), raw=data)
+    from . import stability_limits  # the measured stability map (`jaxbed bench stability`)
+
+    return dataclasses.replace(scene, warnings=scene.warnings + stability_limits.check(scene))

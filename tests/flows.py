@@ -27,12 +27,4 @@ def convergence_order(h, err):
 
 def taylor_green_3d(n, amplitude):
     """3D Taylor–Green vortex on an n³ periodic box (Brachet et al. 1983): (rho, u)."""
-    k = 2 * np.pi / n
-    x, y, z = np.meshgrid(centres(n), centres(n), centres(n), indexing="ij")
-    u = np.stack([
-        amplitude * np.sin(k * x) * np.cos(k * y) * np.cos(k * z),
-        -amplitude * np.cos(k * x) * np.sin(k * y) * np.cos(k * z),
-        np.zeros_like(x),
-    ])
-    p = amplitude**2 / 16 * (np.cos(2 * k * x) + np.cos(2 * k * y)) * (np.cos(2 * k * z) + 2)
-    return 1.0 + 3.0 * p, u
+    return initial.taylor_green_3d(n, amplitude)

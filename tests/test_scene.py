@@ -266,7 +266,7 @@ def test_to_toml_round_trip():
                  ("domain.wall_velocity", {"z_high": [0.0, 1e-4, 0.0]}), ("fluid.gravity", [0.0, 0.0, -9.81]),
                  ("numerics.dx", None), ("numerics.cells_per_diameter", 2), ("numerics.tau", None),
                  ("numerics.dt", 1e-3), ("numerics.collision", "bgk"), ("contact.friction_pairs", {"bed-alien": 0.5}),
-                 ("contact.stiffness", 12.5), ("run.field_interval", 0.1), particles=[SPHERE, alien])
+                 ("contact.stiffness", 3e-4), ("run.field_interval", 0.1), particles=[SPHERE, alien])
     for s in [load_scene(data), load_scene("taylor_green"), load_scene("poiseuille")]:
         text = s.to_toml()
         tomllib.loads(text)

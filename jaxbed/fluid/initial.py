@@ -44,4 +44,24 @@ def shear_wave(shape, amplitude, velocity=(0.0, 0.0, 0.0)):
     return rho, u
 
 
+def taylor_green_3d(n, amplitude):
+    """3D Taylor–Green vortex on an n³ periodic box (Brachet et al. 1983, J. Fluid Mech. 130):
+
+        u = U sin kx cos ky cos kz,  v = −U cos kx sin ky cos kz,  w = 0,
+        p = ρ₀U²/16 (cos 2kx + cos 2ky)(cos 2kz + 2),  ρ = 1 + p/c_s²,  k = 2π/n.
+
+    Not an exact solution: vortex stretching moves energy to small scales (the classic stability
+    test); the kinetic energy never grows.
+    """
+    k = 2 * np.pi / n
+    x, y, z = np.meshgrid(_centres(n), _centres(n), _centres(n), indexing="ij")
+    u = np.stack([
+        amplitude * np.sin(k * x) * np.cos(k * y) * np.cos(k * z),
+        -amplitude * np.cos(k * x) * np.sin(k * y) * np.cos(k * z),
+        np.zeros_like(x),
+    ])
+    p = amplitude**2 / 16 * (np.cos(2 * k * x) + np.cos(2 * k * y)) * (np.cos(2 * k * z) + 2)
+    return 1.0 + 3.0 * p, u
+
+
 INITIAL_FLOWS = {"rest": rest, "uniform": rest, "taylor_green": taylor_green, "shear_wave": shear_wave}

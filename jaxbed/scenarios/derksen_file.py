@@ -212,8 +212,12 @@ class DerksenPreview:
 
     @property
     def warnings(self) -> tuple:
-        """The skeleton scene's warnings, plus τ close to ½ at a reduced resolution with a suggested fix."""
+        """The skeleton scene's warnings, the stability map's with the bed particle free (as in the built
+        scene), plus τ close to ½ at a reduced resolution with a suggested fix."""
+        from ..stability_limits import check
+
         c, out = self.spec.case, list(self.skeleton.warnings)
+        out += [w for w in check(self.skeleton, free=self.skeleton.particles) if w not in out]
         tau = self.skeleton.tau
         if tau < TAU_WARN and c.viscous_steps is not None:
             keep = PAPER_VISCOUS_STEPS * c.cells_per_db / PAPER_CELLS_PER_DB
