@@ -21,7 +21,8 @@ Three problems, one knob varied at a time around a default setting (lattice unit
             (z_bs − z_a)/d_b and angle Ψ (`jaxbed.metrics`) at the horizon. Errors |s/s_ref − 1| and
             |Ψ − Ψ_ref| (degrees) against the finest cells per d_b with the default knobs. Knobs: cells
             per d_b, precision, collision, lateral domain size; default 6 cells, float32, regularized,
-            4 × 4 d_b. Each resolution and lateral size has its own dry-settled bed (`prepare_bed`).
+            4 × 4 d_b (lateral 4, 5, 6 d_b: at 3 d_b fewer than 10 bed spheres are free, too few for
+            z_bs). Each resolution and lateral size has its own dry-settled bed (`prepare_bed`).
 
 Timing: stokes and settling are run in 10 (20) equal jitted chunks compiled ahead of time; each chunk
 is forced with `block_until_ready` and `time_s` = median chunk time × chunks (compile time apart).
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import platform
 import re
@@ -80,7 +82,7 @@ def _plan(mode: str) -> dict:
     derksen = ({"cells_per_db": 6 if full else 4, "precision": "float32", "collision": "regularized", "lateral": 4.0},
                {"cells_per_db": [4, 5, 6, 8, 10] if full else [4, 6], "precision": ["float32", "float64"],
                 "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
-                "lateral": [3.0, 4.0, 6.0] if full else [4.0]}, "cells_per_db")
+                "lateral": [4.0, 5.0, 6.0] if full else [4.0]}, "cells_per_db")
     if mode == "smoke":
         stokes[0].update(d=4, t_star=0.3)
         stokes = (stokes[0], {"d": [4], "precision": ["float32", "float64"]})
@@ -297,7 +299,7 @@ def _derksen_mini() -> dict:
 # ----------------------------------------------------------------------------------------------- driver
 
 def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, horizon=0.06, bed_cache=None,
-        derksen_repeats=1, overrides=None) -> dict:
+        derksen_repeats=1, overrides=None, progress_out=None) -> dict:
     """The report: every case of `_plan(mode)` for the chosen problems (module docstring)."""
     import jax
 
@@ -331,11 +333,14 @@ def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, ho
                 status = "ok" if info.pop("finite") else "unstable"
                 if status == "ok" and not math.isfinite(info["result"]):
                     status = "no contact by the horizon"  # derksen: s is defined from first contact on
-            except FloatingPointError as err:  # pragma: no cover - a run that raises on NaN
-                info, status = {"message": str(err)}, "unstable"
+            except Exception as err:  # noqa: BLE001 - one failing case (bad input, library error) must not end the run
+                info, status = {"message": f"{type(err).__name__}: {err}"}, "failed"
             row.update(info, status=status, peak_rss_mib=_peak_rss_mib(), rss_before_mib=rss0,
                        peak_rss_reset=reset)
             rows.append(row)
+            if progress_out:  # the report so far, so that an interrupted run leaves its finished cases
+                with open(progress_out, "w") as fh:
+                    json.dump({"partial": True, "rows": rows}, fh, indent=1)
             print(f"[{time.perf_counter() - t0:7.1f} s] {problem} {knob}={value}: {row.get('metric', '')} = "
                   f"{row.get('result', float('nan')):.5g}, {row.get('time_s', float('nan')):.2f} s, {status}", flush=True)
     _errors(rows)
@@ -395,6 +400,11 @@ def _fmt(x, spec=".3g"):
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
+def _rise(r):
+    """Peak RSS of the case above the process's RSS when it started (MiB), or None."""
+    return r["peak_rss_mib"] - r["rss_before_mib"] if "peak_rss_mib" in r else None
+
+
 def markdown(report) -> str:
     """The trade-off table (one row per case) and the recommended Derksen setting."""
     errors = {"stokes": "abs(K/2.842 − 1)", "settling": "abs(Re/Re_ref − 1)", "derksen": "abs(s/s_ref − 1)"}
@@ -403,7 +413,7 @@ def markdown(report) -> str:
              f"`run_scene` to t = {report['derksen_horizon_s']:g} s); peak RSS of the process during the case "
              "(VmHWM, reset per case); XLA = compiled chunk temp + argument bytes.", "",
              "| problem | knob | value | metric | error | change vs default | time s | × ref time | compile s "
-             "| peak RSS MiB | XLA MiB | status |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| peak RSS MiB (rise) | XLA MiB | status |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["rows"]:
         tag = " **ref**" if r["is_reference"] else (" *(default)*" if r["is_default"] else "")
         metric = f"{r.get('metric', '')} = {_fmt(r.get('result'), '.4g')}" if "result" in r else ""
@@ -412,7 +422,8 @@ def markdown(report) -> str:
         lines.append(f"| {r['problem']} | {r['knob']} | {r['value']}{tag} | {metric} | {_fmt(r.get('error'))} | "
                      f"{_fmt(r.get('change'), '+.2%')} | {_fmt(r.get('time_s'), '.3g')} | "
                      f"{_fmt(r.get('time_ratio'), '.3g')} | {_fmt(r.get('compile_s'), '.2g')} | "
-                     f"{_fmt(r.get('peak_rss_mib'), '.0f')} | {_fmt(r.get('xla_mib'), '.2g')} | {r['status']} |")
+                     f"{_fmt(r.get('peak_rss_mib'), '.0f')} ({_fmt(_rise(r), '.0f')}) | "
+                     f"{_fmt(r.get('xla_mib'), '.2g')} | {r['status']} |")
     lines.append("")
     lines.append("Errors: " + "; ".join(f"{p}: {e}" for p, e in errors.items() if p in report["problems"]) +
                  " (ref = finest run of the problem with the default knobs; derksen angle error in degrees).")
@@ -502,7 +513,14 @@ def main(argv=None) -> dict:
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
     p.add_argument("--markdown", help="also write the Markdown table here")
     p.add_argument("--plot", help="also write the Pareto plot (PNG) here")
+    p.add_argument("--report", help="re-render the Markdown/plot of a saved JSON report instead of running")
     args = p.parse_args(argv)
+    if args.report:
+        with open(args.report) as fh:
+            report = json.load(fh)
+        if args.plot:
+            report["plot"] = plot(report, args.plot)
+        return publish(report, markdown(report), args.out, args.markdown)
     mode = "smoke" if args.smoke else ("quick" if args.quick else "full")
     horizon = args.horizon or (0.06 if mode == "full" else 0.03)
     overrides = {}
@@ -510,7 +528,8 @@ def main(argv=None) -> dict:
                                  ("derksen", "cells_per_db", args.derksen_cells)):
         if values:
             overrides[problem] = {key: values}
-    report = run(tuple(args.problems), mode, args.budget, horizon, args.bed_cache, args.derksen_repeats, overrides)
+    report = run(tuple(args.problems), mode, args.budget, horizon, args.bed_cache, args.derksen_repeats, overrides,
+                 progress_out=args.out)
     if args.plot:
         report["plot"] = plot(report, args.plot)
     return publish(report, markdown(report), args.out, args.markdown)
