@@ -16,7 +16,7 @@ from .diagnostics import InstabilityError
 from .driver import RunReport, run_scene
 from .fluid import BGK, TRT, FreeSlip, NoSlip, Periodic, Regularized
 from .ibm import Markers, Peskin4, Roma3, TwoPoint
-from .io import RunWriter, load_checkpoint, read_run, save_checkpoint
+from .io import RunWriter, load_checkpoint, read_run, read_segments, save_checkpoint
 from .lattice import D3Q19, D3Q27, VelocitySet
 from .params import Params
 from .particles import ParticleProperties, ParticleState
@@ -40,6 +40,6 @@ __all__ = [
     "InstabilityError", "LatticeUnits", "NoSlip", "Params", "Periodic", "PlainScan", "Regularized",
     "RunReport", "RunWriter", "Scene", "SceneError", "Simulation", "State", "VelocitySet",
     "advance", "build", "builtin_scenes", "initial_state", "kinetic_energy", "load_checkpoint",
-    "load_scene", "macroscopic", "read_run", "rollout", "run_scene", "run_steps", "save_checkpoint",
+    "load_scene", "macroscopic", "read_run", "read_segments", "rollout", "run_scene", "run_steps", "save_checkpoint",
     "step",
 ]

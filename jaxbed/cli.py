@@ -27,7 +27,7 @@ def _report(report) -> int:
               f"{res['final_angle_deg']:.3g} deg, at rest from t = {res['rest_time']:.4g} s (NaN: not yet)")
     if report.message:
         print(f"  {report.message}", file=sys.stderr)
-    return EXIT_OK if report.ok else EXIT_RUN_FAILED
+    return EXIT_OK if report.ok or report.status == "paused" else EXIT_RUN_FAILED
 
 
 def _precision(precision: str):
@@ -76,7 +76,8 @@ def cmd_run(args) -> int:
         print(f"warning: {w}", file=sys.stderr)
     out = Path(args.out or f"{scene.name}.h5")
     with _precision(scene.numerics.precision):
-        report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet)
+        report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet,
+                           max_wall_s=args.max_wall)
     code = _report(report)
     if args.plot:
         from .plot import plot_run
@@ -191,6 +192,9 @@ def parser() -> argparse.ArgumentParser:
                    help="override a scene value, e.g. --set numerics.tau=0.55 (repeatable)")
     r.add_argument("--checkpoint", help="write a restart file here at the end (or when stopped)")
     r.add_argument("--resume", help="continue from this restart file")
+    r.add_argument("--max-wall", type=float, metavar="SECONDS",
+                   help="pause after the chunk that passes this wall time (with --checkpoint: continue later "
+                        "with --resume; the run file then holds this segment)")
     r.add_argument("--plot", action="store_true", help="write the plots next to the run file")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)

@@ -34,7 +34,8 @@ from .step import macroscopic
 
 @dataclass
 class RunReport:
-    """What a run did. `status` is 'completed', 'interrupted' or 'failed' (see `message`)."""
+    """What a run did. `status` is 'completed', 'paused' (wall-time budget), 'interrupted' or 'failed'
+    (see `message`)."""
 
     path: Path
     status: str
@@ -123,9 +124,11 @@ def _chunk_plan(scene: Scene, start: int):
 
 
 def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool = True,
-              snapshots: bool = True) -> RunReport:
+              snapshots: bool = True, max_wall_s: float | None = None) -> RunReport:
     """Run `scene`, writing the run file `out`. Optionally write a restart file `checkpoint` at the end
-    (and when stopped), or continue from the restart file `resume`."""
+    (and when stopped), or continue from the restart file `resume`. `max_wall_s`: pause (status
+    "paused") after the first chunk that ends past this many seconds of wall time, compile included —
+    with `checkpoint`, a long run is then continued call by call (`--resume`)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sim: Simulation = build(scene)
@@ -216,6 +219,9 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
                            max_mass_drift=scene.run.max_mass_drift)
                 if interrupted.is_set():
                     status, message = "interrupted", f"interrupted by the user at step {step}"
+                    break
+                if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s and step < scene.n_steps:
+                    status, message = "paused", f"wall-time budget {max_wall_s:g} s reached at step {step}"
                     break
     except diag.InstabilityError as err:
         status, message, state = "failed", str(err), previous

@@ -277,6 +277,33 @@ def read_run(path, *, load_fields: bool = True) -> dict:
         }
 
 
+def read_segments(paths, *, load_fields: bool = False) -> dict:
+    """One run read from the run files of its consecutive segments (a run continued with `--resume`,
+    each call writing its own file): series and field snapshots concatenated in time, attributes and
+    particle tables from the first file, results from the last. Same layout as `read_run`."""
+    runs = [read_run(p, load_fields=load_fields) for p in paths]
+    if not runs:
+        raise ValueError("read_segments: no run files given")
+    for prev, run in zip(runs, runs[1:]):
+        if run["time"].size and prev["time"].size and run["time"][0] <= prev["time"][-1]:
+            raise ValueError(f"read_segments: segments overlap or are out of order (a segment starts at "
+                             f"t = {run['time'][0]:.6g} s, the previous one ends at {prev['time'][-1]:.6g} s)")
+
+    def cat(parts):
+        parts = [x for x in parts if x is not None]
+        if not parts:
+            return None
+        if isinstance(parts[0], Mapping):
+            return {k: cat([x.get(k) for x in parts]) for k in parts[0]}
+        return np.concatenate([np.asarray(x) for x in parts])
+
+    merged = dict(runs[0], time=cat([r["time"] for r in runs]),
+                  diagnostics=cat([r["diagnostics"] for r in runs]),
+                  series_particles=cat([r["series_particles"] for r in runs]),
+                  fields=cat([r["fields"] for r in runs]), results=runs[-1]["results"])
+    return merged
+
+
 def _leaf_names(tree) -> tuple[list[str], list[str], list, object]:
     """Flatten ``tree``; return (dataset names, key strings, leaves, treedef)."""
     flat, treedef = jax.tree_util.tree_flatten_with_path(tree)

@@ -11,7 +11,7 @@ import pytest
 
 from jaxbed import diagnostics as diag
 from jaxbed.driver import run_scene
-from jaxbed.io import read_run
+from jaxbed.io import read_run, read_segments
 from jaxbed.scene import load_scene
 
 TG_SHORT = ["run.duration=0.04", "run.record_interval=0.004", "run.chunk_steps=36",
@@ -53,6 +53,28 @@ def test_restart_is_bit_identical(tmp_path):
     a, b = read_run(tmp_path / "full.h5"), read_run(tmp_path / "resumed.h5")
     tail = len(b["time"])
     np.testing.assert_array_equal(a["diagnostics"]["kinetic_energy"][-tail:], b["diagnostics"]["kinetic_energy"])
+
+
+def test_wall_time_budget_pauses_and_resumes_bit_identically(tmp_path):
+    """max_wall_s = 0 pauses after the first chunk with a checkpoint (status 'paused', partial run file
+    readable); resuming segment by segment ends on the same populations as one uninterrupted run."""
+    full = run_scene(_scene(0.04), tmp_path / "full.h5", progress=False)
+    segments, resume = [], None
+    for k in range(20):
+        report = run_scene(_scene(0.04), tmp_path / f"part{k}.h5", checkpoint=tmp_path / f"ck{k}.h5",
+                           resume=resume, progress=False, max_wall_s=0.0)
+        segments.append(report)
+        resume = tmp_path / f"ck{k}.h5"
+        if report.status != "paused":
+            break
+    assert len(segments) >= 2 and all(r.status == "paused" for r in segments[:-1]), [r.status for r in segments]
+    assert segments[-1].ok and segments[-1].step == 120
+    assert read_run(tmp_path / "part0.h5")["results"]["status"] == "paused"
+    np.testing.assert_array_equal(np.asarray(segments[-1].state.f), np.asarray(full.state.f))
+    whole, merged = read_run(tmp_path / "full.h5"), read_segments([tmp_path / f"part{k}.h5" for k in range(len(segments))])
+    np.testing.assert_array_equal(merged["time"], whole["time"])
+    np.testing.assert_array_equal(merged["diagnostics"]["kinetic_energy"], whole["diagnostics"]["kinetic_energy"])
+    assert merged["results"]["status"] == "completed"
 
 
 def test_resume_refuses_a_different_lattice(tmp_path):
