@@ -431,47 +431,57 @@ def markdown(report) -> str:
 
 
 def plot(report, path):
-    """Fluid stability maps (τ − ½ against Mach, one panel per operator and resolution; colour = error,
-    × = unstable) and the particle map (ρ_p/ρ against operator and d)."""
+    """Fluid stability maps (τ − ½ against Mach; a row per resolution, a column per operator; colour =
+    2D Taylor–Green error, × = unstable) and, in the last column, the particle map (ρ_p/ρ per operator
+    and d)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
-    fluid = report.get("fluid", [])
-    panels = list(dict.fromkeys((r["operator"], r["n"]) for r in fluid))
-    n_panels = len(panels) + (1 if report.get("particle") else 0)
-    fig, axes = plt.subplots(1, max(n_panels, 1), figsize=(3.2 * max(n_panels, 1), 3.4), squeeze=False)
-    axes = axes[0]
+    fluid, particle = report.get("fluid", []), report.get("particle", [])
+    ops = list(dict.fromkeys(r["operator"] for r in fluid))
+    sizes = sorted({r["n"] for r in fluid})
+    n_rows, n_cols = max(len(sizes), 1), len(ops) + (1 if particle else 0)
+    fig = plt.figure(figsize=(3.0 * max(n_cols, 1) + 1.0, 2.8 * n_rows), constrained_layout=True)
+    grid = fig.add_gridspec(n_rows, max(n_cols, 1))
     errors = [r["error"] for r in fluid if r["stable"] and r["error"]]
     norm = LogNorm(min(errors), max(errors)) if errors else None
-    scatter = None
-    for ax, (name, n) in zip(axes, panels):
-        rows = [r for r in fluid if r["operator"] == name and r["n"] == n]
-        ok = [r for r in rows if r["stable"] and r["error"]]
-        bad = [r for r in rows if not r["stable"]]
-        scatter = ax.scatter([r["mach"] for r in ok], [r["tau"] - 0.5 for r in ok], c=[r["error"] for r in ok],
-                             norm=norm, cmap="viridis", s=60)
-        ax.scatter([r["mach"] for r in bad], [r["tau"] - 0.5 for r in bad], marker="x", c="red", s=60)
-        ax.set(xscale="log", yscale="log", xlabel="Mach", title=f"{name}, {n}³")
-    if panels:
-        axes[0].set_ylabel("τ − 1/2")
-        if scatter is not None:
-            fig.colorbar(scatter, ax=list(axes[:len(panels)]), label="2D TG velocity error", shrink=0.8)
-    particle = report.get("particle", [])
+    scatter, axes = None, []
+    for i, n in enumerate(sizes):
+        for j, name in enumerate(ops):
+            ax = fig.add_subplot(grid[i, j], sharey=axes[0] if axes else None)
+            axes.append(ax)
+            rows = [r for r in fluid if r["operator"] == name and r["n"] == n]
+            ok = [r for r in rows if r["stable"] and r["error"]]
+            bad = [r for r in rows if not r["stable"]]
+            scatter = ax.scatter([r["mach"] for r in ok], [r["tau"] - 0.5 for r in ok],
+                                 c=[r["error"] for r in ok], norm=norm, cmap="viridis", s=50)
+            ax.scatter([r["mach"] for r in bad], [r["tau"] - 0.5 for r in bad], marker="x", c="red", s=50)
+            machs = sorted({r["mach"] for r in rows})
+            ax.set(xscale="log", yscale="log", title=f"{name}, {n}³", xticks=machs,
+                   xticklabels=[f"{m:g}" for m in machs])
+            ax.minorticks_off()
+            if i == len(sizes) - 1:
+                ax.set_xlabel("Mach")
+            if j == 0:
+                ax.set_ylabel("τ − 1/2")
+    if scatter is not None:
+        fig.colorbar(scatter, ax=axes, label="2D Taylor–Green velocity error", shrink=0.8)
     if particle:
-        ax = axes[-1]
+        ax = fig.add_subplot(grid[:, -1])
         keys = sorted({(r["operator"], r["d"]) for r in particle}, key=lambda k: (OPERATORS.index(k[0]), k[1]))
         for i, key in enumerate(keys):
             rows = [r for r in particle if (r["operator"], r["d"]) == key]
             ok = [r["density_ratio"] for r in rows if r["stable"]]
             bad = [r["density_ratio"] for r in rows if not r["stable"]]
-            ax.scatter(ok, [i] * len(ok), c="tab:green", s=40)
-            ax.scatter(bad, [i] * len(bad), marker="x", c="red", s=50)
-        ax.set(xscale="log", xlabel="ρ_p/ρ", title=f"settling sphere (Ga {GALILEO:g})", yticks=range(len(keys)),
-               yticklabels=[f"{k[0]}, d={k[1]}" for k in keys])
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+            ax.scatter(ok, [i] * len(ok), c="tab:green", s=40, label="stable" if i == 0 else None)
+            ax.scatter(bad, [i] * len(bad), marker="x", c="red", s=50, label="unstable" if i == 0 else None)
+        ax.set(xscale="log", xlabel="ρ_p/ρ", title=f"free settling sphere, Ga {GALILEO:g}",
+               yticks=range(len(keys)), yticklabels=[f"{k[0]}, d = {k[1]}" for k in keys])
+        ax.legend(loc="lower right", fontsize="small")
+    fig.savefig(path, dpi=120)
     plt.close(fig)
     print(f"written {path}")
 
