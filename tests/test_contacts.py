@@ -238,6 +238,35 @@ def test_newtons_third_law_for_a_dense_mixed_configuration():
     assert float(jnp.max(jnp.abs(total_torque.sum(0)))) < 1e-12 * n * scale * 16
 
 
+def test_fixed_pairs_are_left_out_and_free_bodies_feel_the_same_loads():
+    """Half of a dense random mixed configuration fixed: no pair of two fixed bodies is listed, every
+    other pair is, and the contact loads on the free bodies equal those with all pairs (round-off)."""
+    rng = np.random.default_rng(5)
+    n = 40
+    kinds = np.where(np.arange(n) % 4 == 0, CYLINDER, SPHERE)
+    fixed = np.arange(n) % 2 == 0
+    x = rng.uniform(2.0, 14.0, (n, 3))
+    ps = ParticleState.create(x, quaternion=rng.normal(size=(n, 4)), velocity=rng.normal(0, 0.01, (n, 3)), dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=0.3, viscosity=0.05, dtype=F64)
+    loads = {}
+    for name, fix in (("all", np.zeros(n, bool)), ("half", fixed)):
+        props = ParticleProperties.create(kinds, 3.0, np.where(kinds == CYLINDER, 4.0, 0.0), density=1.5,
+                                          fixed=fix, dtype=F64)
+        config, params, state = dry_simulation((16, 16, 16), props, ps, cp, boundaries=(FreeSlip(),) * 3,
+                                               precision="float64", walls=())
+        pairs = state.contacts.pairs
+        count = int(pairs.count)
+        i, j = np.asarray(pairs.i)[:count], np.asarray(pairs.j)[:count]
+        loads[name] = (set(zip(i.tolist(), j.tolist())),
+                       contact_loads(state.particles, props, params.contacts, state.contacts, config.contacts)[:2])
+    every, listed = loads["all"][0], loads["half"][0]
+    assert listed == {(a, b) for a, b in every if not (fixed[a] and fixed[b])}
+    assert len(listed) < len(every)
+    free = ~fixed
+    for full, part in zip(loads["all"][1], loads["half"][1]):
+        np.testing.assert_allclose(np.asarray(part)[free], np.asarray(full)[free], rtol=1e-12, atol=1e-15)
+
+
 def test_static_friction_survives_neighbour_rebuilds():
     """An upright cylinder on four fixed spheres under gravity tilted by tan θ = 0.25 < μ = 0.5 is first
     settled with velocity damping; then, undamped, it stays put while a fast neutrally buoyant sphere far

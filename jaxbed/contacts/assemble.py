@@ -98,7 +98,7 @@ def bounding_radius(props: ParticleProperties):
 
 def initial_contacts(particles: ParticleState, props: ParticleProperties, config: ContactConfig) -> ContactState:
     """Pair list built at the current positions and zero springs."""
-    pairs = build_pairs(particles.position, bounding_radius(props), config.grid)
+    pairs = build_pairs(particles.position, bounding_radius(props), config.grid, props.fixed)
     dtype = particles.position.dtype
     spring = jnp.zeros((config.grid.capacity, 3), dtype) if config.friction else None
     wall = jnp.zeros((props.n, len(config.walls), 3), dtype) if (config.friction and config.walls) else None
@@ -221,7 +221,7 @@ def update_neighbours(p: ParticleState, props: ParticleProperties, state: Contac
     """Rebuild the pair list when a body moved more than skin/2 (lax.cond), remapping the springs."""
 
     def rebuild(s: ContactState):
-        new = build_pairs(p.position, bounding_radius(props), config.grid)
+        new = build_pairs(p.position, bounding_radius(props), config.grid, props.fixed)
         new = eqx.tree_at(lambda pl: pl.overflow, new, new.overflow | s.pairs.overflow)
         spring = remap(s.spring, s.pairs, new) if config.friction else None
         return ContactState(new, spring, s.wall_spring, s.rebuilds + 1)

@@ -131,8 +131,10 @@ def _cell_coords(position, grid: NeighbourGrid):
 
 
 @partial(jax.jit, static_argnums=2)
-def build_pairs(position, radius, grid: NeighbourGrid) -> PairList:
-    """Pairs with |x_j − x_i| < R_i + R_j + reach + skin (minimum image), by a cell list; jit-able."""
+def build_pairs(position, radius, grid: NeighbourGrid, fixed=None) -> PairList:
+    """Pairs with |x_j − x_i| < R_i + R_j + reach + skin (minimum image), by a cell list; jit-able.
+    `fixed` (N,) bool: pairs of two fixed bodies are left out (neither moves, so their loads are
+    never used)."""
     position = jax.lax.stop_gradient(position)
     radius = jax.lax.stop_gradient(radius)
     n = position.shape[0]
@@ -174,6 +176,10 @@ def build_pairs(position, radius, grid: NeighbourGrid) -> PairList:
         keys_all.append(jnp.minimum(j, b) * n + jnp.maximum(j, b))
         keep_all.append(keep_b)
     keep = jnp.concatenate(keep_all)
+    if fixed is not None:
+        fixed = jnp.asarray(fixed, bool)
+        key = jnp.concatenate(keys_all)  # padding candidates (j = N) may give i + 1 = N: clipped, not kept
+        keep = keep & ~(fixed[jnp.minimum(key // n, n - 1)] & fixed[key % n])
 
     count = jnp.sum(keep, dtype=jnp.int32)
     (hit,) = jnp.nonzero(keep, size=grid.capacity, fill_value=keep.size)

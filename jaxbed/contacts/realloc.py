@@ -25,7 +25,7 @@ def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0
         grid = dataclasses.replace(grid, capacity=int(pairs_needed * 1.25) + 1)
     cc = dataclasses.replace(cc, grid=grid)
     old = state.contacts
-    pairs = build_pairs(state.particles.position, bounding_radius(params.particles), grid)
+    pairs = build_pairs(state.particles.position, bounding_radius(params.particles), grid, params.particles.fixed)
     spring = None
     if cc.friction:
         # keep the old build's springs: remap via a copy of the old list (keys are capacity-independent)
