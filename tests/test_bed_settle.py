@@ -22,6 +22,7 @@ from jaxbed.bed import (
     grow_packing,
     prepare_bed,
     settle_dry,
+    settle_wet,
     surface_height,
 )
 from jaxbed.contacts import ContactParams, paper_stiffness
@@ -242,3 +243,33 @@ def test_cylinder_bed_settles_without_nan():
     assert res.max_speed[-1] < 1e-2 * math.sqrt(g * D)
     # centres inside the domain and above the floor by at least the half-thickness of a flat cylinder
     assert bed.positions[:, 2].min() > 0.5 * bed.diameter - 0.3
+
+
+def test_wet_settling_through_the_liquid_comes_to_rest_like_the_dry_bed():
+    """47 spheres d_b = 6, ρ_b/ρ = 1.1 (the paper's; ≥ 6 cells per d_b is the stable side of the stability
+    map), the paper's g at this resolution, released with the free ones lifted by 0.2 d_b: settled
+    through the liquid (regularized, τ = 0.6, no damping) they come to rest — the largest free speed
+    below 10⁻³√(g d) — below where they started, with no overlap deeper than 0.05 d_b, and the bed
+    surface z_bs within 0.1 d_b of the same start settled dry (damped)."""
+    d, g, rho = 6.0, 3.357e-4 * (16 / 6) ** 3, 1.1
+    pk = grow_packing(47, d + 0.4 * DELTA0, lateral=(24.0, 24.0), target_phi=0.6, seed=0)
+    assert pk.converged
+    fixed = fixed_bottom_layer(pk.positions, d, 1.5, bottom=0.0)
+    start = np.array(pk.positions)
+    start[~fixed, 2] += 0.2 * d
+    props = ParticleProperties.create(np.full(47, SPHERE), d, 0.0, rho, fixed, dtype=F32)
+    k = paper_stiffness(d, rho, g)
+    omega_c = math.sqrt(k / (0.5 * rho * math.pi * d**3 / 6))
+    cp = ContactParams.create(stiffness=k, friction=0.25, damping=0.6 * omega_c, dtype=F32)
+    box = (24, 24, 36)
+    wet = settle_wet(props, ParticleState.create(start, dtype=F32), box, cp, g, tau=0.6, max_steps=20_000)
+    dry = settle_dry(props, ParticleState.create(start, dtype=F32), box, cp, g, max_steps=20_000)
+    assert wet.converged and dry.converged, (wet.steps, wet.max_speed[-3:])
+    pos = np.asarray(wet.particles.position, float)
+    assert np.all(np.isfinite(pos))
+    assert np.mean(pos[~fixed, 2] - start[~fixed, 2]) < -0.1 * d  # it fell through the liquid
+    _, gaps = pair_gaps(pos, d, box)
+    assert gaps.min() > -0.05 * d, gaps.min()
+    z_wet = surface_height(pos, ~fixed)
+    z_dry = surface_height(np.asarray(dry.particles.position, float), ~fixed)
+    assert abs(z_wet - z_dry) < 0.1 * d, (z_wet / d, z_dry / d)

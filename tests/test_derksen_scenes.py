@@ -141,6 +141,7 @@ def test_preview_toml_round_trip():
     ("numerics.collision=lbgk", ("numerics.collision", "lbgk", "regularized")),
     ("numerics.tau=0.6", ("numerics.viscous_steps", "exactly one")),
     ("numerics.ibm_kernel=gauss", ("numerics.ibm_kernel", "gauss", "roma3")),
+    ("numerics.bed_settling=damp", ("numerics.bed_settling", "damp", "'wet'")),
     ("run.steps=0", ("run.steps", ">= 1")),
 ])
 def test_bad_input_names_the_field_before_building(override, fragments, tmp_path):

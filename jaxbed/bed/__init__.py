@@ -24,7 +24,7 @@ from .packing import (
     random_quaternions,
     replace_by_cylinders,
 )
-from .settle import PreparedBed, SettleResult, Shake, contact_frequency, prepare_bed, settle_dry
+from .settle import PreparedBed, SettleResult, Shake, contact_frequency, prepare_bed, settle_dry, settle_wet
 from .store import Bed, load_bed, save_bed
 
 __all__ = [
@@ -36,7 +36,7 @@ __all__ = [
     "bond_order_q6", "bulk_packing_fraction", "coordination_number", "packing_fraction",
     "surface_height",
     # settle
-    "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry",
+    "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry", "settle_wet",
     # store
     "Bed", "load_bed", "save_bed",
 ]

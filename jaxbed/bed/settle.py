@@ -8,7 +8,9 @@ the free particles). Optional horizontal shaking adds a_x = A g sin(2π t/T) to 
 the scan (A in units of g, T in units of √(d/g)); the shaking phase runs first and the bed then
 settles unshaken.
 
-`prepare_bed` is the whole of DESIGN.md §2 "Bed preparation" for a dry bed: grow (`grow_packing`),
+`settle_wet` settles through the liquid instead (the coupled step, no damping; faithful, slower).
+
+`prepare_bed` is the whole of DESIGN.md §2 "Bed preparation": grow (`grow_packing`),
 place on the floor z = 0 of the domain, fix the bottom layer, settle, measure (z_bs, bulk φ,
 coordination), optionally cached on disk keyed by a hash of every parameter.
 
@@ -145,13 +147,8 @@ def settle_dry(props: ParticleProperties, particles: ParticleState, box_shape, c
     Raises RuntimeError with the step number if positions or velocities become non-finite.
     """
     t0 = time.perf_counter()
-    g = np.asarray(gravity, np.float64)
-    g = np.array([0.0, 0.0, -abs(float(g))]) if g.ndim == 0 else g
-    if g.shape != (3,):
-        raise ValueError(f"settle_dry: gravity must be a scalar or a 3-vector, got {gravity!r}")
+    g = _gravity_vector(gravity, "settle_dry")
     g_mag = float(np.linalg.norm(g))
-    if chunk < 1 or max_steps < 1:
-        raise ValueError(f"settle_dry: chunk = {chunk} and max_steps = {max_steps} must be >= 1")
     d_ref = _reference_diameter(props)
     if speed_tol is None:
         speed_tol = 1e-3 * math.sqrt(g_mag * d_ref)
@@ -162,6 +159,57 @@ def settle_dry(props: ParticleProperties, particles: ParticleState, box_shape, c
     config, params, state = dry_simulation(tuple(box_shape), props, particles, contact_params, gravity=tuple(g),
                                            boundaries=boundaries, precision=precision, lubrication=lubrication,
                                            friction=friction, skin=skin)
+    return _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, progress, shake, t0, "settle_dry")
+
+
+def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, contact_params: ContactParams,
+               gravity, *, tau: float, collision: str = "regularized", max_steps: int, chunk: int = 500,
+               speed_tol=None, progress: bool = False, friction: bool = True, skin: float = 1.0) -> SettleResult:
+    """Settle bodies through the liquid (the faithful preparation of DESIGN.md §2): the coupled step —
+    lattice Boltzmann fluid at relaxation time `tau` with `collision`, immersed boundaries, the
+    internal-fluid momentum, lubrication with the fluid's ν = (τ − ½)/3 and the contact laws — from
+    rest, until the largest free-particle speed is below speed_tol (default 10⁻³·√(|g| d)). No
+    artificial damping (`contact_params.damping` acts in dry runs only). Domain periodic in x, y with
+    free-slip walls at z = 0, n_z; gravity as for `settle_dry`. The light bed particles need ≳ 6 cells
+    per diameter with the regularized operator at ρ_b/ρ = 1.1 (`jaxbed bench stability`).
+    Raises RuntimeError with the step number if the bodies' state becomes non-finite.
+    """
+    from ..config import Config
+    from ..contacts import add_contacts
+    from ..fluid import FreeSlip, Periodic
+    from ..fluid.collision import make_collision
+    from ..params import Params
+    from ..particles.coupling import add_particles
+    from ..state import initial_state
+
+    t0 = time.perf_counter()
+    g = _gravity_vector(gravity, "settle_wet")
+    g_mag = float(np.linalg.norm(g))
+    d_ref = _reference_diameter(props)
+    speed_tol = 1e-3 * math.sqrt(g_mag * d_ref) if speed_tol is None else speed_tol
+    dtype = particles.position.dtype
+    config = Config(tuple(int(v) for v in box_shape), collision=make_collision(collision),
+                    boundaries=(Periodic(), Periodic(), FreeSlip()),
+                    precision="float64" if dtype == jnp.float64 else "float32")
+    params = Params.create(tau, gravity=tuple(g), dtype=dtype)
+    config, params, state = add_particles(config, params, initial_state(config), props, particles)
+    config, params, state = add_contacts(config, params, state, contact_params, friction=friction, skin=skin)
+    return _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, progress, None, t0, "settle_wet")
+
+
+def _gravity_vector(gravity, name):
+    g = np.asarray(gravity, np.float64)
+    g = np.array([0.0, 0.0, -abs(float(g))]) if g.ndim == 0 else g
+    if g.shape != (3,):
+        raise ValueError(f"{name}: gravity must be a scalar or a 3-vector, got {gravity!r}")
+    return g
+
+
+def _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, progress, shake, t0, name):
+    """The chunk loop of `settle_dry`/`settle_wet`: shaking first (if any), then until at rest."""
+    if chunk < 1 or max_steps < 1:
+        raise ValueError(f"{name}: chunk = {chunk} and max_steps = {max_steps} must be >= 1")
+    dtype = state.particles.position.dtype
     no_drive = jnp.asarray([0.0, 1.0], dtype)
     shake_steps = 0
     drive = no_drive
@@ -179,9 +227,9 @@ def settle_dry(props: ParticleProperties, particles: ParticleState, box_shape, c
         vmax = float(vmax)
         history.append(vmax)
         if not bool(finite):
-            raise RuntimeError(f"settle_dry: non-finite particle positions or velocities by step {steps}")
+            raise RuntimeError(f"{name}: non-finite particle positions or velocities by step {steps}")
         if progress:
-            print(f"settle_dry: step {steps:7d}  max |u| = {vmax:.3e} (tol {speed_tol:.1e})"
+            print(f"{name}: step {steps:7d}  max |u| = {vmax:.3e} (tol {speed_tol:.1e})"
                   f"{'  shaking' if shaking else ''}  {time.perf_counter() - t0:.1f} s", flush=True)
         if not shaking and vmax < speed_tol:
             converged = True
@@ -265,8 +313,9 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
                 gravity: float = 3.36e-4, mu: float = 0.25, stiffness_rule: str = "text", phi: float = 0.6,
                 fixed_thickness: float = 1.5, seed: int = 0, shape: str = "sphere", shake=False,
                 damping=None, damping_ratio: float = 0.3, max_steps: int = 200_000, chunk: int = 500,
-                speed_tol=None, dtype=jnp.float32, progress: bool = False, cache_dir=None) -> PreparedBed:
-    """Grow, place, fix and settle a dry bed of n spheres (or cylinders) of diameter d_b (lattice units).
+                speed_tol=None, dtype=jnp.float32, progress: bool = False, cache_dir=None, settling: str = "dry",
+                tau=None, collision: str = "regularized") -> PreparedBed:
+    """Grow, place, fix and settle (dry or wet) a bed of n spheres (or cylinders) of diameter d_b (lattice units).
 
     lateral_db: (L_x, L_y) in d_b (rounded to whole lattice cells, periodic); height_db: domain
     height n_z in d_b (default: the grown packing's height plus 2 d_b). density_ratio ρ_b/ρ,
@@ -284,7 +333,15 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     damping: γ per step; default 2·damping_ratio·ω_c (`contact_frequency`), ≈ 0.019 at g = 3.36·10⁻⁴.
     cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of all parameters
     and read back (`load_bed`) on a later call with the same parameters.
+    settling: "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
+    relaxation time `tau` with `collision`, no damping: faithful, ≈ 10–50× slower; not with shake).
     """
+    if settling not in ("dry", "wet"):
+        raise ValueError(f"prepare_bed: settling must be 'dry' or 'wet', got {settling!r}")
+    if settling == "wet" and (tau is None or not tau > 0.5):
+        raise ValueError(f"prepare_bed: settling = 'wet' needs the fluid relaxation time tau > 0.5, got {tau!r}")
+    if settling == "wet" and shake:
+        raise ValueError("prepare_bed: shaking is implemented for dry settling only (settling = 'dry')")
     if shape not in ("sphere", "cylinder"):
         raise ValueError(f"prepare_bed: shape must be 'sphere' or 'cylinder', got {shape!r}")
     if n < 11:
@@ -302,6 +359,8 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
                shake=None if shake is None else dataclasses.asdict(shake), damping=float(damping),
                max_steps=int(max_steps), chunk=int(chunk), speed_tol=None if speed_tol is None else float(speed_tol),
                dtype=dtype.name)
+    if settling == "wet":  # dry keys stay as they were, so existing caches remain valid
+        key.update(settling="wet", tau=float(tau), collision=collision)
     path = None
     if cache_dir is not None:
         path, blob, digest = _cache_path(cache_dir, key)
@@ -334,14 +393,19 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     fixed = np.zeros(n, bool) if cylinder else fixed_bottom_layer(pos, d_b, fixed_thickness, bottom=0.0)
     props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
     opts = dict(max_steps=max_steps, chunk=chunk, speed_tol=speed_tol, progress=progress)
-    result = settle_dry(props, ParticleState.create(pos, quats, dtype=dtype), box, cp, gravity, shake=shake, **opts)
+    if settling == "wet":
+        settle = partial(settle_wet, tau=tau, collision=collision)
+    else:
+        settle = partial(settle_dry, shake=shake)
+    result = settle(props, ParticleState.create(pos, quats, dtype=dtype), box, cp, gravity, **opts)
     pos = np.asarray(result.particles.position, np.float64)
     quats = np.asarray(result.particles.quaternion, np.float64)
     if cylinder:  # fix the bottom layer of the settled bed and let the rest come to rest again
         fixed = fixed_bottom_layer(pos, d_b, fixed_thickness, bottom=0.0)
         props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
         opts["max_steps"] = max(chunk, max_steps - result.steps)
-        again = settle_dry(props, result.particles, box, cp, gravity, **opts)
+        again = (settle_wet(props, result.particles, box, cp, gravity, tau=tau, collision=collision, **opts)
+                 if settling == "wet" else settle_dry(props, result.particles, box, cp, gravity, **opts))
         result = dataclasses.replace(again, steps=result.steps + again.steps, seconds=result.seconds + again.seconds,
                                      max_speed=np.concatenate([result.max_speed, again.max_speed]))
         pos = np.asarray(result.particles.position, np.float64)

@@ -20,9 +20,11 @@ Three problems, one knob varied at a time around a default setting (lattice unit
             lost ≈ 90 % of its peak speed by then, but it still creeps — it is not at rest), depth s =
             (z_bs − z_a)/d_b and angle Ψ (`jaxbed.metrics`) at the horizon. Errors |s/s_ref − 1| and
             |Ψ − Ψ_ref| (degrees) against the finest cells per d_b with the default knobs. Knobs: cells
-            per d_b, precision, collision, lateral domain size; default 6 cells, float32, regularized,
-            4 × 4 d_b (lateral 4, 5, 6 d_b: at 3 d_b fewer than 10 bed spheres are free, too few for
-            z_bs). Each resolution and lateral size has its own dry-settled bed (`prepare_bed`).
+            per d_b, precision, collision, lateral domain size, bed settling (dry, damped / wet, through
+            the liquid: `numerics.bed_settling`; `bed_s` in the JSON is the bed preparation time); default
+            6 cells, float32, regularized, 4 × 4 d_b, dry (lateral 4, 5, 6 d_b: at 3 d_b fewer than 10 bed
+            spheres are free, too few for z_bs). Each resolution, lateral size and settling mode has its
+            own bed (`prepare_bed`).
 
 Timing: stokes and settling are run in 10 (20) equal jitted chunks compiled ahead of time; each chunk
 is forced with `block_until_ready` and `time_s` = median chunk time × chunks (compile time apart).
@@ -61,8 +63,6 @@ DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # issue 7 acceptance for the recommende
 NOT_AVAILABLE = [
     {"problem": "derksen", "knob": "contact mode", "value": "marker-pair",
      "reason": "only the analytic sphere/cylinder contact geometry is implemented (jaxbed.contacts.geometry)"},
-    {"problem": "derksen", "knob": "bed settling", "value": "wet",
-     "reason": "beds are prepared by dry settling only (jaxbed.bed.prepare_bed); every derksen run uses a dry-settled bed"},
 ]
 
 
@@ -79,10 +79,12 @@ def _plan(mode: str) -> dict:
                 {"d": [4, 6, 8, 12] if full else [4, 6], "precision": ["float32", "float64"],
                  "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
                  "kernel": ["2point", "roma3", "peskin4"] if full else ["roma3"]}, "d")
-    derksen = ({"cells_per_db": 6 if full else 4, "precision": "float32", "collision": "regularized", "lateral": 4.0},
+    derksen = ({"cells_per_db": 6 if full else 4, "precision": "float32", "collision": "regularized", "lateral": 4.0,
+                "bed_settling": "dry"},
                {"cells_per_db": [4, 5, 6, 8, 10] if full else [4, 6], "precision": ["float32", "float64"],
                 "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
-                "lateral": [4.0, 5.0, 6.0] if full else [4.0]}, "cells_per_db")
+                "lateral": [4.0, 5.0, 6.0] if full else [4.0],
+                "bed_settling": ["dry", "wet"] if full else ["dry"]}, "cells_per_db")
     if mode == "smoke":
         stokes[0].update(d=4, t_star=0.3)
         stokes = (stokes[0], {"d": [4], "precision": ["float32", "float64"]})
@@ -262,6 +264,7 @@ def derksen_outcome(s: dict, horizon: float, bed_cache, repeats: int = 1) -> dic
     lat = float(s["lateral"])
     overrides = [f"numerics.cells_per_db={s['cells_per_db']}", f"numerics.precision='{s['precision']}'",
                  f"numerics.collision='{s['collision']}'", f"derksen.domain_db=[{lat}, {lat}, 8.0]",
+                 f"numerics.bed_settling='{s.get('bed_settling', 'dry')}'",
                  f"run.duration={horizon}", "run.records=30", "run.fields=0",
                  f"run.bed_cache='{Path(bed_cache).as_posix()}'"]
     t = time.perf_counter()

@@ -41,6 +41,7 @@ class DerksenCase:
     cells_per_db     d_b/Δx
     viscous_steps    d_b²/(νΔt) (the paper: 25 600 at 16 cells per d_b, τ = 0.53); or set `tau`
     collision, precision, contact stiffness rule
+    bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     """
 
     archimedes: float = 1.1e5
@@ -63,6 +64,7 @@ class DerksenCase:
     collision: str = "regularized"
     precision: str = "float32"
     stiffness_rule: str = "text"
+    bed_settling: str = "dry"
 
     def __post_init__(self):
         _check(self)
@@ -75,7 +77,8 @@ vertical cylinder (ℓ_a = d_a = 2 d_b) released 1 d_b above it, Ar = 10³, τ =
 geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the paper's Ar = 1.1·10⁵)."""
 
 
-NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule")
+NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
+                   "bed_settling")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
@@ -103,7 +106,8 @@ def _check(c: DerksenCase):
         _fail("orientation", c.orientation, "valid: 'vertical', 'horizontal'")
     if c.bed_shape not in ("sphere", "cylinder"):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
-    for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES)):
+    for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
+                        ("bed_settling", ("dry", "wet"))):
         if getattr(c, name) not in valid:
             _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
     if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
@@ -200,7 +204,7 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
                   records: int = 300, progress: bool = False) -> dict:
     """The generic scene (a dict for `load_scene`, SI units) of a case, with its bed built or loaded.
 
-    The bed (n particles of `bed_particle_count`) is grown, settled dry and cached by
+    The bed (n particles of `bed_particle_count`) is grown, settled (dry, or wet: `bed_settling`) and cached by
     `jaxbed.bed.prepare_bed` at the case's lattice resolution and gravity; the alien cylinder is
     released at rest with its lowest point `gap_db` d_b above z_bs, centred laterally (shifted by
     `offset_db` along x). Groups "bed" and "alien"; the walls take μ_bb (bed) and μ_ab (alien).
@@ -213,7 +217,8 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
     bed = prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
                       density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
-                      seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress)
+                      seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress,
+                      settling=c.bed_settling, tau=fig["tau"], collision=c.collision)
     dx = fig["dx"]
     bed_kind = "cylinder" if bed.kind == "cylinder" else "sphere"
     particles = []

@@ -5,7 +5,8 @@ A derksen scene has the top-level keys name, description, scenario and three tab
     [derksen]   the paper's dimensionless inputs, the `DerksenCase` fields: archimedes, gamma,
                 bed_density, aspect, size_ratio, mu_bb, mu_ab, gap_db, domain_db, bed_depth_db,
                 orientation, offset_db, bed_shape, shaken (defaults: the base case)
-    [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule
+    [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule,
+                bed_settling ("dry": damped, fast — the default; "wet": through the liquid)
                 ("text" | "formula"), and the generic IBM/lattice keys passed through unchanged:
                 lattice, trt_magic, ibm_kernel, ibm_iterations, marker_spacing, marker_retraction,
                 mach_limit, mach_warn, velocity_scale (m/s; default below). `viscous_steps = "none"` (or
@@ -118,7 +119,7 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule"):
+    for key in ("collision", "precision", "stiffness_rule", "bed_settling"):
         case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
@@ -273,8 +274,8 @@ class DerksenPreview:
             f"{format_seconds(cost.per_step)} per step = fluid {format_seconds(cost.fluid)} + IBM "
             f"{format_seconds(cost.ibm)} + contacts {format_seconds(cost.contacts)}",
             f"             cost model: nodes x 1/MLUPS + markers x 2 µs + contact step(N); basis {BASIS}",
-            f"  bed        seed {self.spec.seed}, cache {self.spec.bed_cache} (built on first run: dry "
-            f"settling, minutes at full size)",
+            f"  bed        seed {self.spec.seed}, cache {self.spec.bed_cache} (built on first run: "
+            f"{c.bed_settling} settling, minutes at full size{', longer wet' if c.bed_settling == 'wet' else ''})",
         ]
         warnings = self.warnings
         lines += ["  warnings:"] + [f"    - {w}" for w in warnings] if warnings else ["  warnings   none"]
