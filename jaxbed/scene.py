@@ -8,12 +8,12 @@ the bad value and the valid range or options. All inputs are SI (m, s, kg/m³, m
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib.resources
 import math
 import os
 import re
 import tomllib
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 

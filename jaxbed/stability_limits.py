@@ -2,11 +2,11 @@
 
 The tables below are the unstable corners found by `jaxbed bench stability` (float32, the figures and
 the command are in benchmarks/RESULTS.md, "Stability map"); `jaxbed.bench.stability.limits(report)`
-regenerates them from a new run. Between the map's points nothing is known: a setting between a
-measured unstable and a measured stable point is not flagged. Each check assumes the map's monotone trend — lower τ and higher
+regenerates them from a new run. Each check assumes the map's monotone trend — lower τ and higher
 Mach are worse for the fluid, lighter and coarser is worse for a free particle, fewer steps per
 contact is worse for springs — so a scene is flagged when a measured unstable point is at least as
-benign as the scene.
+benign as the scene. Between the map's points nothing is known: a setting between a measured
+unstable and a measured stable point is not flagged.
 
 Fluid and particle findings are warnings (the map's flows are test flows; a bed held by contacts is
 steadier than a free sphere). A frictional contact resolved by fewer steps than the map saw go
@@ -100,8 +100,10 @@ def check(scene, free=None) -> tuple[str, ...]:
         seen = set()
         for p in free:
             key = (p.density / scene.fluid.density, p.diameter / units.dx)
-            if key not in seen and (found := particle_warning(n.collision, *key)):
-                seen.add(key)
+            if key in seen:
+                continue
+            seen.add(key)
+            if found := particle_warning(n.collision, *key):
                 warnings.append(found)
     if scene.contact.enabled and free:
         mass = min(p.density / scene.fluid.density * p.volume / units.dx**3 for p in free)

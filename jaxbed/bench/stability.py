@@ -15,8 +15,9 @@ fluid      τ ∈ TAUS × Mach ∈ MACHS × operator, on n³ periodic boxes n = 
            incompressible vortex's energy can only decay, dE/dt = −2ν ∫|ω|² dV; a few per cent of
            exchange with acoustic energy is seen at τ → ½ and is not counted).
            Error: the 2D Taylor–Green vortex on an n×n×1 box, an exact solution decaying as
-           u = u₀ exp(−2νk²t) (k = 2π/n), same operator, τ and Mach; error = ‖u − u_exact‖₂ / ‖u_exact‖₂
-           one viscous time t = 1/(2νk²) in (or at the end of the run if that comes first).
+           u = u₀ exp(−2νk²t) (k = 2π/n), same operator, τ and Mach;
+           error = ‖u − u_exact‖₂ / ‖u_exact‖₂ one viscous time t = 1/(2νk²) in (or at the end of the
+           run if that comes first).
 particle   one free sphere settling in a periodic (4d)²×8d box (its net weight balanced on the fluid),
            ρ_p/ρ ∈ DENSITIES, d = 4 and 6 cells, τ = 0.53 (the paper's), Galileo number
            Ga = √((ρ_p/ρ − 1) g d³)/ν = 30 for every ratio (so the terminal Re is the same in every
@@ -413,20 +414,22 @@ def markdown(report) -> str:
     if contact:
         scales = sorted({r["stiffness_scale"] for r in contact})
         d_min = min(r["d"] for r in contact)
-        lines += ["**contact** (dry bed of 64 spheres, ρ_b/ρ = 1.1; error: deepest spring compression at rest / δ₀; "
-                  "steps per contact π√(m*/k) in the header)", "",
-                  "| d, μ | " + " | ".join(
-                      f"k × {s:g} ({next(r['steps_per_contact'] for r in contact if r['stiffness_scale'] == s):.3g}"
-                      f" steps)" for s in scales) + " |",
+
+        def steps(d, scale):
+            return next((r["steps_per_contact"] for r in contact if r["d"] == d and r["stiffness_scale"] == scale),
+                        float("nan"))
+
+        lines += ["**contact** (dry bed of 64 spheres, ρ_b/ρ = 1.1; error: deepest spring compression at rest / "
+                  f"δ₀; steps per contact π√(m*/k) at d = {d_min} in the header)", "",
+                  "| d, μ | " + " | ".join(f"k × {s:g} ({steps(d_min, s):.3g} steps)" for s in scales) + " |",
                   "|---|" + "---|" * len(scales)]
         for d in sorted({r["d"] for r in contact}):
             for mu in sorted({r["friction"] for r in contact}):
                 by = {r["stiffness_scale"]: r for r in contact if r["d"] == d and r["friction"] == mu}
                 lines.append(f"| {d}, {mu:g} | " + " | ".join(
                     _cell(by[s], "compression_over_delta0", "{:.2f} δ₀") for s in scales) + " |")
-        lines += ["", f"(steps per contact in the header at d = {d_min}; they grow as d^(3/2) at fixed Ar: "
-                  + ", ".join(f"d = {d}: k × 1 {next(r['steps_per_contact'] for r in contact if r['d'] == d and r['stiffness_scale'] == 1.0):.3g} steps"
-                              for d in sorted({r['d'] for r in contact}) if any(r['stiffness_scale'] == 1.0 for r in contact)) + ")", ""]
+        lines += ["", "(steps per contact grow as d^(3/2) at fixed Ar: " + ", ".join(
+            f"d = {d}: k × 1 {steps(d, 1.0):.3g} steps" for d in sorted({r["d"] for r in contact})) + ")", ""]
     return "\n".join(lines)
 
 
