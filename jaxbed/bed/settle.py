@@ -334,7 +334,8 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of all parameters
     and read back (`load_bed`) on a later call with the same parameters.
     settling: "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
-    relaxation time `tau` with `collision`, no damping: faithful, ≈ 10–50× slower; not with shake).
+    relaxation time `tau` with `collision`, no damping: faithful, slower — every step carries the
+    fluid: 39 s against 7 s dry for 47 spheres at 6 cells per d_b on the 2-core CPU; not with shake).
     """
     if settling not in ("dry", "wet"):
         raise ValueError(f"prepare_bed: settling must be 'dry' or 'wet', got {settling!r}")
