@@ -163,6 +163,22 @@ def test_fit_recovers_friction_of_a_dry_sliding_cylinder(tmp_path):
     assert 0 < result.sigma["mu_ab"] < 0.05
 
 
+def test_fit_refuses_a_target_whose_pair_list_overflows():
+    """A target built with room for 4 pairs (the scene lists ≈ 40): the rollout overflows, and `fit`
+    stops before its first iteration, naming the overflow and the remedy; with the default capacity the
+    observables report no overflow."""
+    props, bodies = _bodies()
+    tight = dry_simulation(SHAPE, props, bodies, _contact_params(), gravity=GRAVITY, precision="float64", capacity=4)
+    parameters = (FitParameter("mu_ab", 0.3, 0.0, 1.0),)
+    target = make_target(tight, GROUPS, 20, depth=0.0, depth_sigma=1.0, name="tight")
+    with pytest.raises(RuntimeError, match="overflowed.*reallocate"):
+        fit([target], parameters, iterations=1, progress=False)
+    from jaxbed.calibration import evaluate_observables
+
+    roomy = make_target(_dry(), GROUPS, 20, depth=0.0, depth_sigma=1.0)
+    assert not bool(evaluate_observables(theta_of(parameters, [0.3]), roomy, parameters)["overflow"])
+
+
 CALIBRATION = """
 [parameters]
 mu_bb = {{ initial = 0.45, lower = 0.0, upper = 1.0 }}

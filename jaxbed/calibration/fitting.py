@@ -89,6 +89,19 @@ def evaluate_observables(theta, target: Target, parameters: tuple):
     return _observables_jit(theta, _anonymous(target), tuple(parameters))
 
 
+def check_capacity(theta, targets, parameters: tuple, where: str = "") -> None:
+    """Raise RuntimeError if a target's rollout at θ overflows its neighbour list (pairs missed: inside a
+    differentiated rollout nothing reallocates). One forward run per target."""
+    for i, target in enumerate(targets):
+        if bool(evaluate_observables(theta, target, parameters)["overflow"]):
+            x = np.asarray(physical_values(parameters, theta)).tolist()
+            raise RuntimeError(
+                f"fit: target {target.name or i!r}: the neighbour list overflowed during its rollout{where} "
+                f"(values {x}); contacts were missed. Build the target from a simulation with more pair capacity "
+                f"(`config, state = jaxbed.contacts.reallocate(state, params, config)`, or a larger "
+                f"`capacity` in `add_contacts`) and fit again")
+
+
 def _batches(targets, batch: bool):
     """Groups of target indices that can share one vmapped evaluation (same tree and leaf shapes)."""
     if not batch:
@@ -158,9 +171,11 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     """
     targets, parameters = tuple(targets), tuple(parameters)
     _check(targets, parameters)
+    dtype = targets[0].config.dtype
+    check_capacity(jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype), targets, parameters,
+                   " at the start values")
     if optimiser is None:
         optimiser = optax.adam(optax.cosine_decay_schedule(0.1, max(1, iterations)))
-    dtype = targets[0].config.dtype
     theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     opt_state = optimiser.init(theta)
     groups = _batches(targets, batch)
@@ -193,7 +208,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
                    **{f"dloss/d{p.name}": float(grad_theta[i] / dx_dtheta[i]) for i, p in enumerate(parameters)}}
             history.append(row)
             if best is None or loss < best[0]:
-                best = (loss, x, j_theta, dx_dtheta, r, it)
+                best = (loss, x, j_theta, dx_dtheta, r, it, theta)
             if writer:
                 writer.write(row)
             if callback:
@@ -208,7 +223,8 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
         bar.close()
         if writer:
             writer.close()
-    loss, x, j_theta, dx_dtheta, r, it_best = best
+    loss, x, j_theta, dx_dtheta, r, it_best, theta_best = best
+    check_capacity(theta_best, targets, parameters, f" at the best iterate {it_best} (the log is kept)")
     j_x = j_theta / dx_dtheta[None, :]
     curvature = j_x.T @ j_x
     cov = np.linalg.pinv(curvature)

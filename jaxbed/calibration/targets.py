@@ -118,7 +118,8 @@ def target_from_scene(scene, **measured) -> Target:
 
 
 def simulated(target: Target, params: Params, policy: GradientPolicy = PlainScan()) -> dict:
-    """The observables of `target` after its horizon, with `params` (traced): depth, angle, curve."""
+    """The observables of `target` after its horizon, with `params` (traced): depth, angle, curve, and
+    `overflow` (bool: the neighbour list ran out of capacity during the rollout, so pairs were missed)."""
     a, out = target.alien, {}
     if "curve" in target.observed:
         every = target.record_every
@@ -133,6 +134,9 @@ def simulated(target: Target, params: Params, policy: GradientPolicy = PlainScan
         final = advance(target.state, params, target.config, target.n_steps, policy)
     out["depth"] = (target.z_bs - final.particles.position[a, 2]) / target.d_b
     out["angle"] = tilt_degrees(final.particles.quaternion[a])
+    # the pair list has a static capacity and nothing reallocates inside a differentiated rollout:
+    # an overflow (pairs missed) is reported, and `fit` refuses to go on with it
+    out["overflow"] = (final.contacts.pairs.overflow if final.contacts is not None else jnp.asarray(False))
     return out
 
 
