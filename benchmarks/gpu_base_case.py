@@ -31,6 +31,7 @@ import jax
 import numpy as np
 
 from jaxbed import metrics, read_segments
+from jaxbed.config import precision_scope
 from jaxbed.driver import run_scene
 from jaxbed.scene import load_scene
 
@@ -54,14 +55,13 @@ def main(argv=None) -> int:
     folder = Path(args.dir)
     folder.mkdir(parents=True, exist_ok=True)
     scene = load_scene(args.scene, args.set)
-    if scene.numerics.precision == "float64":
-        jax.config.update("jax_enable_x64", True)  # a script: the process is ours
     k, resume = _latest(folder, "checkpoint")
     prepared = time.perf_counter() - t0
     print(f"{scene.name}: {scene.shape} cells, {len(scene.particles)} particles, {scene.n_steps} steps; "
           f"segment {k + 1}, {'resuming ' + resume.name if resume else 'from the start'}; device {jax.devices()[0]}")
-    report = run_scene(scene, folder / f"part-{k + 1}.h5", checkpoint=folder / f"checkpoint-{k + 1}.h5",
-                       resume=resume, max_wall_s=max(args.max_wall - prepared, 0.0))
+    with precision_scope(scene.numerics.precision):
+        report = run_scene(scene, folder / f"part-{k + 1}.h5", checkpoint=folder / f"checkpoint-{k + 1}.h5",
+                           resume=resume, max_wall_s=max(args.max_wall - prepared, 0.0))
     if resume is not None and report.status in ("paused", "completed"):
         resume.unlink()  # the new checkpoint is complete (written atomically)
     calls_file = folder / "calls.json"

@@ -30,15 +30,6 @@ def _report(report) -> int:
     return EXIT_OK if report.ok or report.status == "paused" else EXIT_RUN_FAILED
 
 
-def _precision(precision: str):
-    """64-bit JAX for the duration of a float64 command (`jax.enable_x64`, scoped: nothing global)."""
-    import contextlib
-
-    import jax
-
-    return jax.enable_x64(True) if precision == "float64" else contextlib.nullcontext()
-
-
 def cmd_scenes(args) -> int:
     from .scene import builtin_scenes
 
@@ -68,6 +59,7 @@ def cmd_show(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from .config import precision_scope
     from .driver import run_scene
     from .scene import load_scene
 
@@ -75,7 +67,7 @@ def cmd_run(args) -> int:
     for w in scene.warnings:
         print(f"warning: {w}", file=sys.stderr)
     out = Path(args.out or f"{scene.name}.h5")
-    with _precision(scene.numerics.precision):
+    with precision_scope(scene.numerics.precision):
         report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet,
                            max_wall_s=args.max_wall)
     code = _report(report)
@@ -161,9 +153,10 @@ def cmd_calibrate(args) -> int:
     if not Path(args.config).exists():
         return _error(f"calibration file {args.config} does not exist")
     from .calibration.config import run_calibration
+    from .config import precision_scope
 
     try:
-        with _precision("float64"):  # gradients and fits in float64 (float32 scenes keep their dtype)
+        with precision_scope("float64"):  # gradients and fits in float64 (float32 scenes keep their dtype)
             result = run_calibration(args.config, progress=not args.quiet)
     except ValueError as err:
         return _error(str(err))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import jax
@@ -99,3 +100,9 @@ class Config:
     def n_cells(self) -> int:
         nx, ny, nz = self.shape
         return nx * ny * nz
+
+
+def precision_scope(precision: str):
+    """A context with 64-bit JAX for "float64" work (`jax.enable_x64`, scoped: no global setting is
+    changed) and a no-op for "float32"; used by the CLI and the benchmarks."""
+    return jax.enable_x64(True) if precision == "float64" else contextlib.nullcontext()

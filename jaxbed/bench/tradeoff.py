@@ -42,7 +42,6 @@ of the finest run's, with its time ratio (issue 7 acceptance: ≤ 1/10).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import platform
@@ -134,13 +133,6 @@ def _peak_rss_mib() -> float:
         import resource
 
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def _precision(precision: str):
-    """64-bit JAX for the duration of a float64 case (`jax.enable_x64`, scoped: nothing global)."""
-    import jax
-
-    return jax.enable_x64(True) if precision == "float64" else contextlib.nullcontext()
 
 
 def timed_chunks(config, params, state, steps: int, chunks: int, observe):
@@ -306,6 +298,7 @@ def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, ho
     """The report: every case of `_plan(mode)` for the chosen problems (module docstring)."""
     import jax
 
+    from ..config import precision_scope
     from ..scenarios.derksen_file import default_bed_cache
 
     bed_cache = bed_cache or default_bed_cache()
@@ -326,7 +319,7 @@ def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, ho
             rss0 = _peak_rss_mib()
             prec = s["precision"]
             try:
-                with _precision(prec):
+                with precision_scope(prec):
                     if problem == "stokes":
                         info = array_drag(s)
                     elif problem == "settling":

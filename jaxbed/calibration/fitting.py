@@ -172,11 +172,10 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     targets, parameters = tuple(targets), tuple(parameters)
     _check(targets, parameters)
     dtype = targets[0].config.dtype
-    check_capacity(jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype), targets, parameters,
-                   " at the start values")
+    theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
+    check_capacity(theta, targets, parameters, " at the start values")
     if optimiser is None:
         optimiser = optax.adam(optax.cosine_decay_schedule(0.1, max(1, iterations)))
-    theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     opt_state = optimiser.init(theta)
     groups = _batches(targets, batch)
     stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[_anonymous(targets[i]) for i in g])
