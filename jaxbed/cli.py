@@ -136,7 +136,7 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-BENCHMARKS = ("fluid", "coupled", "contacts", "physics", "calibration", "tradeoff", "stability")
+BENCHMARKS = ("fluid", "coupled", "contacts", "physics", "calibration", "tradeoff", "stability", "reproduction")
 
 
 def cmd_bench(args) -> int:

@@ -15,6 +15,7 @@ from jaxbed.bed import (
     fixed_bottom_layer,
     grow_packing,
     load_bed,
+    max_overlap,
     packing_fraction,
     random_placement,
     random_quaternions,
@@ -156,6 +157,16 @@ def test_coordination_simple_cubic_is_6():
     assert coordination_number(pos, 1.0, np.full(3, m * a), ALL_PERIODIC) == pytest.approx(6.0)
     # spacing 1.05 d: no contact within 2 % of d
     assert coordination_number(pos * 1.05, 1.0, np.full(3, m * 1.05), ALL_PERIODIC) == 0.0
+
+
+def test_max_overlap_hand_numbers_and_periodic_image():
+    box = np.array([10.0, 10.0, 10.0])
+    # two pairs: 0.1 d apart in z, and 0.25 d pressed together across the periodic x edge
+    pos = np.array([[5.0, 5.0, 2.0], [5.0, 5.0, 3.1], [0.3, 2.0, 7.0], [9.55, 2.0, 7.0]])
+    assert max_overlap(pos, 1.0, box) == pytest.approx(0.25, rel=1e-12)
+    assert max_overlap(pos, 1.0, box, periodic=(False, False, False)) == 0.0  # 9.25 apart without the image
+    assert max_overlap(pos[:2], 1.0, box) == 0.0
+    assert max_overlap(pos[:2], 2.0, box) == pytest.approx(0.45, rel=1e-12)  # d = 2: 1.1 apart
 
 
 def test_packing_fraction_hand_computed():

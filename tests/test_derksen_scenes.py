@@ -120,6 +120,32 @@ def test_overrides():
     assert r.skeleton.particles[-1].position[0] / r.skeleton.units.dx == pytest.approx(128 + 64)
 
 
+def test_stiffness_scaling_keeps_the_papers_overlap_in_units_of_d_b():
+    """"paper_resolution": k = (the weight rule) × 16/cells_per_db, so a load of n bed-particle weights
+    overlaps 0.06 n Δx_paper = 0.06 n d_b/16 at any resolution; "lattice" (default): the rule in lattice units."""
+    from jaxbed.contacts.laws import paper_stiffness
+
+    for cells in (6.0, 16.0):
+        over = [f"numerics.cells_per_db={cells:g}"]
+        a = preview_scene("base_case", over).skeleton
+        b = preview_scene("base_case", over + ["numerics.stiffness_scaling=paper_resolution"]).skeleton
+        rule = paper_stiffness(cells, 1.1, math.hypot(*a.units.acceleration_to_lattice(a.fluid.gravity)))
+        assert a.contact_stiffness() == pytest.approx(rule, rel=1e-9)
+        assert b.contact_stiffness() == pytest.approx(rule * 16.0 / cells, rel=1e-9)
+    with pytest.raises(SceneError, match="numerics.stiffness_scaling"):
+        preview_scene("base_case", ["numerics.stiffness_scaling=soft"])
+
+
+def test_reduced_base_case_scene():
+    """The issue-5 reproduction's case: 6 cells per d_b, 8·8·12 d_b, ℓ_a/d_a = 2, the d_b-relative stiffness."""
+    p = preview_scene("reduced_base_case")
+    c, s = p.spec.case, p.skeleton
+    assert (c.cells_per_db, c.aspect, c.stiffness_scaling) == (6.0, 2.0, "paper_resolution")
+    assert s.shape == (48, 48, 72) and p.n_bed == 303 and p.n_steps == 3000
+    h = preview_scene("reduced_base_case", ["derksen.orientation=horizontal", "derksen.gamma=6"])
+    assert h.skeleton.particles[-1].length / h.skeleton.units.dx == pytest.approx(24)  # 4 d_b: fits the 8 d_b period
+
+
 def test_preview_toml_round_trip():
     p = preview_scene("cylinder_bed_shaken", ["numerics.cells_per_db=6", "run.seed=2"])
     again = preview_scene(p.to_toml())

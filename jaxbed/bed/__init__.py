@@ -9,6 +9,7 @@ from .metrics import (
     bond_order_q6,
     bulk_packing_fraction,
     coordination_number,
+    max_overlap,
     packing_fraction,
     surface_height,
 )
@@ -33,7 +34,7 @@ __all__ = [
     "equal_volume_cylinder_diameter", "fixed_bottom_layer", "grow_packing", "random_placement",
     "random_quaternions", "replace_by_cylinders",
     # metrics
-    "bond_order_q6", "bulk_packing_fraction", "coordination_number", "packing_fraction",
+    "bond_order_q6", "bulk_packing_fraction", "coordination_number", "max_overlap", "packing_fraction",
     "surface_height",
     # settle
     "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry", "settle_wet",

@@ -16,6 +16,7 @@ __all__ = [
     "bond_order_q6",
     "bulk_packing_fraction",
     "coordination_number",
+    "max_overlap",
     "packing_fraction",
     "surface_height",
 ]
@@ -90,6 +91,15 @@ def coordination_number(positions, diameter, box, periodic=(True, True, False), 
     d = float(diameter)
     pairs, _ = _pairs(positions, box, periodic, d * (1.0 + tol))
     return 2.0 * len(pairs) / len(positions)
+
+
+def max_overlap(positions, diameter, box, periodic=(True, True, False)) -> float:
+    """Largest overlap of two equal spheres, max(d − |x_j − x_i|, 0), in units of d. With the soft contact
+    spring, it measures how far a load (the bed's own weight, an intruder resting on it) presses the
+    spheres into each other; 0 when no pair overlaps."""
+    d = float(diameter)
+    _, dx = _pairs(positions, box, periodic, d)
+    return float(max(0.0, 1.0 - np.linalg.norm(dx, axis=-1).min() / d)) if len(dx) else 0.0
 
 
 def _sph_harm(l, m, polar, azimuth):

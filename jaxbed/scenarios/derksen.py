@@ -20,6 +20,7 @@ import math
 WATER_DENSITY = 1000.0  # kg/m³
 WATER_VISCOSITY = 1e-6  # m²/s
 G = 9.81  # m/s²
+PAPER_CELLS_PER_DB = 16.0  # the paper's resolution d_b/Δx
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,7 +41,14 @@ class DerksenCase:
     bed_shape        "sphere" | "cylinder"; shaken: shake the bed before the release
     cells_per_db     d_b/Δx
     viscous_steps    d_b²/(νΔt) (the paper: 25 600 at 16 cells per d_b, τ = 0.53); or set `tau`
-    collision, precision, contact stiffness rule
+    collision, precision, contact stiffness rule ("text" | "formula", DESIGN.md §1)
+    stiffness_scaling  "lattice": the rule as the paper words it at any resolution (0.6 δ₀ = 0.06 Δx
+                     compression under one bed particle's net weight); "paper_resolution": the rule
+                     evaluated at the paper's 16 cells per d_b and kept in units of d_b, i.e. k × 16/cells_per_db,
+                     so that a contact under a given load overlaps the same fraction of d_b as in the paper.
+                     The two agree at 16 cells per d_b. At 6 cells per d_b "lattice" lets the alien's weight
+                     (hundreds of bed-particle weights) press the bed spheres under it 0.4 d_b into each
+                     other (benchmarks/RESULTS.md, reduced-scale reproduction).
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     """
 
@@ -64,6 +72,7 @@ class DerksenCase:
     collision: str = "regularized"
     precision: str = "float32"
     stiffness_rule: str = "text"
+    stiffness_scaling: str = "lattice"
     bed_settling: str = "dry"
 
     def __post_init__(self):
@@ -78,12 +87,13 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "bed_settling")
+                   "stiffness_scaling", "bed_settling")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
 PRECISIONS = ("float32", "float64")
 STIFFNESS_RULES = ("text", "formula")
+STIFFNESS_SCALINGS = ("lattice", "paper_resolution")
 
 
 def _fail(field, value, reason):
@@ -107,7 +117,7 @@ def _check(c: DerksenCase):
     if c.bed_shape not in ("sphere", "cylinder"):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
     for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
-                        ("bed_settling", ("dry", "wet"))):
+                        ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet"))):
         if getattr(c, name) not in valid:
             _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
     if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
@@ -231,6 +241,19 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
 
 
+def contact_stiffness(c: DerksenCase, fig: dict) -> dict:
+    """The scene's contact-stiffness keys: the weight rule (lattice scaling), or with
+    `stiffness_scaling = "paper_resolution"` the rule's k × 16/cells_per_db given explicitly in N/m
+    (k_SI = k ρ Δx³/Δt²; the bed particle's net weight with the case's lattice g)."""
+    if c.stiffness_scaling == "lattice":
+        return {"stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule}
+    from ..contacts.laws import paper_stiffness
+
+    k = paper_stiffness(fig["d_b"], c.bed_density, fig["gravity"], rule=c.stiffness_rule)
+    k *= PAPER_CELLS_PER_DB / c.cells_per_db
+    return {"stiffness": k * WATER_DENSITY * fig["dx"] ** 3 / fig["dt"] ** 2}
+
+
 def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: float | None = None,
                records: int = 300) -> dict:
     """The generic scene dict of a case around given bed particle tables (SI) and bed surface z_bs
@@ -258,7 +281,7 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "fluid": {"density": WATER_DENSITY, "viscosity": WATER_VISCOSITY, "gravity": [0.0, 0.0, -G]},
         "numerics": numerics,
         "particle": particles,
-        "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
+        "contact": {"friction": c.mu_bb, **contact_stiffness(c, fig),
                     "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
         "run": {"duration": duration, "record_interval": duration / records},
     }

@@ -5,9 +5,10 @@ A derksen scene has the top-level keys name, description, scenario and three tab
     [derksen]   the paper's dimensionless inputs, the `DerksenCase` fields: archimedes, gamma,
                 bed_density, aspect, size_ratio, mu_bb, mu_ab, gap_db, domain_db, bed_depth_db,
                 orientation, offset_db, bed_shape, shaken (defaults: the base case)
-    [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule,
-                bed_settling ("dry": damped, fast — the default; "wet": through the liquid)
-                ("text" | "formula"), and the generic IBM/lattice keys passed through unchanged:
+    [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule
+                ("text" | "formula"), stiffness_scaling ("lattice" | "paper_resolution", see `DerksenCase`),
+                bed_settling ("dry": damped, fast — the default; "wet": through the liquid),
+                and the generic IBM/lattice keys passed through unchanged:
                 lattice, trt_magic, ibm_kernel, ibm_iterations, marker_spacing, marker_retraction,
                 mach_limit, mach_warn, velocity_scale (m/s; default below). `viscous_steps = "none"` (or
                 `tau = "none"`) clears a value the file gives, so `--set numerics.viscous_steps=none
@@ -42,7 +43,7 @@ from pathlib import Path
 
 from ..estimate import BASIS, format_bytes, format_seconds, memory_bytes, step_cost
 from ..scene_schema import SceneError, Table, dumps, fail, format_value
-from .derksen import NUMERICS_FIELDS, WATER_DENSITY, DerksenCase, base_duration, lattice_figures, scene_dict
+from .derksen import NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, DerksenCase, base_duration, lattice_figures, scene_dict
 
 DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "run")
 DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
@@ -50,7 +51,7 @@ PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", 
                         "marker_retraction", "mach_limit", "mach_warn", "velocity_scale")
 DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
 PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
-PAPER_CELLS_PER_DB, PAPER_VISCOUS_STEPS = 16.0, 25600.0
+PAPER_VISCOUS_STEPS = 25600.0
 TAU_WARN = 0.51  # below it at a reduced resolution, the preview suggests the viscous_steps of equal Mach
 DERKSEN_RUN_KEYS = ("duration", "steps", "records", "fields", "seed", "bed_cache") + PASSED_RUN_KEYS
 _DEFAULTS = DerksenCase()
@@ -119,7 +120,7 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule", "bed_settling"):
+    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling"):
         case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}

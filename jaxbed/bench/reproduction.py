@@ -1,0 +1,187 @@
+"""Reduced-scale reproduction of Derksen's trends (issue 5): depth s and final angle Ψ∞ of the vertical
+cylinder for the paper's friction pairs (μ_bb, μ_ab) = (0.15, 0.15), (0.25, 0.25), (0.5, 0.25) and of the
+horizontal cylinder for γ = 2, 4, 6, with several bed realizations of one case.
+
+    jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6] [--seeds 0]
+                              [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--dir reproduction]
+                              [--out reproduction.json] [--markdown reproduction.md]
+
+Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
+ℓ_a/d_a = 2, Ar = 5·10³, τ = 0.56) with the case's overrides. The horizontal series keeps the paper's reading
+"same cylinder, liquid and gravity, heavier material": Ar ∝ γ − 1. Each run writes
+DIR/<case>-s<seed>.h5 and its plots; a run file that already holds a Derksen outcome is read instead of
+rerun, so the command resumes after an interruption. At the end: `sweep_mu_bb.png` and `sweep_gamma.png`
+in DIR, the JSON report and a Markdown table (Re_i, s, Ψ∞, rest time, the largest bed–bed overlap at the
+end, wall time). On the 2-core CPU one run of 3000 steps takes ≈ 9 minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .output import publish
+
+SCENE = "reduced_base_case"
+CASES = {
+    "mu15": {"orientation": "vertical", "mu_bb": 0.15, "mu_ab": 0.15},
+    "mu25": {"orientation": "vertical", "mu_bb": 0.25, "mu_ab": 0.25},
+    "mu50": {"orientation": "vertical", "mu_bb": 0.5, "mu_ab": 0.25},
+    "gamma2": {"orientation": "horizontal", "gamma": 2.0},
+    "gamma4": {"orientation": "horizontal", "gamma": 4.0},
+    "gamma6": {"orientation": "horizontal", "gamma": 6.0},
+}
+def overrides(case: str, seed: int, steps: int | None, cache: Path) -> list[str]:
+    """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
+    density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the scene's own Ar₀, γ₀ (same g and ν)."""
+    from ..scene import preview_scene
+
+    spec = CASES[case]
+    out = [f"derksen.orientation='{spec['orientation']}'", f"run.seed={seed}", f"run.bed_cache='{cache.as_posix()}'"]
+    if "gamma" in spec:
+        base = preview_scene(SCENE).spec.case
+        ar = base.archimedes * (spec["gamma"] - 1.0) / (base.gamma - 1.0)
+        out += [f"derksen.gamma={spec['gamma']}", f"derksen.archimedes={ar!r}"]
+    out += [f"derksen.{k}={spec[k]}" for k in ("mu_bb", "mu_ab") if k in spec]
+    if steps is not None:
+        out.append(f"run.steps={steps}")
+    return out
+
+
+def _summary(path: Path, case: str, seed: int, wall_s: float) -> dict | None:
+    """The outcome of a finished run file, or None when it holds none (absent, failed or interrupted)."""
+    from ..bed.metrics import max_overlap
+    from ..io import read_run
+    from ..plots.derksen import domain_of, scene_of
+
+    if not path.exists():
+        return None
+    try:
+        run = read_run(path, load_fields=False)
+    except (OSError, KeyError):
+        return None
+    res = run["results"] or {}
+    if "penetration_depth" not in res or not math.isfinite(float(res["penetration_depth"])):
+        return None
+    scene = scene_of(run)
+    parts = run["particles"]
+    group = np.asarray(parts["group"]).astype(str)
+    bed = group == "bed"
+    box, periods = domain_of(run)
+    final = np.asarray(run["series_particles"]["position"])[-1]
+    d_b = float(np.asarray(parts["diameter"])[bed][0])
+    alien = int(np.nonzero(group == "alien")[0][0])
+    d_a = float(np.asarray(parts["diameter"])[alien])
+    u_i = float(res["impact_reynolds"]) * float(scene["fluid"]["viscosity"]) / d_a
+    rest = float(res["rest_time"])
+    return {"case": case, "seed": seed, **{k: v for k, v in CASES[case].items()},
+            "gamma": float(np.asarray(parts["density"])[alien]) / float(scene["fluid"]["density"]),
+            "impact_reynolds": float(res["impact_reynolds"]), "depth_db": float(res["penetration_depth"]),
+            "final_angle_deg": float(res["final_angle_deg"]), "first_contact_s": float(res["first_contact_time"]),
+            "rest_time_s": rest,
+            "rest_time_scaled": (rest - float(res["first_contact_time"])) * u_i / d_a if math.isfinite(rest) else rest,
+            "end_time_s": float(np.asarray(run["time"])[-1]),
+            "end_speed_ratio": float(np.linalg.norm(np.asarray(run["series_particles"]["velocity"])[-1, alien])) / u_i,
+            "max_overlap_db": max_overlap(final[bed], d_b, box, [q is not None for q in periods]),
+            "file": str(path), "wall_s": wall_s}
+
+
+def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True) -> dict:
+    """Run (or read) one case and realization; returns its summary row (status "failed" without outcome)."""
+    from ..config import precision_scope
+    from ..driver import run_scene
+    from ..plot import plot_run
+    from ..scene import load_scene
+
+    path = out_dir / f"{case}-s{seed}.h5"
+    row = _summary(path, case, seed, float("nan"))
+    if row is not None:
+        row["reused"] = True
+        return row
+    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache"))
+    print(f"\n== {case}, bed seed {seed}: {scene.description}", flush=True)
+    t0 = time.perf_counter()
+    with precision_scope(scene.numerics.precision):
+        report = run_scene(scene, path, progress=progress)
+    wall = time.perf_counter() - t0
+    plot_run(path)
+    row = _summary(path, case, seed, wall)
+    if row is None:
+        return {"case": case, "seed": seed, "status": report.status, "message": report.message, "file": str(path),
+                "wall_s": wall}
+    row.update(status=report.status, reused=False)
+    return row
+
+
+def _fmt(v, spec=".3g"):
+    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def markdown(report: dict) -> str:
+    lines = [f"Reduced-scale reproduction (`{SCENE}`, {report['device']}): one row per run", "",
+             "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) | at rest (t u_i/d_a after contact) "
+             "| end speed / u_i | max overlap (d_b) | wall (s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in report["runs"]:
+        if "depth_db" not in r:
+            lines.append(f"| {r['case']} | | | | | {r['seed']} | {r.get('status')}: {r.get('message', '')} | | | | | | "
+                         f"{_fmt(r['wall_s'], '.0f')} |")
+            continue
+        lines.append(f"| {r['case']} | {r['orientation']} | {r['gamma']:g} | {_fmt(r.get('mu_bb', 0.25), 'g')} | "
+                     f"{_fmt(r.get('mu_ab', 0.25), 'g')} | {r['seed']} | {_fmt(r['impact_reynolds'])} | "
+                     f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r['rest_time_scaled'], '.1f')} | "
+                     f"{r['end_speed_ratio']:.3f} | "
+                     f"{r['max_overlap_db']:.3f} | {_fmt(r['wall_s'], '.0f')} |")
+    for case, g in report["realizations"].items():
+        lines.append(f"\n{case}: {g['n']} realizations, s = {g['mean']:.3f} ± {g['std']:.3f} d_b (sample std), "
+                     f"Ψ∞ = {g['angle_mean']:.1f} ± {g['angle_std']:.1f} deg")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> dict:
+    import jax
+
+    p = argparse.ArgumentParser(prog="jaxbed bench reproduction", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed realizations of every case")
+    p.add_argument("--seed-case", default="mu25", choices=list(CASES), help="the case run with --extra-seeds too")
+    p.add_argument("--extra-seeds", type=int, nargs="*", default=[1, 2])
+    p.add_argument("--steps", type=int, help="lattice steps per run (default: the scene's 3000)")
+    p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
+    p.add_argument("--markdown", help="also write the Markdown table here")
+    args = p.parse_args(argv)
+    out_dir = Path(args.dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = [(c, s) for c in args.cases for s in args.seeds]
+    jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
+    t0 = time.perf_counter()
+    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet) for c, s in jobs]
+    groups = {}
+    for r in rows:
+        if "depth_db" in r:
+            groups.setdefault(r["case"], []).append(r)
+    realizations = {c: {"n": len(g), "mean": float(np.mean([r["depth_db"] for r in g])),
+                        "std": float(np.std([r["depth_db"] for r in g], ddof=1)),
+                        "angle_mean": float(np.mean([r["final_angle_deg"] for r in g])),
+                        "angle_std": float(np.std([r["final_angle_deg"] for r in g], ddof=1))}
+                    for c, g in groups.items() if len(g) > 1}
+    report = {"benchmark": "reproduction", "scene": SCENE, "device": str(jax.devices()[0]), "jax": jax.__version__,
+              "python": platform.python_version(), "runs": rows, "realizations": realizations,
+              "wall_s": time.perf_counter() - t0, "plots": []}
+    from ..plots.sweep import plot_sweep
+
+    for parameter, cases in (("mu_bb", ("mu15", "mu25", "mu50")), ("gamma", ("gamma2", "gamma4", "gamma6"))):
+        files = [r["file"] for r in rows if "depth_db" in r and r["case"] in cases]
+        if len({r["case"] for r in rows if "depth_db" in r and r["case"] in cases}) >= 2:
+            report["plots"].append(str(plot_sweep(files, parameter, out_dir)))
+    return publish(report, markdown(report), args.out, args.markdown)
+
+
+if __name__ == "__main__":
+    main()

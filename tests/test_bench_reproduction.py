@@ -1,0 +1,34 @@
+"""`jaxbed bench reproduction` (issue 5): the cases are the built-in reduced scene with the paper's
+changes, a horizontal case keeps the liquid and gravity, and the table reads run files without rerunning."""
+
+import math
+
+import pytest
+
+from jaxbed.bench import reproduction
+from jaxbed.scene import preview_scene
+
+
+@pytest.mark.parametrize("case", sorted(reproduction.CASES))
+def test_cases_change_only_what_the_paper_changes(case, tmp_path):
+    base = preview_scene(reproduction.SCENE)
+    p = preview_scene(reproduction.SCENE, reproduction.overrides(case, 2, 50, tmp_path))
+    spec, c = reproduction.CASES[case], p.spec.case
+    assert c.orientation == spec["orientation"] and p.spec.seed == 2 and p.n_steps == 50
+    assert (c.mu_bb, c.mu_ab) == (spec.get("mu_bb", base.spec.case.mu_bb), spec.get("mu_ab", base.spec.case.mu_ab))
+    assert c.gamma == spec.get("gamma", base.spec.case.gamma)
+    # the same liquid and gravity (lattice ν, g, dx) for every γ: Ar ∝ γ − 1
+    s, s0 = p.skeleton, base.skeleton
+    assert s.tau == pytest.approx(s0.tau, rel=1e-12) and s.units.dx == pytest.approx(s0.units.dx, rel=1e-12)
+    g = math.hypot(*s.units.acceleration_to_lattice(s.fluid.gravity))
+    g0 = math.hypot(*s0.units.acceleration_to_lattice(s0.fluid.gravity))
+    assert g == pytest.approx(g0, rel=1e-9)
+
+
+def test_unfinished_runs_are_not_summarized(tmp_path):
+    assert reproduction._summary(tmp_path / "missing.h5", "mu25", 0, 1.0) is None
+    (tmp_path / "broken.h5").write_bytes(b"not hdf5")
+    assert reproduction._summary(tmp_path / "broken.h5", "mu25", 0, 1.0) is None
+    text = reproduction.markdown({"device": "cpu", "realizations": {}, "runs": [
+        {"case": "mu25", "seed": 0, "status": "failed", "message": "max_mach exceeds", "wall_s": 3.0}]})
+    assert "failed: max_mach exceeds" in text
