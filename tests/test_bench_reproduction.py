@@ -26,9 +26,9 @@ def test_cases_change_only_what_the_paper_changes(case, tmp_path):
 
 
 def test_unfinished_runs_are_not_summarized(tmp_path):
-    assert reproduction._summary(tmp_path / "missing.h5", "mu25", 0, 1.0) is None
+    assert reproduction._summary(tmp_path / "missing.h5", "mu25", 0) is None
     (tmp_path / "broken.h5").write_bytes(b"not hdf5")
-    assert reproduction._summary(tmp_path / "broken.h5", "mu25", 0, 1.0) is None
+    assert reproduction._summary(tmp_path / "broken.h5", "mu25", 0) is None
     text = reproduction.markdown({"device": "cpu", "realizations": {}, "runs": [
         {"case": "mu25", "seed": 0, "status": "failed", "message": "max_mach exceeds", "wall_s": 3.0}]})
     assert "failed: max_mach exceeds" in text

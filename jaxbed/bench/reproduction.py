@@ -1,8 +1,9 @@
 """Reduced-scale reproduction of Derksen's trends (issue 5): depth s and final angle Ψ∞ of the vertical
 cylinder for the paper's friction pairs (μ_bb, μ_ab) = (0.15, 0.15), (0.25, 0.25), (0.5, 0.25) and of the
-horizontal cylinder for γ = 2, 4, 6, with several bed realizations of one case.
+horizontal cylinder for γ = 2, 4, 6 (and at γ = 4 for μ = 0.15 and 0.5, where the paper finds
+s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
-    jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6] [--seeds 0]
+    jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
                               [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
@@ -35,7 +36,11 @@ CASES = {
     "gamma2": {"orientation": "horizontal", "gamma": 2.0},
     "gamma4": {"orientation": "horizontal", "gamma": 4.0},
     "gamma6": {"orientation": "horizontal", "gamma": 6.0},
+    "gamma4_mu15": {"orientation": "horizontal", "gamma": 4.0, "mu_bb": 0.15, "mu_ab": 0.15},
+    "gamma4_mu50": {"orientation": "horizontal", "gamma": 4.0, "mu_bb": 0.5, "mu_ab": 0.5},
 }
+
+
 def overrides(case: str, seed: int, steps: int | None, cache: Path) -> list[str]:
     """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
     density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the scene's own Ar₀, γ₀ (same g and ν)."""
@@ -53,11 +58,13 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path) -> list[str]
     return out
 
 
-def _summary(path: Path, case: str, seed: int, wall_s: float) -> dict | None:
-    """The outcome of a finished run file, or None when it holds none (absent, failed or interrupted)."""
+def _summary(path: Path, case: str, seed: int) -> dict | None:
+    """The outcome of a finished run file, or None when it holds none (absent, failed or interrupted).
+    γ, μ_bb and μ_ab are read from the run's resolved scene, the wall time from its /results."""
     from ..bed.metrics import max_overlap
     from ..io import read_run
     from ..plots.derksen import domain_of, scene_of
+    from ..plots.sweep import run_parameter
 
     if not path.exists():
         return None
@@ -79,8 +86,8 @@ def _summary(path: Path, case: str, seed: int, wall_s: float) -> dict | None:
     d_a = float(np.asarray(parts["diameter"])[alien])
     u_i = float(res["impact_reynolds"]) * float(scene["fluid"]["viscosity"]) / d_a
     rest = float(res["rest_time"])
-    return {"case": case, "seed": seed, **{k: v for k, v in CASES[case].items()},
-            "gamma": float(np.asarray(parts["density"])[alien]) / float(scene["fluid"]["density"]),
+    return {"case": case, "seed": seed, "orientation": CASES[case]["orientation"],
+            **{name: run_parameter(run, name) for name in ("gamma", "mu_bb", "mu_ab")},
             "impact_reynolds": float(res["impact_reynolds"]), "depth_db": float(res["penetration_depth"]),
             "final_angle_deg": float(res["final_angle_deg"]), "first_contact_s": float(res["first_contact_time"]),
             "rest_time_s": rest,
@@ -88,7 +95,7 @@ def _summary(path: Path, case: str, seed: int, wall_s: float) -> dict | None:
             "end_time_s": float(np.asarray(run["time"])[-1]),
             "end_speed_ratio": float(np.linalg.norm(np.asarray(run["series_particles"]["velocity"])[-1, alien])) / u_i,
             "max_overlap_db": max_overlap(final[bed], d_b, box, [q is not None for q in periods]),
-            "file": str(path), "wall_s": wall_s}
+            "file": str(path), "wall_s": float(res.get("wall_s", float("nan")))}
 
 
 def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True) -> dict:
@@ -99,7 +106,7 @@ def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: b
     from ..scene import load_scene
 
     path = out_dir / f"{case}-s{seed}.h5"
-    row = _summary(path, case, seed, float("nan"))
+    row = _summary(path, case, seed)
     if row is not None:
         row["reused"] = True
         return row
@@ -110,7 +117,7 @@ def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: b
         report = run_scene(scene, path, progress=progress)
     wall = time.perf_counter() - t0
     plot_run(path)
-    row = _summary(path, case, seed, wall)
+    row = _summary(path, case, seed)
     if row is None:
         return {"case": case, "seed": seed, "status": report.status, "message": report.message, "file": str(path),
                 "wall_s": wall}
@@ -131,8 +138,8 @@ def markdown(report: dict) -> str:
             lines.append(f"| {r['case']} | | | | | {r['seed']} | {r.get('status')}: {r.get('message', '')} | | | | | | "
                          f"{_fmt(r['wall_s'], '.0f')} |")
             continue
-        lines.append(f"| {r['case']} | {r['orientation']} | {r['gamma']:g} | {_fmt(r.get('mu_bb', 0.25), 'g')} | "
-                     f"{_fmt(r.get('mu_ab', 0.25), 'g')} | {r['seed']} | {_fmt(r['impact_reynolds'])} | "
+        lines.append(f"| {r['case']} | {r['orientation']} | {r['gamma']:g} | {r['mu_bb']:g} | {r['mu_ab']:g} | "
+                     f"{r['seed']} | {_fmt(r['impact_reynolds'])} | "
                      f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r['rest_time_scaled'], '.1f')} | "
                      f"{r['end_speed_ratio']:.3f} | "
                      f"{r['max_overlap_db']:.3f} | {_fmt(r['wall_s'], '.0f')} |")
