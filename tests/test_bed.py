@@ -167,6 +167,8 @@ def test_max_overlap_hand_numbers_and_periodic_image():
     assert max_overlap(pos, 1.0, box, periodic=(False, False, False)) == 0.0  # 9.25 apart without the image
     assert max_overlap(pos[:2], 1.0, box) == 0.0
     assert max_overlap(pos[:2], 2.0, box) == pytest.approx(0.45, rel=1e-12)  # d = 2: 1.1 apart
+    pos[1, 0] = np.nan
+    assert math.isnan(max_overlap(pos, 1.0, box))
 
 
 def test_packing_fraction_hand_computed():

@@ -32,3 +32,11 @@ def test_unfinished_runs_are_not_summarized(tmp_path):
     text = reproduction.markdown({"device": "cpu", "realizations": {}, "runs": [
         {"case": "mu25", "seed": 0, "status": "failed", "message": "max_mach exceeds", "wall_s": 3.0}]})
     assert "failed: max_mach exceeds" in text
+
+
+def test_stiffness_factor_runs_get_their_own_files(tmp_path):
+    base = preview_scene(reproduction.SCENE, reproduction.overrides("gamma6", 0, None, tmp_path)).skeleton
+    stiff = preview_scene(reproduction.SCENE, reproduction.overrides("gamma6", 0, None, tmp_path, 4.0)).skeleton
+    assert stiff.contact_stiffness() == pytest.approx(4.0 * base.contact_stiffness(), rel=1e-9)
+    assert reproduction.run_file(tmp_path, "gamma6", 0, 4.0).name == "gamma6-s0-k4.h5"
+    assert reproduction.run_file(tmp_path, "gamma6", 0).name == "gamma6-s0.h5"

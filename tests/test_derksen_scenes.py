@@ -132,8 +132,13 @@ def test_stiffness_scaling_keeps_the_papers_overlap_in_units_of_d_b():
         rule = paper_stiffness(cells, 1.1, math.hypot(*a.units.acceleration_to_lattice(a.fluid.gravity)))
         assert a.contact_stiffness() == pytest.approx(rule, rel=1e-9)
         assert b.contact_stiffness() == pytest.approx(rule * 16.0 / cells, rel=1e-9)
+        c = preview_scene("base_case", over + ["numerics.stiffness_scaling=paper_resolution",
+                                               "numerics.stiffness_factor=4"]).skeleton
+        assert c.contact_stiffness() == pytest.approx(4 * rule * 16.0 / cells, rel=1e-9)
     with pytest.raises(SceneError, match="numerics.stiffness_scaling"):
         preview_scene("base_case", ["numerics.stiffness_scaling=soft"])
+    with pytest.raises(SceneError, match="numerics.stiffness_factor"):
+        preview_scene("base_case", ["numerics.stiffness_factor=-1"])
 
 
 def test_reduced_base_case_scene():

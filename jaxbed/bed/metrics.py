@@ -96,8 +96,10 @@ def coordination_number(positions, diameter, box, periodic=(True, True, False), 
 def max_overlap(positions, diameter, box, periodic=(True, True, False)) -> float:
     """Largest overlap of two equal spheres, max(d − |x_j − x_i|, 0), in units of d. With the soft contact
     spring, it measures how far a load (the bed's own weight, an intruder resting on it) presses the
-    spheres into each other; 0 when no pair overlaps."""
+    spheres into each other; 0 when no pair overlaps, NaN when a position is not finite (a failed run)."""
     d = float(diameter)
+    if not np.all(np.isfinite(positions)):
+        return float("nan")
     _, dx = _pairs(positions, box, periodic, d)
     return float(max(0.0, 1.0 - np.linalg.norm(dx, axis=-1).min() / d)) if len(dx) else 0.0
 

@@ -314,13 +314,14 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
                 fixed_thickness: float = 1.5, seed: int = 0, shape: str = "sphere", shake=False,
                 damping=None, damping_ratio: float = 0.3, max_steps: int = 200_000, chunk: int = 500,
                 speed_tol=None, dtype=jnp.float32, progress: bool = False, cache_dir=None, settling: str = "dry",
-                tau=None, collision: str = "regularized") -> PreparedBed:
+                tau=None, collision: str = "regularized", stiffness_factor: float = 1.0) -> PreparedBed:
     """Grow, place, fix and settle (dry or wet) a bed of n spheres (or cylinders) of diameter d_b (lattice units).
 
     lateral_db: (L_x, L_y) in d_b (rounded to whole lattice cells, periodic); height_db: domain
     height n_z in d_b (default: the grown packing's height plus 2 d_b). density_ratio ρ_b/ρ,
     gravity g (along −z), mu: μ between particles and with the walls; the stiffness is
-    `paper_stiffness(d_b, density_ratio, g, rule=stiffness_rule)`, the contact range δ₀ = 0.1.
+    `paper_stiffness(d_b, density_ratio, g, rule=stiffness_rule)` × stiffness_factor (the run's own factor,
+    so that the bed starts at the overlaps of the run's springs), the contact range δ₀ = 0.1.
 
     Spheres: grown (`grow_packing`, target `phi`) at diameter d_b + 0.4 δ₀ — the resting gap under one
     weight — so that the springs start near equilibrium; placed on the floor z = 0; those with centres
@@ -350,7 +351,9 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     shake = Shake() if shake is True else (None if shake is False else shake)
     dtype = jnp.dtype(dtype)
     contact_range = 0.1
-    k = paper_stiffness(d_b, density_ratio, gravity, contact_range, rule=stiffness_rule)
+    if not stiffness_factor > 0:
+        raise ValueError(f"prepare_bed: stiffness_factor must be > 0, got {stiffness_factor!r}")
+    k = paper_stiffness(d_b, density_ratio, gravity, contact_range, rule=stiffness_rule) * stiffness_factor
     if damping is None:
         damping = 2.0 * damping_ratio * contact_frequency(d_b, density_ratio, k)
     key = dict(version=_CACHE_VERSION, n=int(n), d_b=float(d_b), lateral_db=[float(v) for v in lateral_db],
@@ -359,7 +362,7 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
                fixed_thickness=float(fixed_thickness), seed=int(seed), shape=shape,
                shake=None if shake is None else dataclasses.asdict(shake), damping=float(damping),
                max_steps=int(max_steps), chunk=int(chunk), speed_tol=None if speed_tol is None else float(speed_tol),
-               dtype=dtype.name)
+               dtype=dtype.name, **({} if stiffness_factor == 1.0 else {"stiffness_factor": float(stiffness_factor)}))
     if settling == "wet":  # dry keys stay as they were, so existing caches remain valid
         key.update(settling="wet", tau=float(tau), collision=collision)
     path = None

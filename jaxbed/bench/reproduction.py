@@ -41,7 +41,7 @@ CASES = {
 }
 
 
-def overrides(case: str, seed: int, steps: int | None, cache: Path) -> list[str]:
+def overrides(case: str, seed: int, steps: int | None, cache: Path, stiffness_factor: float = 1.0) -> list[str]:
     """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
     density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the scene's own Ar₀, γ₀ (same g and ν)."""
     from ..scene import preview_scene
@@ -55,12 +55,15 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path) -> list[str]
     out += [f"derksen.{k}={spec[k]}" for k in ("mu_bb", "mu_ab") if k in spec]
     if steps is not None:
         out.append(f"run.steps={steps}")
+    if stiffness_factor != 1.0:
+        out.append(f"numerics.stiffness_factor={stiffness_factor!r}")
     return out
 
 
 def _summary(path: Path, case: str, seed: int) -> dict | None:
-    """The outcome of a finished run file, or None when it holds none (absent, failed or interrupted).
-    γ, μ_bb and μ_ab are read from the run's resolved scene, the wall time from its /results."""
+    """The row of a finished run file (status "completed" or "failed", with the failure's message), or None
+    when there is none to read (absent, unreadable, interrupted or paused). γ, μ_bb and μ_ab are read from
+    the run's resolved scene, the wall time from its /results; a failed run's outcome is left out."""
     from ..bed.metrics import max_overlap
     from ..io import read_run
     from ..plots.derksen import domain_of, scene_of
@@ -73,8 +76,11 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     except (OSError, KeyError):
         return None
     res = run["results"] or {}
-    if "penetration_depth" not in res or not math.isfinite(float(res["penetration_depth"])):
+    if res.get("status") not in ("completed", "failed"):
         return None
+    if res["status"] == "failed":
+        return {"case": case, "seed": seed, "status": "failed", "message": str(res.get("message", "")),
+                "steps": int(res.get("steps", 0)), "file": str(path), "wall_s": float(res.get("wall_s", float("nan")))}
     scene = scene_of(run)
     parts = run["particles"]
     group = np.asarray(parts["group"]).astype(str)
@@ -95,22 +101,28 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
             "end_time_s": float(np.asarray(run["time"])[-1]),
             "end_speed_ratio": float(np.linalg.norm(np.asarray(run["series_particles"]["velocity"])[-1, alien])) / u_i,
             "max_overlap_db": max_overlap(final[bed], d_b, box, [q is not None for q in periods]),
-            "file": str(path), "wall_s": float(res.get("wall_s", float("nan")))}
+            "file": str(path), "wall_s": float(res.get("wall_s", float("nan"))), "status": "completed"}
 
 
-def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True) -> dict:
-    """Run (or read) one case and realization; returns its summary row (status "failed" without outcome)."""
+def run_file(out_dir: Path, case: str, seed: int, stiffness_factor: float = 1.0) -> Path:
+    """DIR/<case>-s<seed>.h5, with -k<factor> before the suffix for a stiffness factor other than 1."""
+    return out_dir / (f"{case}-s{seed}" + ("" if stiffness_factor == 1.0 else f"-k{stiffness_factor:g}") + ".h5")
+
+
+def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True,
+             stiffness_factor: float = 1.0) -> dict:
+    """Run (or read) one case and realization; returns its summary row (a failed run: status, message)."""
     from ..config import precision_scope
     from ..driver import run_scene
     from ..plot import plot_run
     from ..scene import load_scene
 
-    path = out_dir / f"{case}-s{seed}.h5"
+    path = run_file(out_dir, case, seed, stiffness_factor)
     row = _summary(path, case, seed)
     if row is not None:
-        row["reused"] = True
+        row.update(reused=True, stiffness_factor=stiffness_factor)
         return row
-    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache"))
+    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", stiffness_factor))
     print(f"\n== {case}, bed seed {seed}: {scene.description}", flush=True)
     t0 = time.perf_counter()
     with precision_scope(scene.numerics.precision):
@@ -120,8 +132,8 @@ def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: b
     row = _summary(path, case, seed)
     if row is None:
         return {"case": case, "seed": seed, "status": report.status, "message": report.message, "file": str(path),
-                "wall_s": wall}
-    row.update(status=report.status, reused=False)
+                "wall_s": wall, "stiffness_factor": stiffness_factor}
+    row.update(reused=False, stiffness_factor=stiffness_factor)
     return row
 
 
@@ -134,11 +146,12 @@ def markdown(report: dict) -> str:
              "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) | at rest (t u_i/d_a after contact) "
              "| end speed / u_i | max overlap (d_b) | wall (s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
+        name = r["case"] + ("" if r.get("stiffness_factor", 1.0) == 1.0 else f" (k × {r['stiffness_factor']:g})")
         if "depth_db" not in r:
-            lines.append(f"| {r['case']} | | | | | {r['seed']} | {r.get('status')}: {r.get('message', '')} | | | | | | "
-                         f"{_fmt(r['wall_s'], '.0f')} |")
+            lines.append(f"| {name} | {CASES[r['case']]['orientation']} | | | | {r['seed']} | {r.get('status')}: "
+                         f"{r.get('message', '')} | | | | | | {_fmt(r['wall_s'], '.0f')} |")
             continue
-        lines.append(f"| {r['case']} | {r['orientation']} | {r['gamma']:g} | {r['mu_bb']:g} | {r['mu_ab']:g} | "
+        lines.append(f"| {name} | {r['orientation']} | {r['gamma']:g} | {r['mu_bb']:g} | {r['mu_ab']:g} | "
                      f"{r['seed']} | {_fmt(r['impact_reynolds'])} | "
                      f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r['rest_time_scaled'], '.1f')} | "
                      f"{r['end_speed_ratio']:.3f} | "
@@ -158,6 +171,8 @@ def main(argv=None) -> dict:
     p.add_argument("--seed-case", default="mu25", choices=list(CASES), help="the case run with --extra-seeds too")
     p.add_argument("--extra-seeds", type=int, nargs="*", default=[1, 2])
     p.add_argument("--steps", type=int, help="lattice steps per run (default: the scene's 3000)")
+    p.add_argument("--stiffness-factor", type=float, default=1.0,
+                   help="numerics.stiffness_factor of every run (run files get -k<factor>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -168,7 +183,8 @@ def main(argv=None) -> dict:
     jobs = [(c, s) for c in args.cases for s in args.seeds]
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
-    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet) for c, s in jobs]
+    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, stiffness_factor=args.stiffness_factor)
+            for c, s in jobs]
     groups = {}
     for r in rows:
         if "depth_db" in r:
@@ -186,7 +202,8 @@ def main(argv=None) -> dict:
     for parameter, cases in (("mu_bb", ("mu15", "mu25", "mu50")), ("gamma", ("gamma2", "gamma4", "gamma6"))):
         files = [r["file"] for r in rows if "depth_db" in r and r["case"] in cases]
         if len({r["case"] for r in rows if "depth_db" in r and r["case"] in cases}) >= 2:
-            report["plots"].append(str(plot_sweep(files, parameter, out_dir)))
+            where = out_dir if args.stiffness_factor == 1.0 else out_dir / f"k{args.stiffness_factor:g}"
+            report["plots"].append(str(plot_sweep(files, parameter, where)))
     return publish(report, markdown(report), args.out, args.markdown)
 
 

@@ -49,6 +49,8 @@ class DerksenCase:
                      The two agree at 16 cells per d_b. At 6 cells per d_b "lattice" lets the alien's weight
                      (hundreds of bed-particle weights) press the bed spheres under it 0.4 d_b into each
                      other (benchmarks/RESULTS.md, reduced-scale reproduction).
+    stiffness_factor a further factor on that k (default 1, the paper's): stiffer springs for intruders so
+                     heavy that even the d_b-relative overlaps destabilize the light bed at a reduced resolution
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     """
 
@@ -73,6 +75,7 @@ class DerksenCase:
     precision: str = "float32"
     stiffness_rule: str = "text"
     stiffness_scaling: str = "lattice"
+    stiffness_factor: float = 1.0
     bed_settling: str = "dry"
 
     def __post_init__(self):
@@ -87,7 +90,7 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "bed_settling")
+                   "stiffness_scaling", "stiffness_factor", "bed_settling")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
@@ -104,7 +107,7 @@ def _fail(field, value, reason):
 
 
 def _check(c: DerksenCase):
-    for name in ("archimedes", "aspect", "size_ratio", "cells_per_db", "bed_density"):
+    for name in ("archimedes", "aspect", "size_ratio", "cells_per_db", "bed_density", "stiffness_factor"):
         if not getattr(c, name) > 0:
             _fail(name, getattr(c, name), "must be > 0")
     if not c.gamma > 1:
@@ -228,7 +231,8 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     bed = prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
                       density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
                       seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress,
-                      settling=c.bed_settling, tau=fig["tau"], collision=c.collision)
+                      settling=c.bed_settling, tau=fig["tau"], collision=c.collision,
+                      stiffness_factor=stiffness_factor(c))
     dx = fig["dx"]
     bed_kind = "cylinder" if bed.kind == "cylinder" else "sphere"
     particles = []
@@ -241,16 +245,22 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
 
 
+def stiffness_factor(c: DerksenCase) -> float:
+    """k / (the paper's weight rule in lattice units): stiffness_factor × (16/cells_per_db if
+    stiffness_scaling = "paper_resolution")."""
+    scale = PAPER_CELLS_PER_DB / c.cells_per_db if c.stiffness_scaling == "paper_resolution" else 1.0
+    return c.stiffness_factor * scale
+
+
 def contact_stiffness(c: DerksenCase, fig: dict) -> dict:
-    """The scene's contact-stiffness keys: the weight rule (lattice scaling), or with
-    `stiffness_scaling = "paper_resolution"` the rule's k × 16/cells_per_db given explicitly in N/m
-    (k_SI = k ρ Δx³/Δt²; the bed particle's net weight with the case's lattice g)."""
-    if c.stiffness_scaling == "lattice":
+    """The scene's contact-stiffness keys: the weight rule as worded (lattice scaling, factor 1), else
+    k = rule × (16/cells_per_db with `stiffness_scaling = "paper_resolution"`) × stiffness_factor, given
+    explicitly in N/m (k_SI = k ρ Δx³/Δt²; the bed particle's net weight with the case's lattice g)."""
+    if c.stiffness_scaling == "lattice" and c.stiffness_factor == 1.0:
         return {"stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule}
     from ..contacts.laws import paper_stiffness
 
-    k = paper_stiffness(fig["d_b"], c.bed_density, fig["gravity"], rule=c.stiffness_rule)
-    k *= PAPER_CELLS_PER_DB / c.cells_per_db
+    k = paper_stiffness(fig["d_b"], c.bed_density, fig["gravity"], rule=c.stiffness_rule) * stiffness_factor(c)
     return {"stiffness": k * WATER_DENSITY * fig["dx"] ** 3 / fig["dt"] ** 2}
 
 
