@@ -123,7 +123,8 @@ def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: b
         row.update(reused=True, stiffness_factor=stiffness_factor)
         return row
     scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", stiffness_factor))
-    print(f"\n== {case}, bed seed {seed}: {scene.description}", flush=True)
+    changes = ", ".join(f"{k} = {v}" for k, v in CASES[case].items())
+    print(f"\n== {case} ({changes}), bed seed {seed}, stiffness factor {stiffness_factor:g}: {SCENE}", flush=True)
     t0 = time.perf_counter()
     with precision_scope(scene.numerics.precision):
         report = run_scene(scene, path, progress=progress)
