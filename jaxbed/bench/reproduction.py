@@ -144,8 +144,9 @@ def _fmt(v, spec=".3g"):
 
 def markdown(report: dict) -> str:
     lines = [f"Reduced-scale reproduction (`{SCENE}`, {report['device']}): one row per run", "",
-             "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) | at rest (t u_i/d_a after contact) "
-             "| end speed / u_i | max overlap (d_b) | wall (s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) "
+             "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
         name = r["case"] + ("" if r.get("stiffness_factor", 1.0) == 1.0 else f" (k × {r['stiffness_factor']:g})")
         if "depth_db" not in r:

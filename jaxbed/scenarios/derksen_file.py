@@ -44,7 +44,8 @@ from pathlib import Path
 
 from ..estimate import BASIS, format_bytes, format_seconds, memory_bytes, step_cost
 from ..scene_schema import SceneError, Table, dumps, fail, format_value
-from .derksen import NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, DerksenCase, base_duration, lattice_figures, scene_dict
+from .derksen import (NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, DerksenCase, base_duration, lattice_figures,
+                      scene_dict)
 
 DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "run")
 DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
