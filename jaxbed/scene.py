@@ -55,7 +55,8 @@ NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision"
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
-                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width")
+                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width",
+                "stiffness_factor")
 RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift")
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -102,7 +103,7 @@ class Scene:
     def contact_stiffness(self) -> float:
         """Normal spring stiffness in lattice units: contact.stiffness (N/m) converted, or the weight
         rule of DESIGN §1 (0.6 δ₀ compression under the net weight of one particle of the most
-        numerous group; `contacts.paper_stiffness`)."""
+        numerous group; `contacts.paper_stiffness`) times contact.stiffness_factor."""
         from .contacts.laws import paper_stiffness
 
         c, units = self.contact, self.units
@@ -117,8 +118,8 @@ class Scene:
             raise SceneError(f"contact.stiffness = 'weight_rule' needs a net weight of a {ref.group!r} particle, "
                              f"but gravity = {list(self.fluid.gravity)} m/s^2 and density ratio = "
                              f"{density_ratio:g}; give contact.stiffness in N/m")
-        return paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g, c.spring_range,
-                               c.stiffness_rule_prefactor)
+        return c.stiffness_factor * paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g,
+                                                    c.spring_range, c.stiffness_rule_prefactor)
 
     @property
     def population_bytes(self) -> int:
@@ -443,7 +444,8 @@ def _contact(top: dict, groups: set[str]) -> ContactSpec:
                        t.boolean("enabled", "contact" in top), spring_range, lubrication_range,
                        t.number("skin", 1.0, gt=0, unit="cells"), t.number("damping", 0.0, ge=0, unit="1/s"),
                        t.number("friction_width", 0.0, ge=0, le=1, unit=""),
-                       t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"))
+                       t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"),
+                       t.number("stiffness_factor", 1.0, gt=0, unit=""))
 
 
 def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:

@@ -107,7 +107,7 @@ class ContactSpec:
     """Contact model: `enabled` (default: whether the scene has a [contact] table), Coulomb friction μ
     for every pair, per-group-pair overrides keyed "a-b" (symmetric; "wall" is the domain walls),
     lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
-    "text" (π/6 d³) or "formula" (2/3 d³); spring range δ₀ and lubrication range δ_d (cells), the
+    "text" (π/6 d³) or "formula" (2/3 d³) and a factor on the rule's k (default 1); spring range δ₀ and lubrication range δ_d (cells), the
     neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
     (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard)."""
 
@@ -123,6 +123,7 @@ class ContactSpec:
     damping: float = 0.0
     friction_width: float = 0.0
     contact_width: float = 0.0
+    stiffness_factor: float = 1.0
 
     def friction_between(self, group_a: str, group_b: str) -> float:
         """μ for a pair of groups (order does not matter)."""

@@ -252,18 +252,6 @@ def stiffness_factor(c: DerksenCase) -> float:
     return c.stiffness_factor * scale
 
 
-def contact_stiffness(c: DerksenCase, fig: dict) -> dict:
-    """The scene's contact-stiffness keys: the weight rule as worded (lattice scaling, factor 1), else
-    k = rule × (16/cells_per_db with `stiffness_scaling = "paper_resolution"`) × stiffness_factor, given
-    explicitly in N/m (k_SI = k ρ Δx³/Δt²; the bed particle's net weight with the case's lattice g)."""
-    if c.stiffness_scaling == "lattice" and c.stiffness_factor == 1.0:
-        return {"stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule}
-    from ..contacts.laws import paper_stiffness
-
-    k = paper_stiffness(fig["d_b"], c.bed_density, fig["gravity"], rule=c.stiffness_rule) * stiffness_factor(c)
-    return {"stiffness": k * WATER_DENSITY * fig["dx"] ** 3 / fig["dt"] ** 2}
-
-
 def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: float | None = None,
                records: int = 300) -> dict:
     """The generic scene dict of a case around given bed particle tables (SI) and bed surface z_bs
@@ -291,7 +279,8 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "fluid": {"density": WATER_DENSITY, "viscosity": WATER_VISCOSITY, "gravity": [0.0, 0.0, -G]},
         "numerics": numerics,
         "particle": particles,
-        "contact": {"friction": c.mu_bb, **contact_stiffness(c, fig),
+        "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
+                    "stiffness_factor": stiffness_factor(c),
                     "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
         "run": {"duration": duration, "record_interval": duration / records},
     }
