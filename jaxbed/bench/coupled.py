@@ -3,10 +3,11 @@
     jaxbed bench coupled [--size 64] [--counts 0 1 10 100 1000] [--diameter 6] [--marker-spacing 0.6]
                          [--json out.json]
 
-For each particle count: the whole step, the fluid-only step of the same lattice (the baseline,
-measured in the same run) and the particle stage alone (IBM forcing + hydrodynamic loads + rigid-body
-update), in ms per step (median of ≥ 5 repeats, compile time apart), plus the cost per marker and
-the exponent of (step − fluid step) against the marker count. Spheres sit on a regular lattice
+For each particle count: the whole step, the fluid-only step of the same lattice (the baseline)
+and the particle stage alone (IBM forcing + hydrodynamic loads + rigid-body update), in ms per step,
+plus the cost per marker and the exponent of the particle-stage cost against the marker count. The
+three are timed in turn within each repeat (compile time apart), so a drift of the machine's speed
+hits them alike; the ratio step / fluid step is the median of the per-repeat ratios. Spheres sit on a regular lattice
 (non-overlapping), D3Q19 regularized, float32, periodic; `--cylinder` adds a one-cylinder case.
 """
 
@@ -19,16 +20,19 @@ import time
 import numpy as np
 
 
-def _median_ms(fn, args, steps, repeats):
+def _interleaved_ms(calls, steps, repeats):
+    """ms per step of each (fn, args) in `calls`, timed in turn within every repeat: (repeats, len(calls))."""
     import jax
 
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
+    for fn, args in calls:
         jax.block_until_ready(fn(*args))
-        times.append((time.perf_counter() - t) / steps * 1e3)
-    return float(np.median(times))
+    times = np.empty((repeats, len(calls)))
+    for r in range(repeats):
+        for i, (fn, args) in enumerate(calls):
+            t = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            times[r, i] = (time.perf_counter() - t) / steps * 1e3
+    return times
 
 
 def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6):
@@ -53,10 +57,11 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
         return jax.jit(lambda s, p: lax.scan(lambda s, _: (step(s, p, config), None), s, None, length=steps)[0])
 
     t = time.perf_counter()
-    fluid_ms = _median_ms(scan(base), (state, params), steps, repeats)
-    row = {"particles": count, "shape": shape_kind, "fluid_ms": fluid_ms, "markers": 0}
+    fluid = (scan(base), (state, params))
+    row = {"particles": count, "shape": shape_kind, "markers": 0}
     if count == 0:
-        row.update(step_ms=fluid_ms, particle_stage_ms=0.0)
+        fluid_ms = float(np.median(_interleaved_ms([fluid], steps, repeats)))
+        row.update(fluid_ms=fluid_ms, step_ms=fluid_ms, particle_stage_ms=0.0, ratio=1.0)
         return row
     per_axis = int(np.ceil(count ** (1 / 3)))
     spacing = n_cells / per_axis
@@ -68,7 +73,6 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
     config, params, state = add_particles(base, params, state, props,
                                           ParticleState.create(jnp.asarray(pos, jnp.float32)), spacing=marker_spacing)
     row["markers"] = int(params.markers.owner.shape[0])
-    row["step_ms"] = _median_ms(scan(config), (state, params), steps, repeats)
     _, drho, u, _ = streamed_fields(state, params, config)
 
     def stage(s, p):
@@ -78,7 +82,10 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
 
         return lax.scan(body, s, None, length=steps)[1]
 
-    row["particle_stage_ms"] = _median_ms(jax.jit(stage), (state, params), steps, repeats)
+    times = _interleaved_ms([fluid, (scan(config), (state, params)), (jax.jit(stage), (state, params))], steps,
+                            repeats)
+    row.update(fluid_ms=float(np.median(times[:, 0])), step_ms=float(np.median(times[:, 1])),
+               particle_stage_ms=float(np.median(times[:, 2])), ratio=float(np.median(times[:, 1] / times[:, 0])))
     row["wall_s"] = time.perf_counter() - t
     return row
 
@@ -106,7 +113,6 @@ def main(argv=None) -> dict:
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         extra = (r["step_ms"] - r["fluid_ms"]) * 1e3 / r["markers"] if r["markers"] else float("nan")
-        r["ratio"] = r["step_ms"] / r["fluid_ms"]
         print(f"| {r['particles']} | {r['shape']} | {r['markers']} | {r['step_ms']:.2f} | {r['fluid_ms']:.2f} | "
               f"{r['particle_stage_ms']:.2f} | {r['ratio']:.2f} | {extra:.3f} |")
     spheres = [r for r in rows if r["shape"] == "sphere" and r["markers"] > 0]
