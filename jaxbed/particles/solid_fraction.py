@@ -99,26 +99,29 @@ def solid_fraction_stencil(
     idx = base[:, :, None] + cells  # (N, 3, box) unwrapped cell indices
     # sub-point offsets from the particle centre, per axis: (N, 3, box, n_sub)
     rel = idx[..., None].astype(dtype) + sub - position[:, :, None, None]
-
-    r = quat.to_matrix(quaternion)  # (N, 3, 3); body = Rᵀ rel
-    # world axes in broadcast slots (N, box_x, sub_x, box_y, sub_y, box_z, sub_z)
-    rx = rel[:, 0, :, :, None, None, None, None]
-    ry = rel[:, 1, None, None, :, :, None, None]
-    rz = rel[:, 2, None, None, None, None, :, :]
-
-    def body(k):
-        c = r[:, :, k].reshape(nb, 3, 1, 1, 1, 1, 1, 1)
-        return c[:, 0] * rx + c[:, 1] * ry + c[:, 2] * rz
+    # world axes in broadcast slots (N, box_x, box_y, sub_y, box_z, sub_z); the x sub-points are summed
+    # one at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at once and only
+    # one sub-plane's values (and, in forward mode, their tangents) are alive at a time.
+    rx = jnp.moveaxis(rel[:, 0], -1, 0)[:, :, :, None, None, None, None]  # (n_sub, N, box, 1, 1, 1, 1)
+    ry = rel[:, 1, None, :, :, None, None]
+    rz = rel[:, 2, None, None, None, :, :]
 
     def per_particle(a):
-        return a.reshape(nb, 1, 1, 1, 1, 1, 1)
+        return a.reshape(nb, 1, 1, 1, 1, 1)
 
     if has_cylinders:
-        s = signed_distance_body(body(0), body(1), body(2), per_particle(props.kind), per_particle(props.diameter),
-                                 per_particle(props.length), True)
-    else:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
-        s = _safe_sqrt(rx * rx + ry * ry + rz * rz) - 0.5 * per_particle(props.diameter)
-    phi = jnp.mean(smooth_heaviside(-s, w), axis=(2, 4, 6))  # (N, box, box, box)
+        r = quat.to_matrix(quaternion).reshape(nb, 3, 3, 1, 1, 1, 1, 1)  # body = Rᵀ rel
+        kind, diameter, length = per_particle(props.kind), per_particle(props.diameter), per_particle(props.length)
+
+    def sub_plane(phi, x):
+        if has_cylinders:
+            bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * ry + r[:, 2, k] * rz for k in range(3))
+            sd = signed_distance_body(bx, by, bz, kind, diameter, length, True)
+        else:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
+            sd = _safe_sqrt(x * x + ry * ry + rz * rz) - 0.5 * per_particle(props.diameter)
+        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=(3, 5)), None
+
+    phi = jax.lax.scan(sub_plane, jnp.zeros((nb, box, box, box), dtype), rx)[0] / n_sub**3  # (N, box, box, box)
 
     valid = jnp.ones((nb, box, box, box), bool)
     wrapped = []
