@@ -28,7 +28,11 @@ into the fluid equal to the force the interpolation "sees"; markers should stay 
 where exact partition of unity matters.
 
 Everything is fixed-shape and vectorised over markers (only static loops over the 3 axes); the
-weights are differentiable in the marker positions (the integer corner carries no gradient).
+transfers sum the support one x-plane at a time in a `lax.scan`, which keeps the gathered (or
+scattered) block per marker at S² values instead of S³ — a third of the temporary memory for the
+3-point kernel, and of its tangent in forward mode, and measured faster on the CPU
+(benchmarks/RESULTS.md). The weights are differentiable in the marker positions (the integer
+corner carries no gradient).
 """
 
 from __future__ import annotations
@@ -87,17 +91,41 @@ def build_stencil(
     return Stencil(index.astype(jnp.int32), weight)
 
 
+def _planes(stencil: Stencil):
+    """(index, weight) split into the S planes of constant x offset of the support: (S, M, S²) each,
+    the scan axis first (the x offset is the slowest in the flattened S³ order)."""
+    m, s3 = stencil.index.shape
+    s = round(s3 ** (1 / 3))
+    return tuple(jnp.moveaxis(a.reshape(m, s, s3 // s), 1, 0) for a in stencil)
+
+
 def interpolate(field, stencil: Stencil):
-    """Marker values U_l = Σ_n w_ln u_n (M, C) of a lattice field (C, nx, ny, nz)."""
+    """Marker values U_l = Σ_n w_ln u_n (M, C) of a lattice field (C, nx, ny, nz).
+
+    The S³ support nodes are summed one x-plane (S² nodes) at a time in a scan, so the gathered
+    values of only one plane, (C, M, S²), are alive at a time (and their tangent in forward mode)."""
     c = field.shape[0]
-    gathered = jnp.take(field.reshape(c, -1), stencil.index, axis=1)  # (C, M, S³)
-    return jnp.einsum("cms,ms->mc", gathered, stencil.weight)
+    flat = field.reshape(c, -1)
+
+    def plane(acc, xs):
+        index, weight = xs
+        return acc + jnp.einsum("cms,ms->mc", jnp.take(flat, index, axis=1), weight), None
+
+    init = jnp.zeros((stencil.index.shape[0], c), jnp.result_type(field, stencil.weight))
+    return jax.lax.scan(plane, init, _planes(stencil))[0]
 
 
 def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
-    """Lattice field f_n = Σ_l w_ln F_l (C, nx, ny, nz) of marker values (M, C); scatter-add."""
+    """Lattice field f_n = Σ_l w_ln F_l (C, nx, ny, nz) of marker values (M, C); scatter-adds, one x-plane
+    of the support at a time (as in `interpolate`)."""
     m, c = values.shape
-    contrib = stencil.weight[:, :, None] * values[:, None, :]  # (M, S³, C)
     n_cells = shape[0] * shape[1] * shape[2]
-    flat = jnp.zeros((n_cells, c), contrib.dtype).at[stencil.index.reshape(-1)].add(contrib.reshape(-1, c))
+
+    def plane(flat, xs):
+        index, weight = xs
+        contrib = weight[:, :, None] * values[:, None, :]  # (M, S², C)
+        return flat.at[index.reshape(-1)].add(contrib.reshape(-1, c)), None
+
+    flat = jnp.zeros((n_cells, c), jnp.result_type(values, stencil.weight))
+    flat = jax.lax.scan(plane, flat, _planes(stencil))[0]
     return flat.T.reshape((c,) + tuple(shape))
