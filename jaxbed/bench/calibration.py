@@ -1,7 +1,8 @@
 """Calibration benchmark (issue 6): is the gradient informative, does a twin fit recover μ, what it costs.
 
     jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
-                             [--cost-steps 200] [--out calibration.json] [--markdown calibration.md]
+                             [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]
+                             [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
 (ℓ_a = d_a = 2 d_b, γ = 4, Ar = 10³) released 2 d_b above an 85-sphere bed, 6 cells per d_b, float64;
@@ -110,14 +111,14 @@ def _timed(fn, *args, repeats=3):
     return {"median_s": statistics.median(times), "compile_s": compile_s, "temp_bytes": temp}
 
 
-def cost(steps_dry, steps_wet, cache) -> list:
+def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry", "wet")) -> list:
     import jax
 
     from ..calibration import ForwardMode, ReverseMode, theta_of
     from ..calibration.fitting import target_residuals
 
     rows = []
-    for dry, steps in ((True, steps_dry), (False, steps_wet)):
+    for dry, steps in [(d, n) for d, n in ((True, steps_dry), (False, steps_wet)) if ("dry" if d else "wet") in scenes]:
         params, targets, _ = _targets((0,), steps, dry=dry, cache=cache)
         tg = targets[0]
         th = theta_of(params, [0.3])
@@ -131,9 +132,12 @@ def cost(steps_dry, steps_wet, cache) -> list:
                 lambda u: target_residuals(u, target, params, mode), t)[1]
 
         k = max(1, round(math.sqrt(steps)))
-        cases = {"forward run": forward, "forward-mode gradient": grad_with(ForwardMode()),
-                 f"reverse-mode gradient ({k} stored States)": grad_with(ReverseMode(stored_states=k)),
-                 "reverse-mode gradient (every step checkpointed)": grad_with(ReverseMode())}
+        cases = {"forward run": forward}
+        if "forward" in modes:
+            cases["forward-mode gradient"] = grad_with(ForwardMode())
+        if "reverse" in modes:
+            cases[f"reverse-mode gradient ({k} stored States)"] = grad_with(ReverseMode(stored_states=k))
+            cases["reverse-mode gradient (every step checkpointed)"] = grad_with(ReverseMode())
         base = None
         for name, fn in cases.items():
             r = _timed(fn, th, tg)
@@ -182,6 +186,9 @@ def main(argv=None) -> dict:
     p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
     p.add_argument("--widths", type=float, nargs="+", default=[0.0, 0.05, 0.2], help="friction widths of the sweep")
     p.add_argument("--cost-steps", type=int, default=200, help="horizon of the wet cost case")
+    p.add_argument("--cost-modes", nargs="+", default=["forward", "reverse"], choices=["forward", "reverse"],
+                   help="gradient modes of the cost part (each against a forward run)")
+    p.add_argument("--cost-scenes", nargs="+", default=["dry", "wet"], choices=["dry", "wet"])
     p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
@@ -201,6 +208,6 @@ def _run(args) -> dict:
     if "twin" in args.parts:
         report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
     if "cost" in args.parts:
-        report["cost"] = cost(args.steps, args.cost_steps, args.cache)
+        report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes)
     report["wall_s"] = time.perf_counter() - t0
     return publish(report, markdown(report), args.out, args.markdown)
