@@ -8,6 +8,8 @@ All inputs in one consistent unit system (SI from a run file, or lattice units):
     Re_i                |u_za| at first contact × d_a/ν
     time to rest        first time after which |u_a| stays below rest_fraction·|u_za,i| (default 1 %)
     s                   final depth (z_bs − z_a∞)/d_b; Ψ∞ the final angle
+    lowest point        depth of the cylinder's lowest point, s + ((ℓ_a/2)|cos Ψ∞| + (d_a/2) sin Ψ∞)/d_b:
+                        unlike s it does not change when a cylinder topples without sinking
 """
 
 from __future__ import annotations
@@ -32,6 +34,16 @@ class Outcome:
 
     def as_dict(self) -> dict:
         return dict(vars(self))
+
+
+def lowest_point_depth(depth_db, angle_deg, d_a, length_a, d_b):
+    """Depth below the bed surface of the lowest point of a finite cylinder (in d_b; negative above it).
+
+    A cylinder of diameter d_a and length ℓ_a whose axis makes the angle Ψ with the vertical reaches
+    (ℓ_a/2)|cos Ψ| + (d_a/2) sin Ψ below its centre, so the depth is s + that/d_b with s = (z_bs − z_a)/d_b.
+    """
+    psi = np.radians(np.asarray(angle_deg, float))
+    return np.asarray(depth_db, float) + (0.5 * length_a * np.abs(np.cos(psi)) + 0.5 * d_a * np.sin(psi)) / d_b
 
 
 def tilt_angle_deg(quaternions) -> np.ndarray:

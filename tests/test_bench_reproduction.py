@@ -40,3 +40,16 @@ def test_stiffness_factor_runs_get_their_own_files(tmp_path):
     assert stiff.contact_stiffness() == pytest.approx(4.0 * base.contact_stiffness(), rel=1e-9)
     assert reproduction.run_file(tmp_path, "gamma6", 0, 4.0).name == "gamma6-s0-k4.h5"
     assert reproduction.run_file(tmp_path, "gamma6", 0).name == "gamma6-s0.h5"
+
+
+def test_lowest_point_depth_of_upright_toppled_and_tilted_cylinders():
+    from jaxbed.metrics import lowest_point_depth
+
+    # d_a = 2, ℓ_a = 4 (in d_b = 1): upright the tip is ℓ/2 = 2 below the centre, lying flat d/2 = 1
+    assert lowest_point_depth(-2.0, 0.0, 2.0, 4.0, 1.0) == pytest.approx(0.0, abs=1e-12)
+    assert lowest_point_depth(-1.0, 90.0, 2.0, 4.0, 1.0) == pytest.approx(0.0, abs=1e-12)
+    # tilted by 30°: 2 cos 30° + 1 sin 30° = √3 + 1/2 below the centre; upside down is the same
+    assert lowest_point_depth(0.25, 30.0, 2.0, 4.0, 1.0) == pytest.approx(0.25 + math.sqrt(3) + 0.5, rel=1e-12)
+    assert lowest_point_depth(0.25, 150.0, 2.0, 4.0, 1.0) == pytest.approx(0.25 + math.sqrt(3) + 0.5, rel=1e-12)
+    # lengths in d_b: d_b = 2 halves the reach
+    assert lowest_point_depth(0.0, 0.0, 2.0, 4.0, 2.0) == pytest.approx(1.0, rel=1e-12)

@@ -66,6 +66,7 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     the run's resolved scene, the wall time from its /results; a failed run's outcome is left out."""
     from ..bed.metrics import max_overlap
     from ..io import read_run
+    from ..metrics import lowest_point_depth
     from ..plots.derksen import domain_of, scene_of
     from ..plots.sweep import run_parameter
 
@@ -90,12 +91,16 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     d_b = float(np.asarray(parts["diameter"])[bed][0])
     alien = int(np.nonzero(group == "alien")[0][0])
     d_a = float(np.asarray(parts["diameter"])[alien])
+    length_a = float(np.asarray(parts["length"])[alien])
     u_i = float(res["impact_reynolds"]) * float(scene["fluid"]["viscosity"]) / d_a
     rest = float(res["rest_time"])
     return {"case": case, "seed": seed, "orientation": CASES[case]["orientation"],
             **{name: run_parameter(run, name) for name in ("gamma", "mu_bb", "mu_ab")},
             "impact_reynolds": float(res["impact_reynolds"]), "depth_db": float(res["penetration_depth"]),
-            "final_angle_deg": float(res["final_angle_deg"]), "first_contact_s": float(res["first_contact_time"]),
+            "final_angle_deg": float(res["final_angle_deg"]),
+            "lowest_point_db": float(lowest_point_depth(res["penetration_depth"], res["final_angle_deg"], d_a, length_a,
+                                                        d_b)),
+            "first_contact_s": float(res["first_contact_time"]),
             "rest_time_s": rest,
             "rest_time_scaled": (rest - float(res["first_contact_time"])) * u_i / d_a if math.isfinite(rest) else rest,
             "end_time_s": float(np.asarray(run["time"])[-1]),
@@ -144,23 +149,25 @@ def _fmt(v, spec=".3g"):
 
 def markdown(report: dict) -> str:
     lines = [f"Reduced-scale reproduction (`{SCENE}`, {report['device']}): one row per run", "",
-             "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) "
+             "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) | lowest point (d_b) "
              "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
         name = r["case"] + ("" if r.get("stiffness_factor", 1.0) == 1.0 else f" (k × {r['stiffness_factor']:g})")
         if "depth_db" not in r:
             lines.append(f"| {name} | {CASES[r['case']]['orientation']} | | | | {r['seed']} | {r.get('status')}: "
-                         f"{r.get('message', '')} | | | | | | {_fmt(r['wall_s'], '.0f')} |")
+                         f"{r.get('message', '')} | | | | | | | {_fmt(r['wall_s'], '.0f')} |")
             continue
         lines.append(f"| {name} | {r['orientation']} | {r['gamma']:g} | {r['mu_bb']:g} | {r['mu_ab']:g} | "
                      f"{r['seed']} | {_fmt(r['impact_reynolds'])} | "
-                     f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r['rest_time_scaled'], '.1f')} | "
+                     f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r.get('lowest_point_db'), '.3f')} | "
+                     f"{_fmt(r['rest_time_scaled'], '.1f')} | "
                      f"{r['end_speed_ratio']:.3f} | "
                      f"{r['max_overlap_db']:.3f} | {_fmt(r['wall_s'], '.0f')} |")
     for case, g in report["realizations"].items():
         lines.append(f"\n{case}: {g['n']} realizations, s = {g['mean']:.3f} ± {g['std']:.3f} d_b (sample std), "
-                     f"Ψ∞ = {g['angle_mean']:.1f} ± {g['angle_std']:.1f} deg")
+                     f"Ψ∞ = {g['angle_mean']:.1f} ± {g['angle_std']:.1f} deg"
+                     + (f", lowest point {g['lowest_mean']:.3f} ± {g['lowest_std']:.3f} d_b" if "lowest_mean" in g else ""))
     return "\n".join(lines)
 
 
@@ -194,7 +201,9 @@ def main(argv=None) -> dict:
     realizations = {c: {"n": len(g), "mean": float(np.mean([r["depth_db"] for r in g])),
                         "std": float(np.std([r["depth_db"] for r in g], ddof=1)),
                         "angle_mean": float(np.mean([r["final_angle_deg"] for r in g])),
-                        "angle_std": float(np.std([r["final_angle_deg"] for r in g], ddof=1))}
+                        "angle_std": float(np.std([r["final_angle_deg"] for r in g], ddof=1)),
+                        "lowest_mean": float(np.mean([r["lowest_point_db"] for r in g])),
+                        "lowest_std": float(np.std([r["lowest_point_db"] for r in g], ddof=1))}
                     for c, g in groups.items() if len(g) > 1}
     report = {"benchmark": "reproduction", "scene": SCENE, "device": str(jax.devices()[0]), "jax": jax.__version__,
               "python": platform.python_version(), "runs": rows, "realizations": realizations,
