@@ -7,8 +7,9 @@ For each particle count: the whole step, the fluid-only step of the same lattice
 and the particle stage alone (IBM forcing + hydrodynamic loads + rigid-body update), in ms per step,
 plus the cost per marker and the exponent of the particle-stage cost against the marker count. The
 three are timed in turn within each repeat (compile time apart), so a drift of the machine's speed
-hits them alike; the ratio step / fluid step is the median of the per-repeat ratios. Spheres sit on a regular lattice
-(non-overlapping), D3Q19 regularized, float32, periodic; `--cylinder` adds a one-cylinder case.
+hits them alike; the ratio step / fluid step is the median of the per-repeat ratios. Spheres sit on
+a regular lattice (non-overlapping), D3Q19 regularized, float32, periodic; `--cylinder` adds a
+one-cylinder case.
 """
 
 from __future__ import annotations
