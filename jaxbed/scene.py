@@ -101,14 +101,14 @@ class Scene:
         return list(dict.fromkeys(p.group for p in self.particles))
 
     def contact_stiffness(self) -> float:
-        """Normal spring stiffness in lattice units: contact.stiffness (N/m) converted, or the weight
-        rule of DESIGN §1 (0.6 δ₀ compression under the net weight of one particle of the most
-        numerous group; `contacts.paper_stiffness`) times contact.stiffness_factor."""
+        """Normal spring stiffness in lattice units, contact.stiffness_factor times either contact.stiffness
+        (N/m) converted or the weight rule of DESIGN §1 (0.6 δ₀ compression under the net weight of one
+        particle of the most numerous group; `contacts.paper_stiffness`)."""
         from .contacts.laws import paper_stiffness
 
         c, units = self.contact, self.units
         if c.stiffness != "weight_rule":
-            return units.stiffness_to_lattice(c.stiffness)
+            return c.stiffness_factor * units.stiffness_to_lattice(c.stiffness)
         g = math.hypot(*units.acceleration_to_lattice(self.fluid.gravity))
         names = self.particle_groups()
         counts = [sum(p.group == name for p in self.particles) for name in names]

@@ -107,8 +107,8 @@ class ContactSpec:
     """Contact model: `enabled` (default: whether the scene has a [contact] table), Coulomb friction μ
     for every pair, per-group-pair overrides keyed "a-b" (symmetric; "wall" is the domain walls),
     lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
-    "text" (π/6 d³) or "formula" (2/3 d³) and a factor on the rule's k (default 1); spring range δ₀ and lubrication range δ_d (cells), the
-    neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
+    "text" (π/6 d³) or "formula" (2/3 d³), a factor on either k (default 1); spring range δ₀ and
+    lubrication range δ_d (cells), the neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
     (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard)."""
 
     friction: float

@@ -280,3 +280,10 @@ def test_summary_mentions_figures():
     text = load_scene("taylor_green").summary()
     for fragment in ("τ", "tau", "0.6", "Mach", "32 x 32 x 32", "MiB", "390"):
         assert fragment in text
+
+
+def test_stiffness_factor_scales_an_explicit_stiffness_too():
+    plain = load_scene(scene(("contact.stiffness", 3e-4), particles=[SPHERE]))
+    doubled = load_scene(scene(("contact.stiffness", 3e-4), ("contact.stiffness_factor", 2.0), particles=[SPHERE]))
+    assert doubled.contact_stiffness() == pytest.approx(2.0 * plain.contact_stiffness(), rel=1e-12)
+    assert plain.contact_stiffness() == pytest.approx(plain.units.stiffness_to_lattice(3e-4), rel=1e-12)

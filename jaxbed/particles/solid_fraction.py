@@ -109,6 +109,7 @@ def solid_fraction_stencil(
     def per_particle(a):
         return a.reshape(nb, 1, 1, 1, 1, 1)
 
+    radius = 0.5 * per_particle(props.diameter)
     if has_cylinders:
         r = quat.to_matrix(quaternion).reshape(nb, 3, 3, 1, 1, 1, 1, 1)  # body = Rᵀ rel
         kind, diameter, length = per_particle(props.kind), per_particle(props.diameter), per_particle(props.length)
@@ -118,7 +119,7 @@ def solid_fraction_stencil(
             bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * ry + r[:, 2, k] * rz for k in range(3))
             sd = signed_distance_body(bx, by, bz, kind, diameter, length, True)
         else:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
-            sd = _safe_sqrt(x * x + ry * ry + rz * rz) - 0.5 * per_particle(props.diameter)
+            sd = _safe_sqrt(x * x + ry * ry + rz * rz) - radius
         return phi + jnp.sum(smooth_heaviside(-sd, w), axis=(3, 5)), None
 
     phi = jax.lax.scan(sub_plane, jnp.zeros((nb, box, box, box), dtype), rx)[0] / n_sub**3  # (N, box, box, box)
