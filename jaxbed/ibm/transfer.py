@@ -10,9 +10,9 @@ with the *same* weights, so the two are exact adjoints: ⟨interpolate(u), F⟩ 
 Here F_l is whatever per-marker quantity is transferred; to spread a force density f_l (per unit
 area) onto a force density per unit volume pass F_l = f_l ΔA_l (Δx³ = 1).
 
-The weights are gathered once per step into a `Stencil`: for each marker the S³ nodes of its kernel
-support, with flat cell indices into nx·ny·nz (C order, n = (i·ny + j)·nz + k). The lower corner
-of the support along an axis is
+The weights are built once per step into a `Stencil`, kept in tensor-product form: for each marker
+and axis the S node indices and 1-D weights of its kernel support; the flat cell index into
+nx·ny·nz is C order, n = (i·ny + j)·nz + k. The lower corner of the support along an axis is
 
     i₀ = ⌊X − S/2 + 1/2⌋,   nodes i₀ … i₀ + S − 1,
 
@@ -28,9 +28,10 @@ into the fluid equal to the force the interpolation "sees"; markers should stay 
 where exact partition of unity matters.
 
 Everything is fixed-shape and vectorised over markers (only static loops over the 3 axes); the
-transfers sum the support one x-plane at a time in a `lax.scan`, which keeps the gathered (or
-scattered) block per marker at S² values instead of S³ — a third of the temporary memory for the
-3-point kernel, and of its tangent in forward mode, and measured faster on the CPU
+transfers sum the support one x-plane at a time in a `lax.scan`, forming each plane's S² indices
+and weights from the per-axis factors, so the gathered (or scattered) block per marker holds S²
+values instead of S³ and no (M, S³) weight array (nor, in forward mode, its tangent) is stored — a
+third of the temporary memory for the 3-point kernel, and measured faster on the CPU
 (benchmarks/RESULTS.md). The weights are differentiable in the marker positions (the integer
 corner carries no gradient).
 """
@@ -47,10 +48,28 @@ from .kernels import DeltaKernel
 
 
 class Stencil(NamedTuple):
-    """Kernel support of every marker: flat cell indices `index` (M, S³) int32 and weights (M, S³)."""
+    """Kernel support of every marker in tensor-product form: per axis a, the S node offsets into the
+    flat C-order index, `axis_index` (3, M, S) int32 (i·ny·nz, j·nz and k), and the 1-D weights
+    `axis_weight` (3, M, S) (a padding mask already folded into the x weights). Node (a, b, c) of
+    marker l has flat index i_a + j_b + k_c and weight φ_x,a φ_y,b φ_z,c; `index` and `weight` give
+    the dense (M, S³) form, which the transfers never build."""
 
-    index: jax.Array
-    weight: jax.Array
+    axis_index: jax.Array
+    axis_weight: jax.Array
+
+    @property
+    def index(self):
+        """Flat cell indices (M, S³) int32, x offset slowest."""
+        ix, iy, iz = self.axis_index
+        m = ix.shape[0]
+        return (ix[:, :, None, None] + iy[:, None, :, None] + iz[:, None, None, :]).reshape(m, -1)
+
+    @property
+    def weight(self):
+        """Weights δ_h(x_n − X_l) (M, S³), in the order of `index`."""
+        wx, wy, wz = self.axis_weight
+        m = wx.shape[0]
+        return (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(m, -1)
 
 
 def _axis_nodes(x, kernel: DeltaKernel, n: int, boundary: Boundary):
@@ -77,26 +96,30 @@ def build_stencil(
     optional, zeroes the weights of padding markers (fixed marker capacity).
     """
     positions = jnp.asarray(positions)
-    s = kernel.support
     (ix, wx), (iy, wy), (iz, wz) = (
         _axis_nodes(positions[:, a], kernel, shape[a], boundaries[a]) for a in range(3)
     )
     _, ny, nz = shape
-    index = (ix[:, :, None, None] * ny + iy[:, None, :, None]) * nz + iz[:, None, None, :]
-    weight = wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]
-    m = positions.shape[0]
-    index, weight = index.reshape(m, s**3), weight.reshape(m, s**3)
     if mask is not None:
-        weight = jnp.where(mask[:, None], weight, jnp.zeros_like(weight))
-    return Stencil(index.astype(jnp.int32), weight)
+        wx = jnp.where(mask[:, None], wx, jnp.zeros_like(wx))
+    index = jnp.stack([ix * (ny * nz), iy * nz, iz]).astype(jnp.int32)
+    return Stencil(index, jnp.stack([wx, wy, wz]))
 
 
 def _planes(stencil: Stencil):
-    """(index, weight) split into the S planes of constant x offset of the support: (S, M, S²) each,
-    the scan axis first (the x offset is the slowest in the flattened S³ order)."""
-    m, s3 = stencil.index.shape
-    s = round(s3 ** (1 / 3))
-    return tuple(jnp.moveaxis(a.reshape(m, s, s3 // s), 1, 0) for a in stencil)
+    """The support as S planes of constant x offset: scan inputs (S, M) of the x offsets and weights,
+    and a function giving one plane's flat indices and weights (M, S²) from them and the (M, S²)
+    y–z products, built once per transfer (no (M, S³) array, nor its tangent in forward mode)."""
+    ix, iy, iz = stencil.axis_index
+    wx, wy, wz = stencil.axis_weight
+    m = ix.shape[0]
+    index_yz = (iy[:, :, None] + iz[:, None, :]).reshape(m, -1)
+    weight_yz = (wy[:, :, None] * wz[:, None, :]).reshape(m, -1)
+
+    def plane(ix_a, wx_a):
+        return ix_a[:, None] + index_yz, wx_a[:, None] * weight_yz
+
+    return (ix.T, wx.T), plane
 
 
 def interpolate(field, stencil: Stencil):
@@ -107,12 +130,14 @@ def interpolate(field, stencil: Stencil):
     c = field.shape[0]
     flat = field.reshape(c, -1)
 
-    def plane(acc, xs):
-        index, weight = xs
+    xs, nodes = _planes(stencil)
+
+    def plane(acc, x):
+        index, weight = nodes(*x)
         return acc + jnp.einsum("cms,ms->mc", jnp.take(flat, index, axis=1), weight), None
 
-    init = jnp.zeros((stencil.index.shape[0], c), jnp.result_type(field, stencil.weight))
-    return jax.lax.scan(plane, init, _planes(stencil))[0]
+    init = jnp.zeros((stencil.axis_index.shape[1], c), jnp.result_type(field, stencil.axis_weight))
+    return jax.lax.scan(plane, init, xs)[0]
 
 
 def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
@@ -121,11 +146,13 @@ def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
     m, c = values.shape
     n_cells = shape[0] * shape[1] * shape[2]
 
-    def plane(flat, xs):
-        index, weight = xs
+    xs, nodes = _planes(stencil)
+
+    def plane(flat, x):
+        index, weight = nodes(*x)
         contrib = weight[:, :, None] * values[:, None, :]  # (M, S², C)
         return flat.at[index.reshape(-1)].add(contrib.reshape(-1, c)), None
 
-    flat = jnp.zeros((n_cells, c), jnp.result_type(values, stencil.weight))
-    flat = jax.lax.scan(plane, flat, _planes(stencil))[0]
+    flat = jnp.zeros((n_cells, c), jnp.result_type(values, stencil.axis_weight))
+    flat = jax.lax.scan(plane, flat, xs)[0]
     return flat.T.reshape((c,) + tuple(shape))

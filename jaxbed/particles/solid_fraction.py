@@ -99,30 +99,32 @@ def solid_fraction_stencil(
     idx = base[:, :, None] + cells  # (N, 3, box) unwrapped cell indices
     # sub-point offsets from the particle centre, per axis: (N, 3, box, n_sub)
     rel = idx[..., None].astype(dtype) + sub - position[:, :, None, None]
-    # world axes in broadcast slots (N, box_x, box_y, sub_y, box_z, sub_z); the x sub-points are summed
-    # one at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at once and only
-    # one sub-plane's values (and, in forward mode, their tangents) are alive at a time.
-    rx = jnp.moveaxis(rel[:, 0], -1, 0)[:, :, :, None, None, None, None]  # (n_sub, N, box, 1, 1, 1, 1)
-    ry = rel[:, 1, None, :, :, None, None]
-    rz = rel[:, 2, None, None, None, :, :]
+    # world axes in broadcast slots (N, box_x, box_y, box_z, sub_z); the x and y sub-points are summed
+    # one (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at
+    # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time.
+    rx = jnp.moveaxis(rel[:, 0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, box, 1, 1, 1)
+    ry = jnp.moveaxis(rel[:, 1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, box, 1, 1)
+    rz = rel[:, 2, None, None, :, :]  # (N, 1, 1, box, n_sub)
+    pairs = (jnp.repeat(rx, n_sub, axis=0), jnp.tile(ry, (n_sub,) + (1,) * (ry.ndim - 1)))
 
     def per_particle(a):
-        return a.reshape(nb, 1, 1, 1, 1, 1)
+        return a.reshape(nb, 1, 1, 1, 1)
 
     radius = 0.5 * per_particle(props.diameter)
     if has_cylinders:
-        r = quat.to_matrix(quaternion).reshape(nb, 3, 3, 1, 1, 1, 1, 1)  # body = Rᵀ rel
+        r = quat.to_matrix(quaternion).reshape(nb, 3, 3, 1, 1, 1, 1)  # body = Rᵀ rel
         kind, diameter, length = per_particle(props.kind), per_particle(props.diameter), per_particle(props.length)
 
-    def sub_plane(phi, x):
+    def sub_line(phi, xy):
+        x, y = xy
         if has_cylinders:
-            bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * ry + r[:, 2, k] * rz for k in range(3))
+            bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * y + r[:, 2, k] * rz for k in range(3))
             sd = signed_distance_body(bx, by, bz, kind, diameter, length, True)
         else:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
-            sd = _safe_sqrt(x * x + ry * ry + rz * rz) - radius
-        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=(3, 5)), None
+            sd = _safe_sqrt(x * x + y * y + rz * rz) - radius
+        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
 
-    phi = jax.lax.scan(sub_plane, jnp.zeros((nb, box, box, box), dtype), rx)[0] / n_sub**3  # (N, box, box, box)
+    phi = jax.lax.scan(sub_line, jnp.zeros((nb, box, box, box), dtype), pairs)[0] / n_sub**3  # (N, box, box, box)
 
     valid = jnp.ones((nb, box, box, box), bool)
     wrapped = []
