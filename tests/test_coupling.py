@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed.fluid import TRT, NoSlip, Periodic, Regularized
+from jaxbed.fluid import BGK, TRT, NoSlip, Periodic, Regularized
 from jaxbed.params import Params
 from jaxbed.particles import ParticleProperties
 from jaxbed.particles.single import one_sphere
@@ -63,10 +63,20 @@ def test_neutrally_buoyant_sphere_stays_at_rest():
     assert float(jnp.max(jnp.abs(state.particles.velocity))) < 1e-6
 
 
+RUNAWAY_1_05 = ("regularized, d = 6: rho_p/rho = 1.05 runs away in rotation since the forced regularized collision "
+                "gains the full impulse F per step (0f999fc); the stability map records it (benchmarks/RESULTS.md, "
+                "'Stability map', and stability_limits.PARTICLE_UNSTABLE); test_light_sphere_spin_down shows the "
+                "mode")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("density", [1.05, pytest.param(1.1, marks=pytest.mark.ci)])
+@pytest.mark.parametrize("density", [
+    pytest.param(1.05, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
+    pytest.param(1.1, marks=pytest.mark.ci),
+])
 def test_light_sphere_settles_stably(density):
-    """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps."""
+    """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps.
+    1.05 is a known failure of the regularized operator at d = 6 (RUNAWAY_1_05)."""
     d, nu = 6.0, 0.01
     g = (37 * nu) ** 2 / ((density - 1) * d**3)
     config, params, state = _sphere_sim((24, 24, 48), d, (12, 12, 40), density=density, tau=0.5 + 3 * nu,
@@ -79,6 +89,32 @@ def test_light_sphere_settles_stably(density):
     assert np.all(np.isfinite(w)) and w[-1] > 0
     assert np.all(np.diff(w[:30]) > -1e-3 * w[-1])  # monotone rise (to 0.1% of the terminal value)
     assert abs(w[-1] - w[-5]) < 0.02 * w[-1]  # settled to a terminal velocity
+
+
+def _spin_history(collision, density, steps=500, every=50):
+    """ω_y of a free sphere (d = 6, τ = 0.53, float32) spun at 10⁻³ in a quiescent periodic 24³ box."""
+    import equinox as eqx
+
+    config, params, state = _sphere_sim((24, 24, 24), 6.0, (12, 12, 12), density=density, tau=0.53,
+                                        collision=collision, dtype=jnp.float32)
+    state = eqx.tree_at(lambda s: s.particles.omega, state, jnp.asarray([[0.0, 1e-3, 0.0]], jnp.float32))
+    out = []
+    for _ in range(steps // every):
+        state = run_steps(state, params, config, every)
+        out.append(float(state.particles.omega[0, 1]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("collision, density", [
+    (Regularized(), 1.5), (BGK(), 1.05),
+    pytest.param(Regularized(), 1.05, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
+], ids=["regularized-1.5", "bgk-1.05", "regularized-1.05"])
+def test_light_sphere_spin_down(collision, density):
+    """A spinning free sphere in quiescent fluid slows down monotonically (viscous torque); the mode that
+    makes the regularized 1.05 sphere run away is this rotation (its ω grows and changes sign)."""
+    w = _spin_history(collision, density)
+    assert np.all(np.isfinite(w)) and np.all(w > 0) and np.all(np.diff(w) < 0), w
+    assert w[-1] < 0.1e-3, w
 
 
 def _settling(shape, d, galileo, tau, n_records, every, dtype=jnp.float64):
