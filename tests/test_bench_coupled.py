@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 
-from jaxbed.bench.coupled import _interleaved_ms, main
+from jaxbed.bench.coupled import interleaved_ms, main
 
 
 def test_interleaved_timing_gives_one_row_per_repeat_and_the_ratio_of_known_sleeps():
@@ -14,7 +14,7 @@ def test_interleaved_timing_gives_one_row_per_repeat_and_the_ratio_of_known_slee
             return np.zeros(1)
         return fn
 
-    times = _interleaved_ms([(sleeper(0.004), ()), (sleeper(0.012), ())], steps=1, repeats=3)
+    times = interleaved_ms([(sleeper(0.004), ()), (sleeper(0.012), ())], steps=1, repeats=3)
     assert times.shape == (3, 2)
     assert np.all(times[:, 0] >= 4.0) and np.all(times[:, 1] >= 12.0)  # ms, sleep is a lower bound
     assert 1.5 < np.median(times[:, 1] / times[:, 0]) < 4.0  # 3 nominal, loose for scheduler jitter

@@ -254,3 +254,17 @@ def eqx_shift(particles, dx):
     import equinox as eqx
 
     return eqx.tree_at(lambda p: p.position, particles, particles.position.at[16, 0].add(dx))
+
+
+@pytest.mark.slow
+def test_cost_benchmark_rows_time_the_cases_in_turn(tmp_path):
+    """bench calibration's cost part on a short dry horizon: one row per case, the forward run the baseline
+    (ratio 1 in every repeat), the forward-mode gradient's temporaries at least the forward run's."""
+    from jaxbed.bench.calibration import cost
+
+    with jax.enable_x64(True):
+        rows = cost(20, 20, tmp_path, modes=("forward",), scenes=("dry",), repeats=2)
+    assert [r["case"] for r in rows] == ["forward run", "forward-mode gradient"]
+    assert rows[0]["time_ratio"] == 1.0 and rows[0]["memory_ratio"] == 1.0
+    assert all(r["median_s"] > 0 and r["compile_s"] > 0 for r in rows)
+    assert rows[1]["memory_ratio"] >= 1.0 and np.isfinite(rows[1]["time_ratio"])

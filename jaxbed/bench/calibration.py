@@ -2,6 +2,7 @@
 
     jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
                              [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]
+                             [--cost-repeats 3]
                              [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
@@ -15,7 +16,8 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
   twin   depths simulated at μ* = 0.25 for the seeds are the measurements (σ = 0.05 d_b); fitting μ_bb
          from 0.45 (Adam, learning rate 0.1, cosine decay, 30 iterations): the recovered value, its
          iteration, the Gauss–Newton σ.
-  cost   wall time (median of 3 after compilation) and compiled temporary memory (XLA
+  cost   wall time (median of 3 after compilation; the cases timed in turn within each repeat, the ratio
+         to the forward run the median of the per-repeat ratios) and compiled temporary memory (XLA
          `memory_analysis`) of a forward run, one forward-mode gradient (1 parameter) and one
          reverse-mode gradient (checkpointed, √n stored States; and every step checkpointed), dry over
          `--steps` and wet (the same scene with the fluid) over `--cost-steps`.
@@ -26,11 +28,11 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import statistics
 import time
 
 import numpy as np
 
+from .coupled import interleaved_ms
 from .output import publish
 
 MU_GRID = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
@@ -92,8 +94,8 @@ def twin(seeds, steps, cache, iterations=30) -> dict:
     return out
 
 
-def _timed(fn, *args, repeats=3):
-    """Compile `fn(*args)` ahead of time; (median wall time, compile time, XLA temporary bytes)."""
+def _compiled(fn, *args):
+    """`fn(*args)` compiled ahead of time: (callable, compile time (s), XLA temporary bytes)."""
     import jax
 
     lowered = jax.jit(fn).lower(*args)
@@ -102,16 +104,10 @@ def _timed(fn, *args, repeats=3):
     compile_s = time.perf_counter() - t
     mem = compiled.memory_analysis()
     temp = getattr(mem, "temp_size_in_bytes", None) if mem is not None else None
-    jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t)
-    return {"median_s": statistics.median(times), "compile_s": compile_s, "temp_bytes": temp}
+    return compiled, compile_s, temp
 
 
-def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry", "wet")) -> list:
+def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry", "wet"), repeats=3) -> list:
     import jax
 
     from ..calibration import ForwardMode, ReverseMode, theta_of
@@ -138,17 +134,20 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
         if "reverse" in modes:
             cases[f"reverse-mode gradient ({k} stored States)"] = grad_with(ReverseMode(stored_states=k))
             cases["reverse-mode gradient (every step checkpointed)"] = grad_with(ReverseMode())
-        base = None
-        for name, fn in cases.items():
-            r = _timed(fn, th, tg)
-            base = base or r
-            row = {"scene": "dry" if dry else "wet", "steps": steps, "case": name, **r, "state_bytes": state_bytes,
-                   "time_ratio": r["median_s"] / base["median_s"],
-                   "memory_ratio": (r["temp_bytes"] / base["temp_bytes"]) if r["temp_bytes"] and base["temp_bytes"]
-                   else None}
+        built = {name: _compiled(fn, th, tg) for name, fn in cases.items()}
+        # every case timed in turn within each repeat, so a drift of the machine's speed hits them alike;
+        # the ratio to the forward run is the median of the per-repeat ratios
+        seconds = interleaved_ms([(c, (th, tg)) for c, _, _ in built.values()], 1, repeats) / 1e3
+        ratios = np.median(seconds / seconds[:, :1], axis=0)
+        base_temp = built["forward run"][2]
+        for i, (name, (_, compile_s, temp)) in enumerate(built.items()):
+            row = {"scene": "dry" if dry else "wet", "steps": steps, "case": name,
+                   "median_s": float(np.median(seconds[:, i])), "compile_s": compile_s, "temp_bytes": temp,
+                   "state_bytes": state_bytes, "time_ratio": float(ratios[i]),
+                   "memory_ratio": (temp / base_temp) if temp and base_temp else None}
             rows.append(row)
-            print(f"cost {row['scene']} {name}: {r['median_s']:.3f} s ({row['time_ratio']:.2f}x), temp "
-                  f"{(r['temp_bytes'] or 0) / 2**20:.1f} MiB, State {state_bytes / 2**20:.2f} MiB", flush=True)
+            print(f"cost {row['scene']} {name}: {row['median_s']:.3f} s ({row['time_ratio']:.2f}x), temp "
+                  f"{(temp or 0) / 2**20:.1f} MiB, State {state_bytes / 2**20:.2f} MiB", flush=True)
     return rows
 
 
@@ -189,6 +188,7 @@ def main(argv=None) -> dict:
     p.add_argument("--cost-modes", nargs="+", default=["forward", "reverse"], choices=["forward", "reverse"],
                    help="gradient modes of the cost part (each against a forward run)")
     p.add_argument("--cost-scenes", nargs="+", default=["dry", "wet"], choices=["dry", "wet"])
+    p.add_argument("--cost-repeats", type=int, default=3, help="timed repeats of every cost case (interleaved)")
     p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
@@ -208,6 +208,7 @@ def _run(args) -> dict:
     if "twin" in args.parts:
         report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
     if "cost" in args.parts:
-        report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes)
+        report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes,
+                              args.cost_repeats)
     report["wall_s"] = time.perf_counter() - t0
     return publish(report, markdown(report), args.out, args.markdown)

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 
-def _interleaved_ms(calls, steps, repeats):
+def interleaved_ms(calls, steps, repeats):
     """ms per step of each (fn, args) in `calls`, timed in turn within every repeat: (repeats, len(calls))."""
     import jax
 
@@ -61,7 +61,7 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
     fluid = (scan(base), (state, params))
     row = {"particles": count, "shape": shape_kind, "markers": 0}
     if count == 0:
-        fluid_ms = float(np.median(_interleaved_ms([fluid], steps, repeats)))
+        fluid_ms = float(np.median(interleaved_ms([fluid], steps, repeats)))
         row.update(fluid_ms=fluid_ms, step_ms=fluid_ms, particle_stage_ms=0.0, ratio=1.0)
         return row
     per_axis = int(np.ceil(count ** (1 / 3)))
@@ -83,7 +83,7 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
 
         return lax.scan(body, s, None, length=steps)[1]
 
-    times = _interleaved_ms([fluid, (scan(config), (state, params)), (jax.jit(stage), (state, params))], steps,
+    times = interleaved_ms([fluid, (scan(config), (state, params)), (jax.jit(stage), (state, params))], steps,
                             repeats)
     row.update(fluid_ms=float(np.median(times[:, 0])), step_ms=float(np.median(times[:, 1])),
                particle_stage_ms=float(np.median(times[:, 2])), ratio=float(np.median(times[:, 1] / times[:, 0])))
