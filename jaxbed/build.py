@@ -140,6 +140,6 @@ def build(scene: Scene) -> Simulation:
         props, pstate = build_particles(scene, config.dtype)
         config, params, state = add_particles(config, params, state, props, pstate, kernel=make_kernel(n.ibm_kernel),
                                               iterations=n.ibm_iterations, spacing=n.marker_spacing,
-                                              retraction=n.marker_retraction)
+                                              retraction=n.marker_retraction, virtual_mass=n.virtual_mass)
         config, params, state = _with_contacts(scene, config, params, state)
     return Simulation(config, params, state, units)

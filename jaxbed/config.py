@@ -31,6 +31,9 @@ class ParticleConfig:
     balance_weight  apply the particles' net weight, with opposite sign, as a uniform force on the fluid
                     along periodic axes: without walls to carry it, the net weight would otherwise
                     accelerate the whole periodic box and settling would never reach a terminal velocity
+    virtual_mass    C_V ≥ 0 of the virtual-mass stabilisation of light particles (Schwarz, Kempe &
+                    Fröhlich 2015, J. Comput. Phys. 281; `particles.coupling.stabilised_loads`); 0 = off,
+                    1 cancels the explicit internal-fluid lag (benchmarks/RESULTS.md)
     """
 
     n_particles: int
@@ -41,6 +44,7 @@ class ParticleConfig:
     has_cylinders: bool = False
     balance_weight: bool = True
     solid_groups: tuple = ()
+    virtual_mass: float = 0.0
 
     def groups(self):
         """The solid-fraction groups, ((indices tuple or None for all, box, has_cylinders), ...)."""

@@ -51,7 +51,8 @@ class NumericsSpec:
     given resolution spec (None when `dx` was given) and `time_step_from` says which of "tau"/"dt"
     the scene gave (the other one is derived). `tau` is None for a dry run (no fluid).
     `velocity_scale` (m/s), when given, is the expected largest speed and replaces the automatic
-    estimate of the Mach prediction (scenario builders that know their flow set it)."""
+    estimate of the Mach prediction (scenario builders that know their flow set it).
+    `virtual_mass` is C_V of the light-particle stabilisation (`config.ParticleConfig`; 0 = off)."""
 
     dx: float
     dt: float
@@ -69,6 +70,7 @@ class NumericsSpec:
     mach_limit: float
     mach_warn: float
     velocity_scale: float | None = None
+    virtual_mass: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,12 @@ PARTICLE_UNSTABLE: dict[str, tuple[tuple[float, float], ...]] = {
     "trt": ((1.5, 6.0), (3.0, 4.0)),
     "regularized": ((1.05, 6.0), (1.5, 4.0)),
 }
+# the same map with the virtual-mass stabilisation at C_V = VIRTUAL_MASS_MAPPED (`--virtual-mass`); a scene
+# with numerics.virtual_mass ≥ that value is checked against it, a smaller C_V against the table above
+VIRTUAL_MASS_MAPPED = 1.0
+PARTICLE_UNSTABLE_VIRTUAL_MASS: dict[str, tuple[tuple[float, float], ...]] = {
+    "trt": ((1.1, 4.0),),
+}
 # steps per binary contact π√(m*/k): the most at which a frictional dry bed went unstable (k = 10 k_paper
 # at d = 4), and the fewest at which every frictional bed of the map stayed stable (k = 3 k_paper, d = 4)
 CONTACT_STEPS_UNSTABLE: float | None = 3.89
@@ -52,17 +58,23 @@ def fluid_warning(operator: str, tau: float, mach: float) -> str | None:
             f"({SOURCE}); raise tau, lower the velocity scale, or use collision = 'regularized'")
 
 
-def particle_warning(operator: str, density_ratio: float, cells: float) -> str | None:
-    """A warning if a free particle (ρ_p/ρ, cells per diameter) is no better than a measured unstable one."""
-    worse = [(r, d) for r, d in PARTICLE_UNSTABLE.get(operator, ()) if density_ratio <= r and cells <= d]
+def particle_warning(operator: str, density_ratio: float, cells: float, virtual_mass: float = 0.0) -> str | None:
+    """A warning if a free particle (ρ_p/ρ, cells per diameter) is no better than a measured unstable one of
+    the map that applies to `virtual_mass` (C_V)."""
+    stabilised = virtual_mass >= VIRTUAL_MASS_MAPPED
+    table = PARTICLE_UNSTABLE_VIRTUAL_MASS if stabilised else PARTICLE_UNSTABLE
+    worse = [(r, d) for r, d in table.get(operator, ()) if density_ratio <= r and cells <= d]
     if not worse:
         return None
     r, d = max(worse, key=lambda p: (p[1], p[0]))
+    how = (f"with numerics.virtual_mass = {VIRTUAL_MASS_MAPPED:g}" if stabilised else
+           "without the virtual mass")
+    advice = "" if stabilised else f", or set numerics.virtual_mass = {VIRTUAL_MASS_MAPPED:g} (light-particle stabilisation)"
     return (f"free particle with density ratio {density_ratio:g} at {cells:.3g} cells per diameter is in the measured "
             f"unstable region of the internal-fluid coupling: a free settling sphere with collision = {operator!r} "
-            f"went unstable at density ratio {r:g} and {d:g} cells ({SOURCE}); use more cells per diameter "
-            f"(numerics.cells_per_diameter; numerics.cells_per_db in a derksen scene) or a heavier particle (a bed "
-            f"held by contacts may still be stable)")
+            f"{how} went unstable at density ratio {r:g} and {d:g} cells ({SOURCE}); use more cells per diameter "
+            f"(numerics.cells_per_diameter; numerics.cells_per_db in a derksen scene) or a heavier particle{advice} "
+            f"(a bed held by contacts may still be stable)")
 
 
 def steps_per_contact(mass: float, stiffness: float) -> float:
@@ -103,7 +115,7 @@ def check(scene, free=None) -> tuple[str, ...]:
             if key in seen:
                 continue
             seen.add(key)
-            if found := particle_warning(n.collision, *key):
+            if found := particle_warning(n.collision, *key, n.virtual_mass):
                 warnings.append(found)
     if scene.contact.enabled and free:
         mass = min(p.density / scene.fluid.density * p.volume / units.dx**3 for p in free)

@@ -63,24 +63,26 @@ def test_neutrally_buoyant_sphere_stays_at_rest():
     assert float(jnp.max(jnp.abs(state.particles.velocity))) < 1e-6
 
 
-RUNAWAY_1_05 = ("regularized, d = 6: rho_p/rho = 1.05 runs away in rotation since the forced regularized collision "
-                "gains the full impulse F per step (0f999fc); the stability map records it (benchmarks/RESULTS.md, "
-                "'Stability map', and stability_limits.PARTICLE_UNSTABLE); test_light_sphere_spin_down shows the "
-                "mode")
+RUNAWAY_1_05 = ("regularized, d = 6, no virtual mass: rho_p/rho = 1.05 runs away in rotation since the forced "
+                "regularized collision gains the full impulse F per step (0f999fc); the stability map records it "
+                "(benchmarks/RESULTS.md, 'Stability map', and stability_limits.PARTICLE_UNSTABLE); the virtual-mass "
+                "stabilisation (numerics.virtual_mass) removes it")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("density", [
-    pytest.param(1.05, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
-    pytest.param(1.1, marks=pytest.mark.ci),
-])
-def test_light_sphere_settles_stably(density):
+@pytest.mark.parametrize("density, virtual_mass", [
+    pytest.param(1.05, 0.0, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
+    pytest.param(1.05, 1.0),
+    pytest.param(1.1, 0.0, marks=pytest.mark.ci),
+], ids=["1.05", "1.05-virtual-mass", "1.1"])
+def test_light_sphere_settles_stably(density, virtual_mass):
     """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps.
-    1.05 is a known failure of the regularized operator at d = 6 (RUNAWAY_1_05)."""
+    1.05 without the virtual mass is a known failure of the regularized operator at d = 6 (RUNAWAY_1_05)."""
     d, nu = 6.0, 0.01
     g = (37 * nu) ** 2 / ((density - 1) * d**3)
     config, params, state = _sphere_sim((24, 24, 48), d, (12, 12, 40), density=density, tau=0.5 + 3 * nu,
-                                        gravity=(0, 0, -g), collision=Regularized(), dtype=jnp.float32)
+                                        gravity=(0, 0, -g), collision=Regularized(), dtype=jnp.float32,
+                                        virtual_mass=virtual_mass)
     w = []
     for _ in range(40):
         state = run_steps(state, params, config, 500)
@@ -91,12 +93,12 @@ def test_light_sphere_settles_stably(density):
     assert abs(w[-1] - w[-5]) < 0.02 * w[-1]  # settled to a terminal velocity
 
 
-def _spin_history(collision, density, steps=500, every=50):
-    """ω_y of a free sphere (d = 6, τ = 0.53, float32) spun at 10⁻³ in a quiescent periodic 24³ box."""
+def _spin_history(collision, density, steps=500, every=50, d=6.0, virtual_mass=0.0):
+    """ω_y of a free sphere (τ = 0.53, float32) spun at 10⁻³ in a quiescent periodic 24³ box."""
     import equinox as eqx
 
-    config, params, state = _sphere_sim((24, 24, 24), 6.0, (12, 12, 12), density=density, tau=0.53,
-                                        collision=collision, dtype=jnp.float32)
+    config, params, state = _sphere_sim((24, 24, 24), d, (12, 12, 12), density=density, tau=0.53,
+                                        collision=collision, dtype=jnp.float32, virtual_mass=virtual_mass)
     state = eqx.tree_at(lambda s: s.particles.omega, state, jnp.asarray([[0.0, 1e-3, 0.0]], jnp.float32))
     out = []
     for _ in range(steps // every):
@@ -105,16 +107,49 @@ def _spin_history(collision, density, steps=500, every=50):
     return np.array(out)
 
 
-@pytest.mark.parametrize("collision, density", [
-    (Regularized(), 1.5), (BGK(), 1.05),
-    pytest.param(Regularized(), 1.05, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
-], ids=["regularized-1.5", "bgk-1.05", "regularized-1.05"])
-def test_light_sphere_spin_down(collision, density):
+@pytest.mark.parametrize("collision, density, d, virtual_mass", [
+    (Regularized(), 1.5, 6.0, 0.0), (BGK(), 1.05, 6.0, 0.0),
+    pytest.param(Regularized(), 1.05, 6.0, 0.0, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
+    (Regularized(), 1.05, 6.0, 1.0), (Regularized(), 0.7, 6.0, 1.0), (Regularized(), 1.5, 4.0, 1.0),
+], ids=["regularized-1.5", "bgk-1.05", "regularized-1.05", "regularized-1.05-virtual-mass",
+        "regularized-0.7-virtual-mass", "regularized-1.5-d4-virtual-mass"])
+def test_light_sphere_spin_down(collision, density, d, virtual_mass):
     """A spinning free sphere in quiescent fluid slows down monotonically (viscous torque); the mode that
-    makes the regularized 1.05 sphere run away is this rotation (its ω grows and changes sign)."""
-    w = _spin_history(collision, density)
+    makes the regularized 1.05 sphere run away is this rotation (its ω grows and changes sign). With the
+    virtual mass (C_V = 1) it spins down at 1.05, at 0.7 (lighter than the fluid) and at d = 4, where
+    1.5 blows up without it (stability map)."""
+    w = _spin_history(collision, density, d=d, virtual_mass=virtual_mass)
     assert np.all(np.isfinite(w)) and np.all(w > 0) and np.all(np.diff(w) < 0), w
     assert w[-1] < 0.1e-3, w
+
+
+def test_virtual_mass_leaves_a_stable_spin_down_unchanged():
+    """At ρ_p/ρ = 1.5 (stable without it) the virtual mass changes the spin-down history by < 1 %: it
+    only filters the hydrodynamic load over ≈ c = C_V ρ/ρ_p steps, a steady load passes unchanged."""
+    plain = _spin_history(Regularized(), 1.5)
+    stabilised = _spin_history(Regularized(), 1.5, virtual_mass=1.0)
+    assert np.max(np.abs(stabilised / plain - 1)) < 0.01, (plain, stabilised)
+
+
+def test_stabilised_loads_solve_the_virtual_mass_equation():
+    """F̃ = (F + c F̃_prev)/(1 + c) is (1 + c) m a = F + c m a_prev with m a_prev = F̃_prev; a constant load
+    is a fixed point, and the relaxation towards it is geometric with factor c/(1 + c)."""
+    from jaxbed.particles.coupling import stabilised_loads
+    from jaxbed.particles.hydro import Coupling
+
+    density = jnp.asarray([1.05, 2.0])
+    load = jnp.asarray([[1.0, -2.0, 0.5], [0.0, 3.0, 1.0]])
+    zero = jnp.zeros_like(load)
+    applied = Coupling(zero, zero, zero, zero)
+    c = 0.5 / np.asarray(density)[:, None]
+    for k in range(1, 30):
+        f, t = stabilised_loads(load, 2 * load, applied, density, 0.5)
+        np.testing.assert_allclose(f, load * (1 - (c / (1 + c)) ** k), rtol=1e-6)
+        np.testing.assert_allclose(t, 2 * f, rtol=1e-6)
+        applied = Coupling(zero, zero, f, t)
+    previous = jnp.asarray([[0.3, 0.1, -0.2], [1.0, 0.0, 2.0]])
+    f, _ = stabilised_loads(load, load, Coupling(zero, zero, previous, previous), density, 0.5)
+    np.testing.assert_allclose((1 + c) * f, load + c * previous, rtol=1e-6)
 
 
 def _settling(shape, d, galileo, tau, n_records, every, dtype=jnp.float64):
@@ -169,10 +204,12 @@ def test_settling_reynolds_schiller_naumann_periodic():
     assert (1 - tol) * low < measured < (1 + tol) * high, (measured, low, high)
 
 
-def test_gradients_of_settling_velocity():
-    """d(velocity after 40 steps)/d(particle density) and /d(ω) by grad and jvp match central FD (1e-5)."""
+@pytest.mark.parametrize("virtual_mass", [0.0, 1.0])
+def test_gradients_of_settling_velocity(virtual_mass):
+    """d(velocity after 40 steps)/d(particle density) and /d(ω) by grad and jvp match central FD (1e-5),
+    without and with the virtual mass (whose c = C_V ρ/ρ_p depends on the density)."""
     config, params, state = _sphere_sim((12, 12, 12), 4.0, (6.0, 6.0, 6.0), density=1.5, tau=0.8,
-                                        gravity=(0, 0, -1e-4), collision=Regularized())
+                                        gravity=(0, 0, -1e-4), collision=Regularized(), virtual_mass=virtual_mass)
 
     def velocity(density, omega):
         props = params.particles

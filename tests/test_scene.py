@@ -192,6 +192,7 @@ def test_run_and_numerics_ranges():
     raises(scene(("run.chunk_steps", 7)), "run.chunk_steps", "7")
     raises(scene(("numerics.marker_spacing", 2.0)), "numerics.marker_spacing", "2.0", "1.5")
     raises(scene(("numerics.mach_warn", 0.4)), "numerics.mach_warn", "0.4")
+    raises(scene(("numerics.virtual_mass", -0.5)), "numerics.virtual_mass", "-0.5", ">= 0")
     raises(scene(("run.duration", None)), "run.duration", "required")
 
 
@@ -287,3 +288,13 @@ def test_stiffness_factor_scales_an_explicit_stiffness_too():
     doubled = load_scene(scene(("contact.stiffness", 3e-4), ("contact.stiffness_factor", 2.0), particles=[SPHERE]))
     assert doubled.contact_stiffness() == pytest.approx(2.0 * plain.contact_stiffness(), rel=1e-12)
     assert plain.contact_stiffness() == pytest.approx(plain.units.stiffness_to_lattice(3e-4), rel=1e-12)
+
+
+def test_virtual_mass_reaches_the_compiled_step():
+    """`numerics.virtual_mass` (default 0 = off) is carried into ParticleConfig and through to_toml."""
+    from jaxbed.build import build
+
+    assert load_scene(scene(particles=[SPHERE])).numerics.virtual_mass == 0.0
+    s = load_scene(scene(("numerics.virtual_mass", 0.5), particles=[SPHERE]))
+    assert load_scene(tomllib.loads(s.to_toml())).numerics.virtual_mass == 0.5
+    assert build(s).config.particles.virtual_mass == 0.5

@@ -34,7 +34,7 @@ def test_limits_keep_the_benign_corners_only():
 
 def test_tables_come_from_a_run():
     """The validator's tables are filled (from `jaxbed bench stability`) and consistent in sign."""
-    assert limits.FLUID_UNSTABLE and limits.PARTICLE_UNSTABLE
+    assert limits.FLUID_UNSTABLE and limits.PARTICLE_UNSTABLE and limits.VIRTUAL_MASS_MAPPED > 0
     assert all(0.5 < t <= 1.0 and 0 < m < 1 for pts in limits.FLUID_UNSTABLE.values() for t, m in pts)
     assert limits.CONTACT_STEPS_UNSTABLE is not None and limits.CONTACT_STEPS_STABLE is not None
     assert limits.CONTACT_STEPS_UNSTABLE < limits.CONTACT_STEPS_STABLE
@@ -51,6 +51,28 @@ def test_particle_warning_follows_the_map():
     op, (ratio, cells) = next((op, pts[0]) for op, pts in limits.PARTICLE_UNSTABLE.items())
     assert "cells per diameter" in limits.particle_warning(op, ratio, cells)
     assert limits.particle_warning(op, 10 * ratio, 4 * cells) is None
+
+
+def test_virtual_mass_selects_its_own_map():
+    """A point unstable without the virtual mass but stable in the C_V map is flagged only without it, and
+    the warning then names numerics.virtual_mass; C_V below the mapped value uses the plain map."""
+    op, (ratio, cells) = "regularized", limits.PARTICLE_UNSTABLE["regularized"][0]
+    assert not any(ratio <= r and cells <= d for r, d in limits.PARTICLE_UNSTABLE_VIRTUAL_MASS.get(op, ()))
+    assert "numerics.virtual_mass" in limits.particle_warning(op, ratio, cells)
+    assert limits.particle_warning(op, ratio, cells, limits.VIRTUAL_MASS_MAPPED) is None
+    assert limits.particle_warning(op, ratio, cells, 0.5 * limits.VIRTUAL_MASS_MAPPED) is not None
+
+
+def test_virtual_mass_stabilises_a_light_sphere_of_the_map():
+    """The map's regularized d = 4 sphere at ρ_p/ρ = 1.05 blows up without the virtual mass and settles with
+    C_V = 1; its terminal Re then matches the heavier (ρ_p/ρ = 2) sphere to 1 % (at fixed Ga the terminal
+    Re does not depend on the ratio), and the heavy sphere's Re moves by < 0.5 % with the virtual mass."""
+    plain = stability.particle_map(["regularized"], [4], densities=(1.05, 2.0))
+    stabilised = stability.particle_map(["regularized"], [4], densities=(1.05, 2.0), virtual_mass=1.0)
+    assert not plain[0]["stable"] and plain[1]["stable"], plain
+    assert stabilised[0]["stable"] and stabilised[1]["stable"], stabilised
+    assert abs(stabilised[0]["error"]) < 0.01, stabilised
+    assert abs(stabilised[1]["reynolds"] / plain[1]["reynolds"] - 1) < 0.005, (plain, stabilised)
 
 
 def test_stiff_frictional_contacts_are_refused_before_running():

@@ -101,7 +101,8 @@ def variants(sim, scene):
 
     def wet(props_, bodies_, lubrication=cc.lubrication, friction=cc.friction):
         c, p, s = add_particles(fluid_config, fluid_params, fluid_state, props_, bodies_, kernel=pc.kernel,
-                                iterations=pc.iterations, spacing=n.marker_spacing, retraction=n.marker_retraction)
+                                iterations=pc.iterations, spacing=n.marker_spacing, retraction=n.marker_retraction,
+                                virtual_mass=pc.virtual_mass)
         return _recontact(c, p, s, cp, grid, lubrication, friction)
 
     def dry(props_, bodies_, lubrication=cc.lubrication, friction=cc.friction):
@@ -118,7 +119,8 @@ def variants(sim, scene):
     out["sphere_alien_cyl_code"] = (_force_cylinder_code(c), p, s)
     unfixed = dataclasses.replace(props, fixed=props.fixed & False)
     c_free, _, _ = add_particles(fluid_config, fluid_params, fluid_state, unfixed, bodies, kernel=pc.kernel,
-                                 iterations=pc.iterations, spacing=n.marker_spacing, retraction=n.marker_retraction)
+                                 iterations=pc.iterations, spacing=n.marker_spacing, retraction=n.marker_retraction,
+                                 virtual_mass=pc.virtual_mass)
     out["fixed_evaluated"] = (dataclasses.replace(config, particles=c_free.particles), params, state)
     out["no_contacts"] = (dataclasses.replace(config, contacts=None), params, dataclasses.replace(state, contacts=None))
     out["fluid_only"] = (fluid_config, fluid_params, fluid_state)

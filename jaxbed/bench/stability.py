@@ -2,7 +2,8 @@
 contact setting stays bounded, and how accurate it is where it does.
 
     jaxbed bench stability [--parts fluid particle contact] [--operators bgk trt regularized]
-                           [--quick] [--out out.json] [--markdown out.md] [--plot map.png]
+                           [--quick] [--virtual-mass C_V] [--out out.json] [--markdown out.md]
+                           [--plot map.png]
 
 Lattice units (Δx = Δt = ρ₀ = 1) throughout; float32 (the production precision). Three parts, each at
 two resolutions; a case is `stable` unless it produced a NaN/Inf, blew up, or drifted without bound
@@ -31,6 +32,7 @@ particle   one free sphere settling in a periodic (4d)²×8d box (its net weight
            operator and resolution: the lightest stable ratio ≥ 1.5 that reached its terminal speed
            (at fixed Ga the terminal Re does not depend on ρ_p/ρ; heavy spheres need the longest
            runs); `terminal` = False where w still changed by > 1 % over that last 10 %.
+           `--virtual-mass C_V` maps the same cases with the light-particle stabilisation on.
 contact    a dry bed of 64 spheres (ρ_b/ρ = 1.1, d = 4 and 8 cells, a jittered 4×4×4 lattice with
            gaps of ≈ 0.1 d dropped onto a wall in a periodic ≈ 4.4d × 4.4d box), μ ∈ FRICTIONS × stiffness
            k = s·k_paper with s ∈ STIFFNESS_SCALES (k_paper: 0.6 δ₀ compression under one sphere's
@@ -191,9 +193,10 @@ def _particle_runner(config, n_records, every):
     return jax.jit(lambda state, params: rollout(state, params, config, n_records, every, save)[1])
 
 
-def particle_map(operators, diameters, densities=DENSITIES, steps=None) -> list[dict]:
+def particle_map(operators, diameters, densities=DENSITIES, steps=None, virtual_mass: float = 0.0) -> list[dict]:
     """One row per (operator, d, ρ_p/ρ): stable, reason, terminal Re, error vs the reference ratio.
-    `steps` overrides `particle_steps(d)` (tests)."""
+    `steps` overrides `particle_steps(d)` (tests); `virtual_mass` is C_V of the light-particle
+    stabilisation (`ParticleConfig.virtual_mass`, 0 = off)."""
     import dataclasses
 
     import jax.numpy as jnp
@@ -211,7 +214,8 @@ def particle_map(operators, diameters, densities=DENSITIES, steps=None) -> list[
             every = n_steps // n_records
             scale = GALILEO * nu / d  # √((ρ_p/ρ − 1) g d): the gravitational velocity scale
             config, base, state0 = one_sphere(shape, d, (2.0 * d, 2.0 * d, 6.0 * d), tau=PARTICLE_TAU, density=2.0,
-                                              collision=make_collision(name), precision="float32")
+                                              collision=make_collision(name), precision="float32",
+                                              virtual_mass=virtual_mass)
             run = _particle_runner(config, n_records, every)
             group, t_group = [], time.perf_counter()
             for density in densities:
@@ -227,7 +231,8 @@ def particle_map(operators, diameters, densities=DENSITIES, steps=None) -> list[
                     state0.particles, velocity=state0.particles.velocity.at[0, 2].set(-w0)))
                 w, speed = (np.asarray(a, float) for a in run(state, params))
                 tail = w[-max(2, n_records // 10):]
-                row = dict(operator=name, d=d, density_ratio=density, steps=n_steps, galileo=GALILEO, tau=PARTICLE_TAU)
+                row = dict(operator=name, d=d, density_ratio=density, steps=n_steps, galileo=GALILEO, tau=PARTICLE_TAU,
+                           virtual_mass=virtual_mass)
                 if not _finite(w, speed):
                     row.update(stable=False, reason="NaN")
                 elif speed.max() > 10 * scale:
@@ -385,7 +390,9 @@ def markdown(report) -> str:
     if particle:
         keys = sorted({(r["operator"], r["d"]) for r in particle}, key=lambda k: (OPERATORS.index(k[0]), k[1]))
         ratios = sorted({r["density_ratio"] for r in particle})
-        lines += [f"**particle** (one settling sphere, Ga = {GALILEO:g}, τ = {PARTICLE_TAU}; error: terminal Re vs "
+        c_v = particle[0].get("virtual_mass", 0.0)
+        lines += [f"**particle** (one settling sphere, Ga = {GALILEO:g}, τ = {PARTICLE_TAU}, "
+                  f"{f'virtual mass C_V = {c_v:g}' if c_v else 'no virtual mass'}; error: terminal Re vs "
                   "the reference ratio; ρ_p/ρ = 1: a moving neutral sphere must slow down; * not yet terminal)", "",
                   "| operator, d | " + " | ".join(f"ρ_p/ρ {r:g}" for r in ratios) + " |",
                   "|---|" + "---|" * len(ratios)]
@@ -493,6 +500,8 @@ def limits(report) -> dict:
     """The compact tables of `jaxbed/stability_limits.py` from a report: per operator the unstable
     (τ, Mach) and (ρ_p/ρ, d) corners, and the steps-per-contact bounds of the frictional beds."""
     out = {"fluid_unstable": {}, "particle_unstable": {}}
+    if report.get("particle"):
+        out["particle_virtual_mass"] = report["particle"][0].get("virtual_mass", 0.0)
     for name in OPERATORS:
         bad = [(r["tau"], r["mach"]) for r in report.get("fluid", []) if r["operator"] == name and not r["stable"]]
         if bad:  # higher τ and lower Mach are more benign
@@ -519,6 +528,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", "--json", dest="out", help="JSON report file")
     ap.add_argument("--markdown", help="Markdown table file")
     ap.add_argument("--plot", help="PNG of the fluid and particle maps")
+    ap.add_argument("--virtual-mass", type=float, default=0.0, metavar="C_V",
+                    help="particle part: the light-particle stabilisation C_V (ParticleConfig.virtual_mass; 0 = off)")
     args = ap.parse_args(argv)
 
     import jax
@@ -530,7 +541,8 @@ def main(argv=None) -> dict:
     if "fluid" in args.parts:
         report["fluid"] = fluid_map(args.operators, pick(FLUID_SIZES))
     if "particle" in args.parts:
-        report["particle"] = particle_map(args.operators, pick(PARTICLE_DIAMETERS))
+        report["particle"] = particle_map(args.operators, pick(PARTICLE_DIAMETERS),
+                                          virtual_mass=args.virtual_mass)
     if "contact" in args.parts:
         report["contact"] = contact_map(pick(BED_DIAMETERS))
     report["seconds"] = time.perf_counter() - t0

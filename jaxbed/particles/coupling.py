@@ -2,7 +2,8 @@
 
 Order within a step (explicit, Δt = 1): markers from the pose at t; IBM force from the streamed
 velocity at t; hydrodynamic force and torque from the marker reactions and the change of the
-internal-fluid momentum since t − 1; contact loads at the pose at t; the bodies advance to t + 1
+internal-fluid momentum since t − 1 (optionally through the virtual-mass filter of light particles,
+`stabilised_loads`); contact loads at the pose at t; the bodies advance to t + 1
 under these loads plus net gravity (ρ_p − ρ)V g; the pair list is rebuilt if they moved more than
 half the skin. The IBM force enters the same step's collision through Guo's scheme. A dry run
 (`Config.fluid = False`) takes the same body update with zero hydrodynamic loads.
@@ -71,7 +72,7 @@ def initial_coupling(drho, u, particles, params, config) -> Coupling:
 
 
 def add_particles(config, params, state, props, particles, *, kernel=None, iterations: int = 1,
-                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION):
+                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0):
     """(Config, Params, State) of a fluid simulation with rigid particles added (lattice units).
 
     `props` (ParticleProperties) and `particles` (ParticleState) describe the bodies; the static
@@ -83,7 +84,8 @@ def add_particles(config, params, state, props, particles, *, kernel=None, itera
     groups = solid_groups(props)
     pc = ParticleConfig(n_particles=int(kinds.shape[0]), kernel=kernel or Roma3(), iterations=iterations,
                         box=stencil_box(props), has_cylinders=has_cylinders,
-                        solid_groups=groups if (len(groups) > 1 or np.any(np.asarray(props.fixed))) else ())
+                        solid_groups=groups if (len(groups) > 1 or np.any(np.asarray(props.fixed))) else (),
+                        virtual_mass=float(virtual_mass))
     config = dataclasses.replace(config, particles=pc)
     shapes = ["cylinder" if k == CYLINDER else "sphere" for k in kinds]
     markers = Markers.from_shapes(shapes, np.asarray(props.diameter), np.asarray(props.length), spacing, retraction,
@@ -123,8 +125,27 @@ def particle_stage(drho, u, state, params, config):
     force, torque = marker_reaction(marker_force, arm, params.markers.owner, pc.n_particles)
     force = force + (p_int - state.coupling.internal_momentum)
     torque = torque + (l_int - state.coupling.internal_angular_momentum)
+    if pc.virtual_mass:
+        force, torque = stabilised_loads(force, torque, state.coupling, params.particles.density, pc.virtual_mass)
     moved, contacts = body_update(p, force + weight, torque, state.contacts, params, config)
     return field, u, moved, Coupling(p_int, l_int, force, torque), contacts
+
+
+def stabilised_loads(force, torque, coupling, density, virtual_mass: float):
+    """Hydrodynamic force and torque (N, 3) after the virtual-mass stabilisation, with c = C_V ρ/ρ_p (N,).
+
+    Schwarz, Kempe & Fröhlich (2015, J. Comput. Phys. 281) add a virtual mass c·m to both sides of the
+    equation of motion with the right-hand acceleration taken explicitly. Here it acts on the part a_h
+    that the hydrodynamic load drives (m a = m a_h + F_contact + F_gravity): (1 + c) m a_hⁿ = F_hⁿ + c m a_hⁿ⁻¹.
+    With m a_hⁿ⁻¹ = F̃ⁿ⁻¹, the hydrodynamic load applied in the last step, the applied load is
+    F̃ⁿ = (F_hⁿ + c F̃ⁿ⁻¹)/(1 + c), and for the rotation T̃ⁿ = (T_hⁿ + c T̃ⁿ⁻¹)/(1 + c) (c I added to the
+    inertia; T̃ⁿ⁻¹ is the hydrodynamic share of Lⁿ − Lⁿ⁻¹ in `rigid.integrate`). A steady load is
+    applied unchanged; the explicit internal-fluid term ≈ −(ρ/ρ_p) m a_hⁿ⁻¹ that destabilises light
+    particles is offset by c m a_hⁿ⁻¹, fully at C_V = 1. Contact loads and gravity are not filtered. `coupling.force`/`.torque`
+    hold F̃, T̃ of the last step.
+    """
+    c = (virtual_mass / density)[:, None]
+    return (force + c * coupling.force) / (1.0 + c), (torque + c * coupling.torque) / (1.0 + c)
 
 
 def body_update(p, force, torque, contacts, params, config):

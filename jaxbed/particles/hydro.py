@@ -25,7 +25,8 @@ class Coupling(eqx.Module):
 
     internal_momentum          P_p = ∫_{V_p} ρu dV at the previous step
     internal_angular_momentum  L_p = ∫_{V_p} (x − x_p) × ρu dV at the previous step
-    force, torque              hydrodynamic force and torque of the last step (for output)
+    force, torque              hydrodynamic force and torque applied in the last step (output; after the
+                               virtual-mass filter when `ParticleConfig.virtual_mass` > 0, which reads them)
     """
 
     internal_momentum: Array
