@@ -42,6 +42,16 @@ def test_stiffness_factor_runs_get_their_own_files(tmp_path):
     assert reproduction.run_file(tmp_path, "gamma6", 0).name == "gamma6-s0.h5"
 
 
+def test_virtual_mass_runs_get_their_own_files_and_label(tmp_path):
+    scene = preview_scene(reproduction.SCENE, reproduction.overrides("gamma4", 0, None, tmp_path, 1.0, 1.0)).skeleton
+    assert scene.numerics.virtual_mass == 1.0
+    assert reproduction.run_file(tmp_path, "gamma4", 0, 1.0, 1.0).name == "gamma4-s0-vm1.h5"
+    assert reproduction.run_file(tmp_path, "gamma4", 0, 4.0, 1.0).name == "gamma4-s0-k4-vm1.h5"
+    text = reproduction.markdown({"device": "cpu", "realizations": {}, "runs": [
+        {"case": "gamma4", "seed": 0, "status": "failed", "message": "x", "wall_s": 3.0, "virtual_mass": 1.0}]})
+    assert "gamma4 (C_V = 1)" in text
+
+
 def test_lowest_point_depth_of_upright_toppled_and_tilted_cylinders():
     from jaxbed.metrics import lowest_point_depth
 

@@ -268,3 +268,17 @@ def test_cost_benchmark_rows_time_the_cases_in_turn(tmp_path):
     assert rows[0]["time_ratio"] == 1.0 and rows[0]["memory_ratio"] == 1.0
     assert all(r["median_s"] > 0 and r["compile_s"] > 0 for r in rows)
     assert rows[1]["memory_ratio"] >= 1.0 and np.isfinite(rows[1]["time_ratio"])
+
+
+@pytest.mark.slow
+def test_alien_friction_sweep_reads_depth_and_angle_with_their_slopes(tmp_path):
+    """`jaxbed bench calibration --parts sweep_alien` on bed 0 at μ_ab = 0.15, 0.2 (dry, 3000 steps): where the
+    cylinder slides into the bed, more friction ends shallower, and the AD slope of the depth has the sign
+    of the grid difference at both points (RESULTS.md, "Is μ_ab identifiable")."""
+    from jaxbed.bench.calibration import sweep_alien
+
+    with jax.enable_x64(True):
+        (row,) = sweep_alien((0,), 3000, str(tmp_path / "beds"), grid=(0.15, 0.2))
+    assert np.all(np.isfinite(row["depth"] + row["angle"] + row["ad_depth_slope"] + row["ad_angle_slope"]))
+    grid_slope = (row["depth"][1] - row["depth"][0]) / 0.05
+    assert grid_slope < 0 and all(np.sign(s) == np.sign(grid_slope) for s in row["ad_depth_slope"]), row

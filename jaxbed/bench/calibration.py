@@ -1,6 +1,6 @@
 """Calibration benchmark (issue 6): is the gradient informative, does a twin fit recover μ, what it costs.
 
-    jaxbed bench calibration [--parts sweep twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
+    jaxbed bench calibration [--parts sweep sweep_alien twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
                              [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]
                              [--cost-repeats 3]
                              [--out calibration.json] [--markdown calibration.md]
@@ -13,6 +13,8 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
   sweep  depth s(μ_bb) at 9 values 0.1 … 0.5 for each seed and friction width w (0 = the paper's hard
          Coulomb switch; w > 0 the smoothed saturation): the AD slope ds/dμ (forward mode) at each point,
          the slope of the least-squares line through s(μ), and their agreement; the realization spread.
+  sweep_alien  is μ_ab identifiable: s and the final angle Ψ against μ_ab (the same 9 values) at μ_bb = 0.25,
+         hard law, with the forward-mode slopes of both at each point (not in the default parts).
   twin   depths simulated at μ* = 0.25 for the seeds are the measurements (σ = 0.05 d_b); fitting μ_bb
          from 0.45 (Adam, learning rate 0.1, cosine decay, 30 iterations): the recovered value, its
          iteration, the Gauss–Newton σ.
@@ -39,12 +41,12 @@ MU_GRID = [0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]
 MU_TRUE, MU_START = 0.25, 0.45
 
 
-def _targets(seeds, steps, width=0.0, dry=True, cache=None):
+def _targets(seeds, steps, width=0.0, dry=True, cache=None, names=("mu_bb",)):
     from ..calibration import TWIN_CASE, FitParameter, twin_targets
     from ..scenarios.derksen_file import default_bed_cache
 
-    params = (FitParameter("mu_bb", MU_START, 0.0, 1.0),)
-    targets, measured = twin_targets(TWIN_CASE, params, [MU_TRUE], seeds=seeds, n_steps=steps, dry=dry,
+    params = tuple(FitParameter(n, MU_START, 0.0, 1.0) for n in names)
+    targets, measured = twin_targets(TWIN_CASE, params, [MU_TRUE] * len(names), seeds=seeds, n_steps=steps, dry=dry,
                                      cache_dir=cache or default_bed_cache(), overrides=[f"contact.friction_width={width}"])
     return params, targets, measured
 
@@ -72,6 +74,34 @@ def sweep(seeds, steps, widths, cache) -> list:
                          "sign_agreement": float(np.mean(np.sign(ad) == np.sign(fd)))})
             print(f"sweep w={w} seed={seed}: s = {np.round(s, 3).tolist()}, line {line:+.3f}, mean AD "
                   f"{np.mean(ad):+.3f}", flush=True)
+    return rows
+
+
+def sweep_alien(seeds, steps, cache, grid=MU_GRID) -> list:
+    """Is μ_ab identifiable? Depth s and final angle Ψ against μ_ab at μ_bb = MU_TRUE, with their
+    forward-mode slopes ds/dμ_ab, dΨ/dμ_ab (hard law) at each point, per bed realization."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..calibration import evaluate_observables, theta_of
+
+    params, targets, _ = _targets(seeds, steps, cache=cache, names=("mu_bb", "mu_ab"))
+    rows = []
+    for seed, tg in zip(seeds, targets):
+        observe = jax.jit(lambda t, tg=tg: evaluate_observables(t, tg, params))
+        depth, angle, d_depth, d_angle = [], [], [], []
+        for mu in grid:
+            th = theta_of(params, [MU_TRUE, mu])
+            obs, tangent = jax.jvp(observe, (th,), (jnp.asarray([0.0, 1.0], th.dtype),))
+            scale = float(jax.grad(params[1].to_physical)(th[1]))
+            depth.append(float(obs["depth"]))
+            angle.append(float(obs["angle"]))
+            d_depth.append(float(tangent["depth"]) / scale)
+            d_angle.append(float(tangent["angle"]) / scale)
+        rows.append({"seed": seed, "mu_bb": MU_TRUE, "mu_ab": list(grid), "depth": depth, "angle": angle,
+                     "ad_depth_slope": d_depth, "ad_angle_slope": d_angle})
+        print(f"sweep mu_ab seed={seed}: s = {np.round(depth, 3).tolist()}, angle = {np.round(angle, 1).tolist()}",
+              flush=True)
     return rows
 
 
@@ -159,6 +189,12 @@ def markdown(report) -> str:
         for r in report["sweep"]:
             out.append(f"| {r['width']:g} | {r['seed']} | {', '.join(f'{v:.3f}' for v in r['depth'])} | "
                        f"{r['line_slope']:+.3f} | {r['mean_ad_slope']:+.3f} | {r['sign_agreement']:.2f} |")
+    if report.get("sweep_alien"):
+        out += ["", "| seed | μ_ab | s (d_b) | AD ds/dμ_ab | Ψ (deg) | AD dΨ/dμ_ab |", "|---|---|---|---|---|---|"]
+        for r in report["sweep_alien"]:
+            out += [f"| {r['seed']} | {mu:g} | {s:.3f} | {ds:+.2f} | {a:.1f} | {da:+.0f} |"
+                    for mu, s, ds, a, da in zip(r["mu_ab"], r["depth"], r["ad_depth_slope"], r["angle"],
+                                                r["ad_angle_slope"])]
     if report.get("twin"):
         t = report["twin"]
         out += ["", f"Twin: μ* = {t['mu_true']}, start {t['mu_start']}, seeds {t['seeds']}: fitted "
@@ -179,7 +215,8 @@ def main(argv=None) -> dict:
     import jax
 
     p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
-    p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"], choices=["sweep", "twin", "cost"])
+    p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"],
+                   choices=["sweep", "sweep_alien", "twin", "cost"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
                    help="bed realizations (seeds 2 and 3 jam in the growth stage of this thin box)")
     p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
@@ -205,6 +242,8 @@ def _run(args) -> dict:
               "python": platform.python_version(), "dtype": "float64", "steps": args.steps}
     if "sweep" in args.parts:
         report["sweep"] = sweep(args.seeds, args.steps, args.widths, args.cache)
+    if "sweep_alien" in args.parts:
+        report["sweep_alien"] = sweep_alien(args.seeds, args.steps, args.cache)
     if "twin" in args.parts:
         report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
     if "cost" in args.parts:

@@ -4,7 +4,8 @@ horizontal cylinder for γ = 2, 4, 6 (and at γ = 4 for μ = 0.15 and 0.5, where
 s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
     jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
-                              [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--dir reproduction]
+                              [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--stiffness-factor K]
+                              [--virtual-mass C_V] [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
@@ -41,7 +42,8 @@ CASES = {
 }
 
 
-def overrides(case: str, seed: int, steps: int | None, cache: Path, stiffness_factor: float = 1.0) -> list[str]:
+def overrides(case: str, seed: int, steps: int | None, cache: Path, stiffness_factor: float = 1.0,
+              virtual_mass: float = 0.0) -> list[str]:
     """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
     density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the scene's own Ar₀, γ₀ (same g and ν)."""
     from ..scene import preview_scene
@@ -57,7 +59,17 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, stiffness_fa
         out.append(f"run.steps={steps}")
     if stiffness_factor != 1.0:
         out.append(f"numerics.stiffness_factor={stiffness_factor!r}")
+    if virtual_mass:
+        out.append(f"numerics.virtual_mass={virtual_mass!r}")
     return out
+
+
+def variant(stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> tuple[str, str]:
+    """(run-file suffix, table label) of the numerics variant: "" for the scene's own settings,
+    -k<factor> for a stiffness factor, -vm<C_V> for the virtual-mass stabilisation."""
+    parts = [(f"-k{stiffness_factor:g}", f"k × {stiffness_factor:g}")] if stiffness_factor != 1.0 else []
+    parts += [(f"-vm{virtual_mass:g}", f"C_V = {virtual_mass:g}")] if virtual_mass else []
+    return "".join(p[0] for p in parts), ", ".join(p[1] for p in parts)
 
 
 def _summary(path: Path, case: str, seed: int) -> dict | None:
@@ -109,27 +121,29 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
             "file": str(path), "wall_s": float(res.get("wall_s", float("nan"))), "status": "completed"}
 
 
-def run_file(out_dir: Path, case: str, seed: int, stiffness_factor: float = 1.0) -> Path:
-    """DIR/<case>-s<seed>.h5, with -k<factor> before the suffix for a stiffness factor other than 1."""
-    return out_dir / (f"{case}-s{seed}" + ("" if stiffness_factor == 1.0 else f"-k{stiffness_factor:g}") + ".h5")
+def run_file(out_dir: Path, case: str, seed: int, stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> Path:
+    """DIR/<case>-s<seed>.h5, with the `variant` suffix (-k<factor>, -vm<C_V>) before the extension."""
+    return out_dir / (f"{case}-s{seed}" + variant(stiffness_factor, virtual_mass)[0] + ".h5")
 
 
 def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True,
-             stiffness_factor: float = 1.0) -> dict:
+             stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> dict:
     """Run (or read) one case and realization; returns its summary row (a failed run: status, message)."""
     from ..config import precision_scope
     from ..driver import run_scene
     from ..plot import plot_run
     from ..scene import load_scene
 
-    path = run_file(out_dir, case, seed, stiffness_factor)
+    path = run_file(out_dir, case, seed, stiffness_factor, virtual_mass)
+    tags = dict(stiffness_factor=stiffness_factor, virtual_mass=virtual_mass)
     row = _summary(path, case, seed)
     if row is not None:
-        row.update(reused=True, stiffness_factor=stiffness_factor)
+        row.update(reused=True, **tags)
         return row
-    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", stiffness_factor))
+    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", stiffness_factor, virtual_mass))
     changes = ", ".join(f"{k} = {v}" for k, v in CASES[case].items())
-    print(f"\n== {case} ({changes}), bed seed {seed}, stiffness factor {stiffness_factor:g}: {SCENE}", flush=True)
+    print(f"\n== {case} ({changes}), bed seed {seed}, stiffness factor {stiffness_factor:g}, virtual mass "
+          f"{virtual_mass:g}: {SCENE}", flush=True)
     t0 = time.perf_counter()
     with precision_scope(scene.numerics.precision):
         report = run_scene(scene, path, progress=progress)
@@ -138,8 +152,8 @@ def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: b
     row = _summary(path, case, seed)
     if row is None:
         return {"case": case, "seed": seed, "status": report.status, "message": report.message, "file": str(path),
-                "wall_s": wall, "stiffness_factor": stiffness_factor}
-    row.update(reused=False, stiffness_factor=stiffness_factor)
+                "wall_s": wall, **tags}
+    row.update(reused=False, **tags)
     return row
 
 
@@ -153,7 +167,8 @@ def markdown(report: dict) -> str:
              "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
-        name = r["case"] + ("" if r.get("stiffness_factor", 1.0) == 1.0 else f" (k × {r['stiffness_factor']:g})")
+        label = variant(r.get("stiffness_factor", 1.0), r.get("virtual_mass", 0.0))[1]
+        name = r["case"] + (f" ({label})" if label else "")
         if "depth_db" not in r:
             lines.append(f"| {name} | {CASES[r['case']]['orientation']} | | | | {r['seed']} | {r.get('status')}: "
                          f"{r.get('message', '')} | | | | | | | {_fmt(r['wall_s'], '.0f')} |")
@@ -182,6 +197,8 @@ def main(argv=None) -> dict:
     p.add_argument("--steps", type=int, help="lattice steps per run (default: the scene's 3000)")
     p.add_argument("--stiffness-factor", type=float, default=1.0,
                    help="numerics.stiffness_factor of every run (run files get -k<factor>)")
+    p.add_argument("--virtual-mass", type=float, default=0.0, metavar="C_V",
+                   help="numerics.virtual_mass of every run, the light-particle stabilisation (run files get -vm<C_V>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -192,8 +209,8 @@ def main(argv=None) -> dict:
     jobs = [(c, s) for c in args.cases for s in args.seeds]
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
-    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, stiffness_factor=args.stiffness_factor)
-            for c, s in jobs]
+    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, stiffness_factor=args.stiffness_factor,
+                     virtual_mass=args.virtual_mass) for c, s in jobs]
     groups = {}
     for r in rows:
         if "depth_db" in r:
@@ -213,7 +230,8 @@ def main(argv=None) -> dict:
     for parameter, cases in (("mu_bb", ("mu15", "mu25", "mu50")), ("gamma", ("gamma2", "gamma4", "gamma6"))):
         files = [r["file"] for r in rows if "depth_db" in r and r["case"] in cases]
         if len({r["case"] for r in rows if "depth_db" in r and r["case"] in cases}) >= 2:
-            where = out_dir if args.stiffness_factor == 1.0 else out_dir / f"k{args.stiffness_factor:g}"
+            suffix = variant(args.stiffness_factor, args.virtual_mass)[0]
+            where = out_dir / suffix[1:] if suffix else out_dir
             report["plots"].append(str(plot_sweep(files, parameter, where)))
     return publish(report, markdown(report), args.out, args.markdown)
 
