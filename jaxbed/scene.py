@@ -180,7 +180,8 @@ class Scene:
             shapes = {s: sum(p.shape == s for p in self.particles) for s in ("sphere", "cylinder")}
             dmin = min(p.diameter for p in self.particles)
             lines.append(f"  particles  {len(self.particles)} ({shapes['sphere']} spheres, {shapes['cylinder']} "
-                         f"cylinders); smallest diameter {dmin:g} m = {dmin / n.dx:.4g} cells")
+                         f"cylinders); smallest diameter {dmin:g} m = {dmin / n.dx:.4g} cells"
+                         + (f"; virtual mass C_V = {n.virtual_mass:g}" if n.virtual_mass else ""))
             c = self.contact
             if c.enabled:
                 pairs = "".join(f", {k} {v:g}" for k, v in c.friction_pairs.items())

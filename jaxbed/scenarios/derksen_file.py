@@ -269,7 +269,8 @@ class DerksenPreview:
             f"{s.velocity_scale:.4g} m/s",
             f"  particles  {self.n_particles} = {self.n_bed} bed {kind} + 1 alien cylinder",
             f"  markers    {self.n_markers} = {self.n_bed} x {self.bed_markers} (bed) + {self.alien_markers} "
-            f"(alien); spacing {n.marker_spacing:g}, retraction {n.marker_retraction:g} cells",
+            f"(alien); spacing {n.marker_spacing:g}, retraction {n.marker_retraction:g} cells"
+            + (f"; virtual mass C_V = {n.virtual_mass:g}" if n.virtual_mass else ""),
             f"  steps      {s.n_steps} ({s.run.duration:.4g} s), {s.n_steps // s.record_every} records every "
             f"{s.record_every} steps" + (f", field snapshot every {s.field_every} steps" if s.field_every else ""),
             f"  memory     {format_bytes(mem['total'])}: populations {format_bytes(mem['populations'])}, particle "
