@@ -69,7 +69,8 @@ def particle_warning(operator: str, density_ratio: float, cells: float, virtual_
     r, d = max(worse, key=lambda p: (p[1], p[0]))
     how = (f"with numerics.virtual_mass = {VIRTUAL_MASS_MAPPED:g}" if stabilised else
            "without the virtual mass")
-    advice = "" if stabilised else f", or set numerics.virtual_mass = {VIRTUAL_MASS_MAPPED:g} (light-particle stabilisation)"
+    advice = ("" if stabilised else
+              f", or set numerics.virtual_mass = {VIRTUAL_MASS_MAPPED:g} (light-particle stabilisation)")
     return (f"free particle with density ratio {density_ratio:g} at {cells:.3g} cells per diameter is in the measured "
             f"unstable region of the internal-fluid coupling: a free settling sphere with collision = {operator!r} "
             f"{how} went unstable at density ratio {r:g} and {d:g} cells ({SOURCE}); use more cells per diameter "

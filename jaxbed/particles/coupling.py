@@ -141,8 +141,8 @@ def stabilised_loads(force, torque, coupling, density, virtual_mass: float):
     F̃ⁿ = (F_hⁿ + c F̃ⁿ⁻¹)/(1 + c), and for the rotation T̃ⁿ = (T_hⁿ + c T̃ⁿ⁻¹)/(1 + c) (c I added to the
     inertia; T̃ⁿ⁻¹ is the hydrodynamic share of Lⁿ − Lⁿ⁻¹ in `rigid.integrate`). A steady load is
     applied unchanged; the explicit internal-fluid term ≈ −(ρ/ρ_p) m a_hⁿ⁻¹ that destabilises light
-    particles is offset by c m a_hⁿ⁻¹, fully at C_V = 1. Contact loads and gravity are not filtered. `coupling.force`/`.torque`
-    hold F̃, T̃ of the last step.
+    particles is offset by c m a_hⁿ⁻¹, fully at C_V = 1. Contact loads and gravity are not filtered.
+    `coupling.force`/`.torque` hold F̃, T̃ of the last step.
     """
     c = (virtual_mass / density)[:, None]
     return (force + c * coupling.force) / (1.0 + c), (torque + c * coupling.torque) / (1.0 + c)
