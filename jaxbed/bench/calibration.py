@@ -51,11 +51,23 @@ def _targets(seeds, steps, width=0.0, dry=True, cache=None, names=("mu_bb",)):
     return params, targets, measured
 
 
-def sweep(seeds, steps, widths, cache) -> list:
+def _with_slope(observe, params, values, index: int):
+    """(observe(θ) at the physical `values`, its forward-mode derivative with respect to values[index] in
+    physical units, as floats): one `jax.jvp` along θ's `index` axis, divided by dx/dθ of that parameter."""
     import jax
     import jax.numpy as jnp
 
-    from ..calibration import evaluate_observables, theta_of
+    from ..calibration import theta_of
+
+    th = theta_of(params, values)
+    out, tangent = jax.jvp(observe, (th,), (jnp.zeros_like(th).at[index].set(1.0),))
+    scale = float(jax.grad(params[index].to_physical)(th[index]))
+    # non-float outputs (the `overflow` flag) have no derivative: None
+    return out, jax.tree.map(lambda t: float(t) / scale if jnp.issubdtype(t.dtype, jnp.floating) else None, tangent)
+
+
+def sweep(seeds, steps, widths, cache) -> list:
+    from ..calibration import evaluate_observables
 
     rows = []
     for w in widths:
@@ -63,10 +75,9 @@ def sweep(seeds, steps, widths, cache) -> list:
         for seed, tg in zip(seeds, targets):
             s, ad = [], []
             for mu in MU_GRID:
-                th = theta_of(params, [mu])
-                d, dd = jax.jvp(lambda t: evaluate_observables(t, tg, params)["depth"], (th,), (jnp.ones_like(th),))
+                d, dd = _with_slope(lambda t: evaluate_observables(t, tg, params)["depth"], params, [mu], 0)
                 s.append(float(d))
-                ad.append(float(dd) / float(jax.grad(params[0].to_physical)(th[0])))
+                ad.append(dd)
             line = float(np.polyfit(MU_GRID, s, 1)[0])
             fd = list(np.gradient(np.asarray(s), np.asarray(MU_GRID)))
             rows.append({"width": w, "seed": seed, "mu": MU_GRID, "depth": s, "ad_slope": ad, "line_slope": line,
@@ -81,9 +92,8 @@ def sweep_alien(seeds, steps, cache, grid=MU_GRID) -> list:
     """Is μ_ab identifiable? Depth s and final angle Ψ against μ_ab at μ_bb = MU_TRUE, with their
     forward-mode slopes ds/dμ_ab, dΨ/dμ_ab (hard law) at each point, per bed realization."""
     import jax
-    import jax.numpy as jnp
 
-    from ..calibration import evaluate_observables, theta_of
+    from ..calibration import evaluate_observables
 
     params, targets, _ = _targets(seeds, steps, cache=cache, names=("mu_bb", "mu_ab"))
     rows = []
@@ -91,13 +101,11 @@ def sweep_alien(seeds, steps, cache, grid=MU_GRID) -> list:
         observe = jax.jit(lambda t, tg=tg: evaluate_observables(t, tg, params))
         depth, angle, d_depth, d_angle = [], [], [], []
         for mu in grid:
-            th = theta_of(params, [MU_TRUE, mu])
-            obs, tangent = jax.jvp(observe, (th,), (jnp.asarray([0.0, 1.0], th.dtype),))
-            scale = float(jax.grad(params[1].to_physical)(th[1]))
+            obs, slope = _with_slope(observe, params, [MU_TRUE, mu], 1)
             depth.append(float(obs["depth"]))
             angle.append(float(obs["angle"]))
-            d_depth.append(float(tangent["depth"]) / scale)
-            d_angle.append(float(tangent["angle"]) / scale)
+            d_depth.append(slope["depth"])
+            d_angle.append(slope["angle"])
         rows.append({"seed": seed, "mu_bb": MU_TRUE, "mu_ab": list(grid), "depth": depth, "angle": angle,
                      "ad_depth_slope": d_depth, "ad_angle_slope": d_angle})
         print(f"sweep mu_ab seed={seed}: s = {np.round(depth, 3).tolist()}, angle = {np.round(angle, 1).tolist()}",
