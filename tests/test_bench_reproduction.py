@@ -36,20 +36,34 @@ def test_unfinished_runs_are_not_summarized(tmp_path):
 
 def test_stiffness_factor_runs_get_their_own_files(tmp_path):
     base = preview_scene(reproduction.SCENE, reproduction.overrides("gamma6", 0, None, tmp_path)).skeleton
-    stiff = preview_scene(reproduction.SCENE, reproduction.overrides("gamma6", 0, None, tmp_path, 4.0)).skeleton
+    stiff = preview_scene(reproduction.SCENE, reproduction.overrides("gamma6", 0, None, tmp_path, reproduction.Variant(4.0))).skeleton
     assert stiff.contact_stiffness() == pytest.approx(4.0 * base.contact_stiffness(), rel=1e-9)
-    assert reproduction.run_file(tmp_path, "gamma6", 0, 4.0).name == "gamma6-s0-k4.h5"
+    assert reproduction.run_file(tmp_path, "gamma6", 0, reproduction.Variant(4.0)).name == "gamma6-s0-k4.h5"
     assert reproduction.run_file(tmp_path, "gamma6", 0).name == "gamma6-s0.h5"
 
 
 def test_virtual_mass_runs_get_their_own_files_and_label(tmp_path):
-    scene = preview_scene(reproduction.SCENE, reproduction.overrides("gamma4", 0, None, tmp_path, 1.0, 1.0)).skeleton
+    scene = preview_scene(reproduction.SCENE, reproduction.overrides("gamma4", 0, None, tmp_path, reproduction.Variant(virtual_mass=1.0))).skeleton
     assert scene.numerics.virtual_mass == 1.0
-    assert reproduction.run_file(tmp_path, "gamma4", 0, 1.0, 1.0).name == "gamma4-s0-vm1.h5"
-    assert reproduction.run_file(tmp_path, "gamma4", 0, 4.0, 1.0).name == "gamma4-s0-k4-vm1.h5"
+    assert reproduction.run_file(tmp_path, "gamma4", 0, reproduction.Variant(virtual_mass=1.0)).name == "gamma4-s0-vm1.h5"
+    assert reproduction.run_file(tmp_path, "gamma4", 0, reproduction.Variant(4.0, 1.0)).name == "gamma4-s0-k4-vm1.h5"
     text = reproduction.markdown({"device": "cpu", "realizations": {}, "runs": [
         {"case": "gamma4", "seed": 0, "status": "failed", "message": "x", "wall_s": 3.0, "virtual_mass": 1.0}]})
     assert "gamma4 (C_V = 1)" in text
+
+
+def test_reynolds_number_variant_sets_ar_and_tau_and_scales_ar_with_gamma(tmp_path):
+    paper = reproduction.Variant(archimedes=1.1e5, tau=0.515)
+    vertical = preview_scene(reproduction.SCENE, reproduction.overrides("mu15", 0, None, tmp_path, paper))
+    horizontal = preview_scene(reproduction.SCENE, reproduction.overrides("gamma4", 0, None, tmp_path, paper))
+    assert vertical.spec.case.archimedes == 1.1e5 and vertical.skeleton.tau == pytest.approx(0.515, rel=1e-12)
+    # γ = 4 against the scene's γ₀ = 2: Ar (4 − 1)/(2 − 1), the same liquid and gravity
+    assert horizontal.spec.case.archimedes == pytest.approx(3.3e5, rel=1e-12)
+    g = [math.hypot(*p.skeleton.units.acceleration_to_lattice(p.skeleton.fluid.gravity)) for p in (vertical, horizontal)]
+    assert g[0] == pytest.approx(g[1], rel=1e-9)
+    assert reproduction.run_file(tmp_path, "mu15", 0, paper).name == "mu15-s0-ar110000-tau0.515.h5"
+    assert reproduction.Variant.of_row({"archimedes": 1.1e5, "tau": 0.515}).label == "Ar = 110000, τ = 0.515"
+    assert reproduction.Variant.of_row({"stiffness_factor": 4.0}) == reproduction.Variant(4.0)
 
 
 def test_lowest_point_depth_of_upright_toppled_and_tilted_cylinders():

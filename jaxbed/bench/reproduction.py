@@ -5,11 +5,12 @@ s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
     jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
                               [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--stiffness-factor K]
-                              [--virtual-mass C_V] [--dir reproduction]
+                              [--virtual-mass C_V] [--archimedes AR --tau T] [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
-ℓ_a/d_a = 2, Ar = 5·10³, τ = 0.56) with the case's overrides. The horizontal series keeps the paper's reading
+ℓ_a/d_a = 2, Ar = 5·10³, τ = 0.56) with the case's overrides and the series' `Variant` (stiffness factor,
+virtual mass, or the Reynolds number: `--archimedes 1.1e5 --tau 0.515` is the paper's Ar). The horizontal series keeps the paper's reading
 "same cylinder, liquid and gravity, heavier material": Ar ∝ γ − 1. Each run writes
 DIR/<case>-s<seed>.h5 and its plots; a run file that already holds a Derksen outcome is read instead of
 rerun, so the command resumes after an interruption. At the end: `sweep_mu_bb.png` and `sweep_gamma.png`
@@ -20,6 +21,7 @@ end, wall time). On the 2-core CPU one run of 3000 steps takes ≈ 9 minutes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import platform
 import time
@@ -42,34 +44,68 @@ CASES = {
 }
 
 
-def overrides(case: str, seed: int, steps: int | None, cache: Path, stiffness_factor: float = 1.0,
-              virtual_mass: float = 0.0) -> list[str]:
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """What every run of a series changes in `reduced_base_case` besides its case (defaults: nothing).
+
+    stiffness_factor  numerics.stiffness_factor (run files get -k<factor>)
+    virtual_mass      numerics.virtual_mass C_V, the light-particle stabilisation (-vm<C_V>)
+    archimedes        Ar of the γ = γ₀ cases (-ar<Ar>); a horizontal case of γ gets Ar (γ − 1)/(γ₀ − 1)
+    tau               numerics.tau, the relaxation time that sets the lattice viscosity (-tau<τ>)
+    """
+
+    stiffness_factor: float = 1.0
+    virtual_mass: float = 0.0
+    archimedes: float | None = None
+    tau: float | None = None
+
+    @classmethod
+    def of_row(cls, row: dict) -> "Variant":
+        """The variant recorded in a summary row (rows from before a field existed get its default)."""
+        return cls(**{f.name: row.get(f.name, f.default) for f in dataclasses.fields(cls)})
+
+    def _parts(self):
+        parts = [(f"-k{self.stiffness_factor:g}", f"k × {self.stiffness_factor:g}")] if self.stiffness_factor != 1.0 else []
+        parts += [(f"-vm{self.virtual_mass:g}", f"C_V = {self.virtual_mass:g}")] if self.virtual_mass else []
+        parts += [(f"-ar{self.archimedes:g}", f"Ar = {self.archimedes:g}")] if self.archimedes is not None else []
+        parts += [(f"-tau{self.tau:g}", f"τ = {self.tau:g}")] if self.tau is not None else []
+        return parts
+
+    @property
+    def suffix(self) -> str:
+        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau… in this order."""
+        return "".join(p[0] for p in self._parts())
+
+    @property
+    def label(self) -> str:
+        """Table label, e.g. "k × 4, C_V = 1" ("" for the scene's own settings)."""
+        return ", ".join(p[1] for p in self._parts())
+
+
+def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Variant = Variant()) -> list[str]:
     """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
-    density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the scene's own Ar₀, γ₀ (same g and ν)."""
+    density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the base Ar₀ (the scene's own, or the variant's) and
+    the scene's γ₀ (same g and ν)."""
     from ..scene import preview_scene
 
     spec = CASES[case]
     out = [f"derksen.orientation='{spec['orientation']}'", f"run.seed={seed}", f"run.bed_cache='{cache.as_posix()}'"]
+    base = preview_scene(SCENE).spec.case
+    ar0 = base.archimedes if variant.archimedes is None else variant.archimedes
     if "gamma" in spec:
-        base = preview_scene(SCENE).spec.case
-        ar = base.archimedes * (spec["gamma"] - 1.0) / (base.gamma - 1.0)
-        out += [f"derksen.gamma={spec['gamma']}", f"derksen.archimedes={ar!r}"]
+        out += [f"derksen.gamma={spec['gamma']}", f"derksen.archimedes={ar0 * (spec['gamma'] - 1.0) / (base.gamma - 1.0)!r}"]
+    elif variant.archimedes is not None:
+        out.append(f"derksen.archimedes={ar0!r}")
     out += [f"derksen.{k}={spec[k]}" for k in ("mu_bb", "mu_ab") if k in spec]
     if steps is not None:
         out.append(f"run.steps={steps}")
-    if stiffness_factor != 1.0:
-        out.append(f"numerics.stiffness_factor={stiffness_factor!r}")
-    if virtual_mass:
-        out.append(f"numerics.virtual_mass={virtual_mass!r}")
+    if variant.stiffness_factor != 1.0:
+        out.append(f"numerics.stiffness_factor={variant.stiffness_factor!r}")
+    if variant.virtual_mass:
+        out.append(f"numerics.virtual_mass={variant.virtual_mass!r}")
+    if variant.tau is not None:
+        out.append(f"numerics.tau={variant.tau!r}")
     return out
-
-
-def variant(stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> tuple[str, str]:
-    """(run-file suffix, table label) of the numerics variant: "" for the scene's own settings,
-    -k<factor> for a stiffness factor, -vm<C_V> for the virtual-mass stabilisation."""
-    parts = [(f"-k{stiffness_factor:g}", f"k × {stiffness_factor:g}")] if stiffness_factor != 1.0 else []
-    parts += [(f"-vm{virtual_mass:g}", f"C_V = {virtual_mass:g}")] if virtual_mass else []
-    return "".join(p[0] for p in parts), ", ".join(p[1] for p in parts)
 
 
 def _summary(path: Path, case: str, seed: int) -> dict | None:
@@ -121,29 +157,29 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
             "file": str(path), "wall_s": float(res.get("wall_s", float("nan"))), "status": "completed"}
 
 
-def run_file(out_dir: Path, case: str, seed: int, stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> Path:
-    """DIR/<case>-s<seed>.h5, with the `variant` suffix (-k<factor>, -vm<C_V>) before the extension."""
-    return out_dir / (f"{case}-s{seed}" + variant(stiffness_factor, virtual_mass)[0] + ".h5")
+def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) -> Path:
+    """DIR/<case>-s<seed>.h5, with the variant's suffix (-k<factor>, -vm<C_V>, -ar<Ar>, -tau<τ>) before the extension."""
+    return out_dir / (f"{case}-s{seed}{variant.suffix}.h5")
 
 
 def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True,
-             stiffness_factor: float = 1.0, virtual_mass: float = 0.0) -> dict:
+             variant: Variant = Variant()) -> dict:
     """Run (or read) one case and realization; returns its summary row (a failed run: status, message)."""
     from ..config import precision_scope
     from ..driver import run_scene
     from ..plot import plot_run
     from ..scene import load_scene
 
-    path = run_file(out_dir, case, seed, stiffness_factor, virtual_mass)
-    tags = dict(stiffness_factor=stiffness_factor, virtual_mass=virtual_mass)
+    path = run_file(out_dir, case, seed, variant)
+    tags = dataclasses.asdict(variant)
     row = _summary(path, case, seed)
     if row is not None:
         row.update(reused=True, **tags)
         return row
-    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", stiffness_factor, virtual_mass))
+    scene = load_scene(SCENE, overrides(case, seed, steps, out_dir / "bed-cache", variant))
     changes = ", ".join(f"{k} = {v}" for k, v in CASES[case].items())
-    print(f"\n== {case} ({changes}), bed seed {seed}, stiffness factor {stiffness_factor:g}, virtual mass "
-          f"{virtual_mass:g}: {SCENE}", flush=True)
+    print(f"\n== {case} ({changes}), bed seed {seed}{', ' + variant.label if variant.label else ''}: {SCENE}",
+          flush=True)
     t0 = time.perf_counter()
     with precision_scope(scene.numerics.precision):
         report = run_scene(scene, path, progress=progress)
@@ -167,7 +203,7 @@ def markdown(report: dict) -> str:
              "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
-        label = variant(r.get("stiffness_factor", 1.0), r.get("virtual_mass", 0.0))[1]
+        label = Variant.of_row(r).label
         name = r["case"] + (f" ({label})" if label else "")
         if "depth_db" not in r:
             lines.append(f"| {name} | {CASES[r['case']]['orientation']} | | | | {r['seed']} | {r.get('status')}: "
@@ -199,6 +235,9 @@ def main(argv=None) -> dict:
                    help="numerics.stiffness_factor of every run (run files get -k<factor>)")
     p.add_argument("--virtual-mass", type=float, default=0.0, metavar="C_V",
                    help="numerics.virtual_mass of every run, the light-particle stabilisation (run files get -vm<C_V>)")
+    p.add_argument("--archimedes", type=float, metavar="AR",
+                   help="Ar of the vertical (γ = 2) cases; the horizontal ones scale it by (γ − 1) (run files get -ar<Ar>)")
+    p.add_argument("--tau", type=float, help="numerics.tau of every run, e.g. 0.515 with Ar = 1.1e5 (run files get -tau<τ>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -209,8 +248,8 @@ def main(argv=None) -> dict:
     jobs = [(c, s) for c in args.cases for s in args.seeds]
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
-    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, stiffness_factor=args.stiffness_factor,
-                     virtual_mass=args.virtual_mass) for c, s in jobs]
+    variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau)
+    rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:
         if "depth_db" in r:
@@ -230,8 +269,7 @@ def main(argv=None) -> dict:
     for parameter, cases in (("mu_bb", ("mu15", "mu25", "mu50")), ("gamma", ("gamma2", "gamma4", "gamma6"))):
         files = [r["file"] for r in rows if "depth_db" in r and r["case"] in cases]
         if len({r["case"] for r in rows if "depth_db" in r and r["case"] in cases}) >= 2:
-            suffix = variant(args.stiffness_factor, args.virtual_mass)[0]
-            where = out_dir / suffix[1:] if suffix else out_dir
+            where = out_dir / variant.suffix[1:] if variant.suffix else out_dir
             report["plots"].append(str(plot_sweep(files, parameter, where)))
     return publish(report, markdown(report), args.out, args.markdown)
 
