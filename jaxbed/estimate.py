@@ -5,7 +5,8 @@ Per step, t = nodes · c_fluid + markers · c_ibm + c_contact(N), with constants
 
 - c_fluid = 1/MLUPS of the collision operator and precision, interpolated in log(nodes) between the
   64³, 96³ and 128³ rows of the fluid table (clamped outside: lattices above 128³ take the 128³ figure).
-  TRT was not benchmarked and takes the regularized figures (it does less work: an upper bound).
+  TRT was not benchmarked and takes the regularized figures. The regularized rows are the BGK rows
+  scaled by the regularized/BGK ratio measured in one run after Π^neq was materialized (2026-12-17).
 - c_ibm = 2 µs per marker per step: the particle stage (interpolation, direct forcing, spreading,
   internal-fluid momentum, rigid-body update) of the coupled-step table, linear in the markers.
 - c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
@@ -32,8 +33,10 @@ SIZES = (64, 96, 128)
 FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, medians of 5
     ("bgk", "float32"): (49.4, 35.3, 27.9),
     ("bgk", "float64"): (19.1, 16.1, 9.7),
-    ("regularized", "float32"): (21.3, 15.3, 11.9),
-    ("regularized", "float64"): (9.8, 5.9, 4.8),
+    # the BGK row times the measured regularized/BGK speed ratio of the same-day run in RESULTS.md
+    # "Regularized collision with Π^neq materialized once" (that machine ran BGK slower than this table)
+    ("regularized", "float32"): (36.5, 23.5, 22.8),
+    ("regularized", "float64"): (16.5, 9.4, 7.8),
 }
 IBM_SECONDS_PER_MARKER = 2.0e-6
 CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)

@@ -16,6 +16,9 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
+
 from ..lattice import CS2, VelocitySet
 from .equilibrium import c_dot, equilibrium_q
 from .forcing import dot3, guo_source_q
@@ -127,6 +130,10 @@ class Regularized(CollisionOperator):
                 if cc:
                     acc = acc + (f[q] if cc > 0 else -f[q])
             pi[(a, b)] = acc - rho * u[a] * u[b] - (CS2 * drho if a == b else 0.0)
+        # Materialise Π^neq once: left to itself XLA fuses the six sums over f into each of the Q
+        # output fusions and evaluates them Q times (2.8× slower at 64³ on the CPU, benchmarks/RESULTS.md).
+        stacked = jax.lax.optimization_barrier(jnp.stack([pi[ab] for ab in pairs]))
+        pi = {ab: stacked[i] for i, ab in enumerate(pairs)}
         trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
         relax = 1.0 - omega
         # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π is even in c_q: computed once per ±c pair.
