@@ -259,15 +259,18 @@ def eqx_shift(particles, dx):
 @pytest.mark.slow
 def test_cost_benchmark_rows_time_the_cases_in_turn(tmp_path):
     """bench calibration's cost part on a short dry horizon: one row per case, the forward run the baseline
-    (ratio 1 in every repeat), the forward-mode gradient's temporaries at least the forward run's."""
+    (ratio 1 in every repeat), the forward-mode gradient's temporaries at least the forward run's; with two
+    parameters the gradient's time ratio per parameter is half its ratio."""
     from jaxbed.bench.calibration import cost
 
     with jax.enable_x64(True):
-        rows = cost(20, 20, tmp_path, modes=("forward",), scenes=("dry",), repeats=2)
+        rows = cost(20, 20, tmp_path, modes=("forward",), scenes=("dry",), repeats=2, names=("mu_bb", "mu_ab"))
     assert [r["case"] for r in rows] == ["forward run", "forward-mode gradient"]
     assert rows[0]["time_ratio"] == 1.0 and rows[0]["memory_ratio"] == 1.0
     assert all(r["median_s"] > 0 and r["compile_s"] > 0 for r in rows)
     assert rows[1]["memory_ratio"] >= 1.0 and np.isfinite(rows[1]["time_ratio"])
+    assert rows[1]["parameters"] == ["mu_bb", "mu_ab"]
+    assert rows[1]["time_ratio_per_parameter"] == pytest.approx(rows[1]["time_ratio"] / 2, rel=1e-12)
 
 
 @pytest.mark.slow

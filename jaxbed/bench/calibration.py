@@ -2,7 +2,7 @@
 
     jaxbed bench calibration [--parts sweep sweep_alien twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
                              [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]
-                             [--cost-repeats 3]
+                             [--cost-repeats 3] [--cost-params mu_bb mu_ab]
                              [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
@@ -20,7 +20,7 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
          iteration, the Gauss–Newton σ.
   cost   wall time (median of 3 after compilation; the cases timed in turn within each repeat, the ratio
          to the forward run the median of the per-repeat ratios) and compiled temporary memory (XLA
-         `memory_analysis`) of a forward run, one forward-mode gradient (1 parameter) and one
+         `memory_analysis`) of a forward run, one forward-mode gradient (`--cost-params`, default μ_bb alone) and one
          reverse-mode gradient (checkpointed, √n stored States; and every step checkpointed), dry over
          `--steps` and wet (the same scene with the fluid) over `--cost-steps`.
 """
@@ -145,7 +145,11 @@ def _compiled(fn, *args):
     return compiled, compile_s, temp
 
 
-def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry", "wet"), repeats=3) -> list:
+def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry", "wet"), repeats=3,
+         names=("mu_bb",)) -> list:
+    """Rows of time and temporary memory of every case against the forward run; with several parameters
+    `names` the gradient cases give all their derivatives at once, and `time_ratio_per_parameter` divides
+    their time ratio by the number of parameters (the issue's "time per parameter")."""
     import jax
 
     from ..calibration import ForwardMode, ReverseMode, theta_of
@@ -153,9 +157,9 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
 
     rows = []
     for dry, steps in [(d, n) for d, n in ((True, steps_dry), (False, steps_wet)) if ("dry" if d else "wet") in scenes]:
-        params, targets, _ = _targets((0,), steps, dry=dry, cache=cache)
+        params, targets, _ = _targets((0,), steps, dry=dry, cache=cache, names=names)
         tg = targets[0]
-        th = theta_of(params, [0.3])
+        th = theta_of(params, [0.3] * len(names))
         state_bytes = sum(np.asarray(v).nbytes for v in jax.tree_util.tree_leaves(tg.state))
 
         def forward(t, target):
@@ -181,10 +185,12 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
         for i, (name, (_, compile_s, temp)) in enumerate(built.items()):
             row = {"scene": "dry" if dry else "wet", "steps": steps, "case": name,
                    "median_s": float(np.median(seconds[:, i])), "compile_s": compile_s, "temp_bytes": temp,
-                   "state_bytes": state_bytes, "time_ratio": float(ratios[i]),
+                   "state_bytes": state_bytes, "time_ratio": float(ratios[i]), "parameters": list(names),
+                   "time_ratio_per_parameter": float(ratios[i]) / (len(names) if i else 1),
                    "memory_ratio": (temp / base_temp) if temp and base_temp else None}
             rows.append(row)
-            print(f"cost {row['scene']} {name}: {row['median_s']:.3f} s ({row['time_ratio']:.2f}x), temp "
+            print(f"cost {row['scene']} {name}: {row['median_s']:.3f} s ({row['time_ratio']:.2f}x, "
+                  f"{row['time_ratio_per_parameter']:.2f}x per parameter of {len(names)}), temp "
                   f"{(temp or 0) / 2**20:.1f} MiB, State {state_bytes / 2**20:.2f} MiB", flush=True)
     return rows
 
@@ -209,13 +215,15 @@ def markdown(report) -> str:
                     f"{t['fitted']:.4f} ± {t['sigma']:.3f} (best iteration {t['best_iteration']}), within 10 % from "
                     f"iteration {t['first_iteration_within_10pct']}, {t['wall_s']:.0f} s"]
     if report.get("cost"):
-        out += ["", "| scene | steps | case | time (s) | × forward | temp memory (MiB) | × forward |",
-                "|---|---|---|---|---|---|---|"]
+        out += ["", "| scene | steps | parameters | case | time (s) | × forward | × forward per parameter "
+                    "| temp memory (MiB) | × forward |",
+                "|---|---|---|---|---|---|---|---|---|"]
         for r in report["cost"]:
             mem = (r["temp_bytes"] or 0) / 2**20
             ratio = f"{r['memory_ratio']:.2f}" if r["memory_ratio"] else "–"
-            out.append(f"| {r['scene']} | {r['steps']} | {r['case']} | {r['median_s']:.3f} | {r['time_ratio']:.2f} | "
-                       f"{mem:.1f} | {ratio} |")
+            per = r.get("time_ratio_per_parameter", r["time_ratio"])
+            out.append(f"| {r['scene']} | {r['steps']} | {', '.join(r.get('parameters', ['mu_bb']))} | {r['case']} | "
+                       f"{r['median_s']:.3f} | {r['time_ratio']:.2f} | {per:.2f} | {mem:.1f} | {ratio} |")
     return "\n".join(out)
 
 
@@ -234,6 +242,8 @@ def main(argv=None) -> dict:
                    help="gradient modes of the cost part (each against a forward run)")
     p.add_argument("--cost-scenes", nargs="+", default=["dry", "wet"], choices=["dry", "wet"])
     p.add_argument("--cost-repeats", type=int, default=3, help="timed repeats of every cost case (interleaved)")
+    p.add_argument("--cost-params", nargs="+", default=["mu_bb"], choices=["mu_bb", "mu_ab"],
+                   help="parameters of the cost part's gradients (all derivatives in one gradient call)")
     p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
@@ -256,6 +266,6 @@ def _run(args) -> dict:
         report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
     if "cost" in args.parts:
         report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes,
-                              args.cost_repeats)
+                              args.cost_repeats, tuple(args.cost_params))
     report["wall_s"] = time.perf_counter() - t0
     return publish(report, markdown(report), args.out, args.markdown)
