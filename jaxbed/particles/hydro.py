@@ -51,13 +51,13 @@ def internal_momentum(momentum, position, quaternion, props, shape, box: int, pe
     """
     index, phi = solid_fraction_stencil(position, quaternion, props, shape, box, n_sub, periodic,
                                         has_cylinders=has_cylinders)
-    m = jnp.take(momentum.reshape(3, -1).T, index, axis=0)  # (N, B, 3): a cell's three components in one row
-    p_int = jnp.einsum("nbc,nb->nc", m, phi)
+    m = jnp.take(momentum.reshape(3, -1), index, axis=1)  # (3, N, B)
+    p_int = jnp.einsum("cnb,nb->nc", m, phi)
     nx, ny, nz = shape
     cell = jnp.stack([index // (ny * nz), (index // nz) % ny, index % nz], axis=-1).astype(position.dtype) + 0.5
     arm = cell - position[:, None, :]
     lengths = jnp.asarray(shape, position.dtype)
     wrap = jnp.asarray(periodic)
     arm = jnp.where(wrap, arm - lengths * jnp.round(arm / lengths), arm)
-    l_int = jnp.einsum("nbc,nb->nc", jnp.cross(arm, m), phi)
+    l_int = jnp.einsum("nbc,nb->nc", jnp.cross(arm, jnp.moveaxis(m, 0, -1)), phi)
     return p_int, l_int
