@@ -61,13 +61,12 @@ def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: Delta
     `u` is the Guo-shifted velocity without the IBM force and `rho` the density (nx, ny, nz).
     """
     stencil = build_stencil(x_markers, kernel, shape, boundaries)
-    rho_u = interpolate(jnp.concatenate([rho[None], u]), stencil)  # ρ and u* in one gather
-    rho_m = rho_u[:, 0]
+    rho_m = interpolate(rho[None], stencil)[:, 0]
     field = jnp.zeros_like(u)
     marker_force = jnp.zeros_like(u_markers)
     for it in range(iterations):
-        u_at_markers = rho_u[:, 1:] if it == 0 else interpolate(u + field / (2.0 * rho), stencil)
-        df = 2.0 * rho_m[:, None] * (u_markers - u_at_markers) * markers.volume[:, None]
+        current = u if it == 0 else u + field / (2.0 * rho)
+        df = 2.0 * rho_m[:, None] * (u_markers - interpolate(current, stencil)) * markers.volume[:, None]
         marker_force = marker_force + df
         field = field + spread(df, stencil, shape)
     return field, marker_force

@@ -125,19 +125,16 @@ def _planes(stencil: Stencil):
 def interpolate(field, stencil: Stencil):
     """Marker values U_l = Σ_n w_ln u_n (M, C) of a lattice field (C, nx, ny, nz).
 
-    The field is gathered node by node with its C channels side by side (one (n, C) row per node, so a
-    node's channels share a cache line: interpolating ρ and u as one four-channel field is ≈ 25 % cheaper
-    on the CPU than two gathers, benchmarks/RESULTS.md). The S³ support nodes are summed one x-plane (S²
-    nodes) at a time in a scan, so the gathered values of only one plane, (M, S², C), are alive at a time
-    (and their tangent in forward mode)."""
+    The S³ support nodes are summed one x-plane (S² nodes) at a time in a scan, so the gathered
+    values of only one plane, (C, M, S²), are alive at a time (and their tangent in forward mode)."""
     c = field.shape[0]
-    rows = field.reshape(c, -1).T
+    flat = field.reshape(c, -1)
 
     xs, nodes = _planes(stencil)
 
     def plane(acc, x):
         index, weight = nodes(*x)
-        return acc + jnp.einsum("msc,ms->mc", jnp.take(rows, index, axis=0), weight), None
+        return acc + jnp.einsum("cms,ms->mc", jnp.take(flat, index, axis=1), weight), None
 
     init = jnp.zeros((stencil.axis_index.shape[1], c), jnp.result_type(field, stencil.axis_weight))
     return jax.lax.scan(plane, init, xs)[0]
