@@ -10,7 +10,8 @@ s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
 ℓ_a/d_a = 2, Ar = 5·10³, τ = 0.56) with the case's overrides and the series' `Variant` (stiffness factor,
-virtual mass, or the Reynolds number: `--archimedes 1.1e5 --tau 0.515` is the paper's Ar). The horizontal series keeps the paper's reading
+virtual mass, or the Reynolds number: `--archimedes 1.1e5 --tau 0.51 --virtual-mass 1` is the paper's Ar, which
+fails without the virtual mass, benchmarks/RESULTS.md). The horizontal series keeps the paper's reading
 "same cylinder, liquid and gravity, heavier material": Ar ∝ γ − 1. Each run writes
 DIR/<case>-s<seed>.h5 and its plots; a run file that already holds a Derksen outcome is read instead of
 rerun, so the command resumes after an interruption. At the end: `sweep_mu_bb.png` and `sweep_gamma.png`
@@ -237,7 +238,7 @@ def main(argv=None) -> dict:
                    help="numerics.virtual_mass of every run, the light-particle stabilisation (run files get -vm<C_V>)")
     p.add_argument("--archimedes", type=float, metavar="AR",
                    help="Ar of the vertical (γ = 2) cases; the horizontal ones scale it by (γ − 1) (run files get -ar<Ar>)")
-    p.add_argument("--tau", type=float, help="numerics.tau of every run, e.g. 0.515 with Ar = 1.1e5 (run files get -tau<τ>)")
+    p.add_argument("--tau", type=float, help="numerics.tau of every run, e.g. 0.51 with Ar = 1.1e5 (run files get -tau<τ>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
