@@ -256,6 +256,43 @@ def eqx_shift(particles, dx):
     return eqx.tree_at(lambda p: p.position, particles, particles.position.at[16, 0].add(dx))
 
 
+def _reverse_temp_states(mode, n_steps=60):
+    """Compiled temporaries (XLA `memory_analysis`) of the reverse-mode Jacobian of the depth and angle over
+    `n_steps` coupled steps of the sliding scene above, in units of one State's bytes."""
+    from jaxbed.calibration.fitting import target_residuals
+
+    target = make_target(_wet(mu=MU_SLIDE), GROUPS, n_steps, depth=0.0, depth_sigma=1.0, angle=0.0, angle_sigma=1.0)
+    parameters = (FitParameter("mu_bb", MU_SLIDE, 0.0, 1.0),)
+    theta = theta_of(parameters, [MU_SLIDE])
+    state_bytes = sum(np.asarray(v).nbytes for v in jax.tree_util.tree_leaves(target.state))
+
+    def jacobian(t, tg):
+        return mode.residuals_and_jacobian(lambda u: target_residuals(u, tg, parameters, mode), t)[1]
+
+    return jax.jit(jacobian).lower(theta, target).compile().memory_analysis().temp_size_in_bytes / state_bytes
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_reverse_mode_memory_is_its_stored_states_plus_one_step():
+    """With 4 chunk boundaries of 15 steps over 60 coupled steps, the backward pass holds the 4 boundary States,
+    the 15 of the chunk it replays and the linearization of one step. That last part was ≈ 61 States until the
+    IBM transfers' and the solid fractions' scan bodies were checkpointed (their per-iteration residuals were
+    stored: 80 States in all, measured); it is ≈ 16 now, bounded here by 20."""
+    chunked = ReverseMode(stored_states=4)
+    assert chunked.scan_policy(60).chunk == 15
+    held = _reverse_temp_states(chunked)
+    assert held <= 4 + 15 + 20, f"reverse mode holds {held:.1f} States; expected <= 4 + 15 + 20"
+
+
+@pytest.mark.slow
+def test_every_stored_state_costs_one_state():
+    """Checkpointing every one of the 60 steps (60 stored States) instead of 4 chunks of 15 (4 + 15 held)
+    costs 60 − 19 = 41 States more, within 3: nothing else grows with the number of stored States."""
+    extra = _reverse_temp_states(ReverseMode()) - _reverse_temp_states(ReverseMode(stored_states=4))
+    assert abs(extra - (60 - 19)) <= 3, f"60 stored States cost {extra:.1f} States more than 4 + 15; expected 41 ± 3"
+
+
 @pytest.mark.slow
 def test_cost_benchmark_rows_time_the_cases_in_turn(tmp_path):
     """bench calibration's cost part on a short dry horizon: one row per case, the forward run the baseline

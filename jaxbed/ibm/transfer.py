@@ -32,8 +32,10 @@ transfers sum the support one x-plane at a time in a `lax.scan`, forming each pl
 and weights from the per-axis factors, so the gathered (or scattered) block per marker holds S²
 values instead of S³ and no (M, S³) weight array (nor, in forward mode, its tangent) is stored — a
 third of the temporary memory for the 3-point kernel, and measured faster on the CPU
-(benchmarks/RESULTS.md). The weights are differentiable in the marker positions (the integer
-corner carries no gradient).
+(benchmarks/RESULTS.md). The scan body is checkpointed: reverse mode keeps only each plane's (M,)
+inputs and recomputes its indices, weights and gathered block in the backward pass, instead of
+storing S blocks of (M, S², C) values per transfer. The weights are differentiable in the marker
+positions (the integer corner carries no gradient).
 """
 
 from __future__ import annotations
@@ -137,7 +139,7 @@ def interpolate(field, stencil: Stencil):
         return acc + jnp.einsum("cms,ms->mc", jnp.take(flat, index, axis=1), weight), None
 
     init = jnp.zeros((stencil.axis_index.shape[1], c), jnp.result_type(field, stencil.axis_weight))
-    return jax.lax.scan(plane, init, xs)[0]
+    return jax.lax.scan(jax.checkpoint(plane), init, xs)[0]
 
 
 def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
@@ -154,5 +156,5 @@ def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
         return flat.at[index.reshape(-1)].add(contrib.reshape(-1, c)), None
 
     flat = jnp.zeros((n_cells, c), jnp.result_type(values, stencil.axis_weight))
-    flat = jax.lax.scan(plane, flat, xs)[0]
+    flat = jax.lax.scan(jax.checkpoint(plane), flat, xs)[0]
     return flat.T.reshape((c,) + tuple(shape))

@@ -101,7 +101,9 @@ def solid_fraction_stencil(
     rel = idx[..., None].astype(dtype) + sub - position[:, :, None, None]
     # world axes in broadcast slots (N, box_x, box_y, box_z, sub_z); the x and y sub-points are summed
     # one (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at
-    # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time.
+    # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time;
+    # the body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub²
+    # arrays of (N, box³, n_sub) distances and Heaviside values.
     rx = jnp.moveaxis(rel[:, 0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, box, 1, 1, 1)
     ry = jnp.moveaxis(rel[:, 1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, box, 1, 1)
     rz = rel[:, 2, None, None, :, :]  # (N, 1, 1, box, n_sub)
@@ -124,7 +126,7 @@ def solid_fraction_stencil(
             sd = _safe_sqrt(x * x + y * y + rz * rz) - radius
         return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
 
-    phi = jax.lax.scan(sub_line, jnp.zeros((nb, box, box, box), dtype), pairs)[0] / n_sub**3  # (N, box, box, box)
+    phi = jax.lax.scan(jax.checkpoint(sub_line), jnp.zeros((nb, box, box, box), dtype), pairs)[0] / n_sub**3  # (N, box, box, box)
 
     valid = jnp.ones((nb, box, box, box), bool)
     wrapped = []
