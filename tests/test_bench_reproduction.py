@@ -66,6 +66,15 @@ def test_reynolds_number_variant_sets_ar_and_tau_and_scales_ar_with_gamma(tmp_pa
     assert reproduction.Variant.of_row({"stiffness_factor": 4.0}) == reproduction.Variant(4.0)
 
 
+def test_release_gap_variant_moves_the_cylinder_and_names_its_run_files(tmp_path):
+    high = reproduction.Variant(archimedes=1.1e5, tau=0.51, virtual_mass=1.0, gap_db=3.0)
+    base, raised = (preview_scene(reproduction.SCENE, reproduction.overrides("mu25", 0, None, tmp_path, v))
+                    for v in (reproduction.Variant(), high))
+    assert base.spec.case.gap_db == 1.0 and raised.spec.case.gap_db == 3.0
+    assert reproduction.run_file(tmp_path, "mu25", 0, high).name == "mu25-s0-vm1-ar110000-tau0.51-gap3.h5"
+    assert reproduction.Variant.of_row({"gap_db": 3.0}).label == "h = 3 d_b"
+
+
 def test_lowest_point_depth_of_upright_toppled_and_tilted_cylinders():
     from jaxbed.metrics import lowest_point_depth
 

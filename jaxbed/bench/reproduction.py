@@ -5,7 +5,7 @@ s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
     jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
                               [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--stiffness-factor K]
-                              [--virtual-mass C_V] [--archimedes AR --tau T] [--dir reproduction]
+                              [--virtual-mass C_V] [--archimedes AR --tau T] [--gap H] [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
@@ -53,12 +53,14 @@ class Variant:
     virtual_mass      numerics.virtual_mass C_V, the light-particle stabilisation (-vm<C_V>)
     archimedes        Ar of the γ = γ₀ cases (-ar<Ar>); a horizontal case of γ gets Ar (γ − 1)/(γ₀ − 1)
     tau               numerics.tau, the relaxation time that sets the lattice viscosity (-tau<τ>)
+    gap_db            derksen.gap_db, the release gap h/d_b above the bed surface (-gap<h>; the scene: 1)
     """
 
     stiffness_factor: float = 1.0
     virtual_mass: float = 0.0
     archimedes: float | None = None
     tau: float | None = None
+    gap_db: float | None = None
 
     @classmethod
     def of_row(cls, row: dict) -> "Variant":
@@ -70,11 +72,12 @@ class Variant:
         parts += [(f"-vm{self.virtual_mass:g}", f"C_V = {self.virtual_mass:g}")] if self.virtual_mass else []
         parts += [(f"-ar{self.archimedes:g}", f"Ar = {self.archimedes:g}")] if self.archimedes is not None else []
         parts += [(f"-tau{self.tau:g}", f"τ = {self.tau:g}")] if self.tau is not None else []
+        parts += [(f"-gap{self.gap_db:g}", f"h = {self.gap_db:g} d_b")] if self.gap_db is not None else []
         return parts
 
     @property
     def suffix(self) -> str:
-        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau… in this order."""
+        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap… in this order."""
         return "".join(p[0] for p in self._parts())
 
     @property
@@ -106,6 +109,8 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
         out.append(f"numerics.virtual_mass={variant.virtual_mass!r}")
     if variant.tau is not None:
         out.append(f"numerics.tau={variant.tau!r}")
+    if variant.gap_db is not None:
+        out.append(f"derksen.gap_db={variant.gap_db!r}")
     return out
 
 
@@ -159,7 +164,7 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
 
 
 def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) -> Path:
-    """DIR/<case>-s<seed>.h5, with the variant's suffix (-k<factor>, -vm<C_V>, -ar<Ar>, -tau<τ>) before the extension."""
+    """DIR/<case>-s<seed>.h5, with the variant's suffix (-k<factor>, -vm<C_V>, -ar<Ar>, -tau<τ>, -gap<h>) before the extension."""
     return out_dir / (f"{case}-s{seed}{variant.suffix}.h5")
 
 
@@ -239,6 +244,8 @@ def main(argv=None) -> dict:
     p.add_argument("--archimedes", type=float, metavar="AR",
                    help="Ar of the vertical (γ = 2) cases; the horizontal ones scale it by (γ − 1) (run files get -ar<Ar>)")
     p.add_argument("--tau", type=float, help="numerics.tau of every run, e.g. 0.51 with Ar = 1.1e5 (run files get -tau<τ>)")
+    p.add_argument("--gap", type=float, metavar="H", dest="gap_db",
+                   help="release gap h/d_b of every run (the scene: 1; the domain is 12 d_b high; run files get -gap<h>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -249,7 +256,7 @@ def main(argv=None) -> dict:
     jobs = [(c, s) for c in args.cases for s in args.seeds]
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
-    variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau)
+    variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db)
     rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:
