@@ -57,7 +57,8 @@ class CheckpointedChunks(GradientPolicy):
     steps, each chunk rematerialised in the backward pass, each step inside it checkpointed too.
 
     Reverse mode then stores ⌈n/chunk⌉ States at the chunk boundaries plus `chunk` States while one
-    chunk is replayed, instead of one per step: `chunk` ≈ √n minimises the sum; a smaller number of
+    chunk is replayed, instead of one per step, and the linearization of the one step being
+    differentiated (≈ 15 States in the coupled scenes, benchmarks/RESULTS.md): `chunk` ≈ √n minimises the sum; a smaller number of
     stored boundary States (larger `chunk`) costs no extra time (every step is recomputed once either
     way) but more memory during the replay. `for_states(n, k)` picks `chunk` for k boundary States.
     """
