@@ -214,6 +214,24 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
     assert "strictly inside" in capsys.readouterr().err
 
 
+def test_shipped_twin_files_parse_and_the_wet_one_spans_the_dry_twins_physical_time():
+    """benchmarks/calibration_twin*.toml read without error (nothing built); the wet twin at 4 cells per d_b runs
+    for the physical time of the dry twin's 3000 steps at 6 cells (Δt ∝ Δx² at fixed τ: 3000 · (4/6)² = 1333.3
+    steps; the file's 1332 is within 0.1 %), with the fluid on and the virtual mass set."""
+    from pathlib import Path
+
+    from jaxbed.calibration.config import _scene, read_calibration
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    dry, wet = (read_calibration(bench / f"calibration_twin{s}.toml") for s in ("", "_wet"))
+    assert len(dry.targets) == len(wet.targets) == 2 and dry.twin == wet.twin == {"mu_bb": 0.25}
+    dry_scene, wet_scene = _scene(dry.targets[0], dry.base), _scene(wet.targets[0], wet.base)
+    assert wet_scene.fluid.enabled and not dry_scene.fluid.enabled
+    assert wet_scene.numerics.virtual_mass == 1.0
+    duration = [s.n_steps * s.units.dt for s in (dry_scene, wet_scene)]
+    assert dry_scene.n_steps == 3000 and duration[1] == pytest.approx(duration[0], rel=1e-3), duration
+
+
 @pytest.mark.slow
 def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
     """Issue 6 acceptance on the reduced scene (`derksen_twin`, dry, release to rest in 3000 steps):
