@@ -140,6 +140,7 @@ def build(scene: Scene) -> Simulation:
         props, pstate = build_particles(scene, config.dtype)
         config, params, state = add_particles(config, params, state, props, pstate, kernel=make_kernel(n.ibm_kernel),
                                               iterations=n.ibm_iterations, spacing=n.marker_spacing,
-                                              retraction=n.marker_retraction, virtual_mass=n.virtual_mass)
+                                              retraction=n.marker_retraction, virtual_mass=n.virtual_mass,
+                                              overlap_limit=n.ibm_overlap_limit if len(scene.particles) > 1 else 0.0)
         config, params, state = _with_contacts(scene, config, params, state)
     return Simulation(config, params, state, units)

@@ -21,6 +21,9 @@ class ParticleConfig:
     n_particles     N
     kernel          delta kernel of interpolation and spreading
     iterations      direct-forcing passes per step (1 = Uhlmann 2005; more = multi-direct forcing)
+    overlap_limit   θ ∈ [0, 1): scale a marker's force by min(1, θ/a_l) where overlapping shells make the
+                    forcing operator's row sum a_l exceed θ, which keeps one pass stable (`ibm.forcing`);
+                    0 = off
     box             cells per axis of the static solid-fraction box around each particle
     n_sub           sub-samples per cell axis for solid fractions
     has_cylinders   whether any particle is a cylinder (spheres-only scenes compile no cylinder code)
@@ -39,6 +42,7 @@ class ParticleConfig:
     n_particles: int
     kernel: DeltaKernel = Roma3()
     iterations: int = 1
+    overlap_limit: float = 0.0
     box: int = 8
     n_sub: int = 4
     has_cylinders: bool = False

@@ -31,6 +31,7 @@ from .scene_schema import (
     fail,
     format_value,
 )
+from .ibm.forcing import IBM_OVERLAP_LIMIT
 from .ibm.markers import MARKER_RETRACTION
 from .reference import settling_reynolds
 from .units import LatticeUnits
@@ -50,8 +51,8 @@ DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
 NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
-                 "ibm_kernel", "ibm_iterations", "marker_spacing", "marker_retraction", "mach_limit", "mach_warn",
-                 "velocity_scale", "virtual_mass")
+                 "ibm_kernel", "ibm_iterations", "ibm_overlap_limit", "marker_spacing", "marker_retraction",
+                 "mach_limit", "mach_warn", "velocity_scale", "virtual_mass")
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
@@ -492,7 +493,8 @@ def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, Lat
         t.number("mach_limit", 0.3, gt=0),
         t.number("mach_warn", 0.15, gt=0),
         t.number("velocity_scale", None, gt=0, unit="m/s"),
-        virtual_mass=t.number("virtual_mass", 0.0, ge=0.0, le=2.0))
+        virtual_mass=t.number("virtual_mass", 0.0, ge=0.0, le=2.0),
+        ibm_overlap_limit=t.number("ibm_overlap_limit", IBM_OVERLAP_LIMIT, ge=0.0, lt=1.0))
     if spec.mach_warn > spec.mach_limit:
         fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")
     return spec, units

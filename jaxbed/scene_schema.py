@@ -52,7 +52,9 @@ class NumericsSpec:
     the scene gave (the other one is derived). `tau` is None for a dry run (no fluid).
     `velocity_scale` (m/s), when given, is the expected largest speed and replaces the automatic
     estimate of the Mach prediction (scenario builders that know their flow set it).
-    `virtual_mass` is C_V of the light-particle stabilisation (`config.ParticleConfig`; 0 = off)."""
+    `virtual_mass` is C_V of the light-particle stabilisation (`config.ParticleConfig`; 0 = off).
+    `ibm_overlap_limit` is θ of the direct forcing where marker shells overlap (`ibm.forcing`; 0 = off),
+    applied in scenes of two or more particles."""
 
     dx: float
     dt: float
@@ -71,6 +73,7 @@ class NumericsSpec:
     mach_warn: float
     velocity_scale: float | None = None
     virtual_mass: float = 0.0
+    ibm_overlap_limit: float = 0.0  # the scene reader's default is ibm.forcing.IBM_OVERLAP_LIMIT
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from jaxbed.particles import ParticleProperties
 from jaxbed.particles.single import one_sphere
 from jaxbed.reference import sangani_acrivos_k as sangani_acrivos
 from jaxbed.rollout import advance, run_steps
-from jaxbed.step import macroscopic
+from jaxbed.step import macroscopic, step, streamed_fields
 
 def test_sangani_acrivos_check_values():
     """The series reproduces the check values quoted in VALIDATION.md."""
@@ -270,3 +270,45 @@ def test_force_continuous_across_periodic_boundary():
     i = wraps[0]
     mean = np.mean(np.abs(fz[i - 200:i + 50]))
     assert np.max(np.abs(np.diff(fz[i - 50:i + 50]))) < 0.01 * mean
+
+
+def _cluster_flow(overlap_limit, iterations=1, steps=300, tau=1.0, g=1e-5):
+    """Flow driven by a body force through three fixed spheres (d = 6) overlapping pairwise by 0.2 d, in a
+    periodic 24 × 16 × 16 box: (largest |u| over the run, mean u_x at the end), lattice units, float64."""
+    from jaxbed.config import Config
+    from jaxbed.particles import ParticleState
+    from jaxbed.particles.coupling import add_particles
+    from jaxbed.state import initial_state
+
+    shape, d = (24, 16, 16), 6.0
+    config = Config(shape, collision=Regularized(), body_force=True, precision="float64")
+    params = Params.create(tau, body_force=(g, 0.0, 0.0), dtype=jnp.float64)
+    c, sep = np.array(shape) / 2 + 0.13, d * 0.8
+    centres = np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+    props = ParticleProperties.create([0] * 3, d, fixed=True, dtype=jnp.float64)
+    config, params, state = add_particles(config, params, initial_state(config), props,
+                                          ParticleState.create(jnp.asarray(centres), dtype=jnp.float64),
+                                          iterations=iterations, overlap_limit=overlap_limit)
+
+    def body(s, _):
+        s = step(s, params, config)
+        return s, jnp.max(jnp.linalg.norm(streamed_fields(s, params, config)[2], axis=0))
+
+    final, speeds = jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps))(state)
+    speeds = np.asarray(speeds)
+    return (float(np.max(speeds)) if np.all(np.isfinite(speeds)) else np.inf,
+            float(jnp.mean(macroscopic(final, params, config)[1][0])))
+
+
+def test_overlapping_shells_are_stable_with_the_overlap_limit():
+    """Where marker shells of overlapping particles cross, one direct-forcing pass per step is unstable
+    (ibm.forcing: the slip grows when the forcing operator's spectral radius exceeds 1). Three fixed spheres
+    overlapping by 0.2 d under a driven flow blow up within 300 steps without the limit (measured: step 83);
+    with θ = 0.9 the flow stays slow and its mean velocity is within 10 % of three multi-direct-forcing
+    passes (stable up to radius 2; measured 6 %, the usual one-pass slip)."""
+    unlimited, _ = _cluster_flow(0.0)
+    assert unlimited > 0.3
+    limited, u_limited = _cluster_flow(0.9)
+    _, u_reference = _cluster_flow(0.0, iterations=3)
+    assert limited < 0.01
+    assert abs(u_limited / u_reference - 1) < 0.10

@@ -309,3 +309,65 @@ def test_marker_count_errors():
     with pytest.raises(ValueError, match="length"):
         marker_count("cylinder", 4.0)
     assert marker_count("sphere", 4.0, spacing=0.5) == round(np.pi * 16 / 0.25)
+
+
+# ------------------------------------------------------------------------- direct forcing where shells overlap
+
+
+def _cluster_markers(diameter, overlap, spacing=0.6):
+    """Markers (world positions, volumes) of three spheres whose pairwise overlap is `overlap` d."""
+    from jaxbed.ibm import Markers
+    from jaxbed.ibm.markers import MARKER_RETRACTION
+
+    sep = diameter * (1.0 - overlap)
+    c = np.array([12.13, 12.13, 12.13])
+    centres = np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+    m = Markers.from_shapes(["sphere"] * 3, [diameter] * 3, [0.0] * 3, spacing, MARKER_RETRACTION, jnp.float64)
+    return jnp.asarray(centres)[m.owner] + m.points, m.volume
+
+
+def _forcing_operator(x, volume, shape=(24, 24, 24)):
+    """A e = I[S[ΔV e]], the change of the marker slip per forcing pass (ibm.forcing), as a function."""
+    st = _build(x, Roma3(), shape, PERIODIC)
+    return lambda e: _interp(_spread(e[:, None] * volume[:, None], st, shape), st)[:, 0]
+
+
+def _spectral_radius(op, m, iterations=150):
+    e = jnp.ones(m)
+    for _ in range(iterations):
+        e2 = op(e)
+        lam, e = float(jnp.linalg.norm(e2) / jnp.linalg.norm(e)), e2 / jnp.linalg.norm(e2)
+    return lam
+
+
+def test_overlap_limit_bounds_the_forcing_operator_of_overlapping_shells():
+    """Three spheres (d = 6) overlapping by 0.3 d: the one-pass forcing operator's spectral radius exceeds 1
+    (the next step's slip (1 − 2A)e grows); scaled by r = min(1, θ/a) its radius is ≤ θ (Gershgorin-type
+    bound on diag(r)·A, which has the same spectrum as A·diag(r))."""
+    from jaxbed.ibm.forcing import overlap_relaxation
+
+    x, volume = _cluster_markers(6.0, 0.3)
+    op = _forcing_operator(x, volume)
+    rows = op(jnp.ones(x.shape[0]))
+    assert _spectral_radius(op, x.shape[0]) > 1.2
+    theta = 0.9
+    r = overlap_relaxation(rows, theta)
+    assert float(jnp.min(r)) < 0.5  # the limit acts
+    scaled = _spectral_radius(lambda e: op(r * e), x.shape[0])
+    assert scaled <= theta * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("shape, d, length", [("sphere", 4, 0.0), ("sphere", 6, 0.0), ("sphere", 12, 0.0),
+                                               ("cylinder", 8, 16.0), ("cylinder", 12, 24.0)])
+def test_overlap_limit_leaves_a_lone_shell_unchanged(shape, d, length):
+    """A lone shell's row sums stay below θ = 0.9 (Roma 3-point, markers 0.6Δ apart, retracted 0.4Δ): every
+    factor is exactly 1, so a particle that overlaps none is forced as without the limit."""
+    from jaxbed.ibm import Markers
+    from jaxbed.ibm.forcing import IBM_OVERLAP_LIMIT, overlap_relaxation
+    from jaxbed.ibm.markers import MARKER_RETRACTION
+
+    m = Markers.from_shapes([shape], [d], [length], 0.6, MARKER_RETRACTION, jnp.float64)
+    n = int(max(d, length)) + 8
+    rows = _forcing_operator(m.points + n / 2 + 0.17, m.volume, (n, n, n))(jnp.ones(m.owner.shape[0]))
+    assert float(jnp.max(rows)) < IBM_OVERLAP_LIMIT
+    np.testing.assert_array_equal(np.asarray(overlap_relaxation(rows, IBM_OVERLAP_LIMIT)), 1.0)

@@ -193,6 +193,7 @@ def test_run_and_numerics_ranges():
     raises(scene(("numerics.marker_spacing", 2.0)), "numerics.marker_spacing", "2.0", "1.5")
     raises(scene(("numerics.mach_warn", 0.4)), "numerics.mach_warn", "0.4")
     raises(scene(("numerics.virtual_mass", -0.5)), "numerics.virtual_mass", "-0.5", ">= 0")
+    raises(scene(("numerics.ibm_overlap_limit", 1.0)), "numerics.ibm_overlap_limit", "1.0", "< 1")
     raises(scene(("run.duration", None)), "run.duration", "required")
 
 
@@ -298,3 +299,17 @@ def test_virtual_mass_reaches_the_compiled_step():
     s = load_scene(scene(("numerics.virtual_mass", 0.5), particles=[SPHERE]))
     assert load_scene(tomllib.loads(s.to_toml())).numerics.virtual_mass == 0.5
     assert build(s).config.particles.virtual_mass == 0.5
+
+
+def test_ibm_overlap_limit_reaches_scenes_of_two_or_more_particles():
+    """`numerics.ibm_overlap_limit` (default 0.9) acts in scenes of two or more particles, whose shells can
+    overlap; a lone particle is forced without it (its row sums stay below θ: tests/test_ibm.py)."""
+    from jaxbed.build import build
+
+    other = {**SPHERE, "position": [5e-4, 5e-4, 1.5e-3]}
+    assert build(load_scene(scene(particles=[SPHERE]))).config.particles.overlap_limit == 0.0
+    pair = load_scene(scene(particles=[SPHERE, other]))
+    assert pair.numerics.ibm_overlap_limit == 0.9 and build(pair).config.particles.overlap_limit == 0.9
+    off = load_scene(scene(("numerics.ibm_overlap_limit", 0.0), particles=[SPHERE, other]))
+    assert load_scene(tomllib.loads(off.to_toml())).numerics.ibm_overlap_limit == 0.0
+    assert build(off).config.particles.overlap_limit == 0.0

@@ -36,7 +36,7 @@ def interleaved_ms(calls, steps, repeats):
     return times
 
 
-def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6):
+def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0):
     import jax
     import jax.numpy as jnp
     from jax import lax
@@ -72,7 +72,8 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
     kind = 1 if shape_kind == "cylinder" else 0
     props = ParticleProperties.create([kind] * count, diameter, length, 1.5)
     config, params, state = add_particles(base, params, state, props,
-                                          ParticleState.create(jnp.asarray(pos, jnp.float32)), spacing=marker_spacing)
+                                          ParticleState.create(jnp.asarray(pos, jnp.float32)), spacing=marker_spacing,
+                                          overlap_limit=overlap_limit)
     row["markers"] = int(params.markers.owner.shape[0])
     _, drho, u, _ = streamed_fields(state, params, config)
 
@@ -100,16 +101,18 @@ def main(argv=None) -> dict:
     p.add_argument("--diameter", type=float, default=6.0)
     p.add_argument("--cylinder", action="store_true", help="also one cylinder (d, ℓ = 4d)")
     p.add_argument("--marker-spacing", type=float, default=0.6, help="IBM marker spacing (Δx; default 0.6)")
+    p.add_argument("--overlap-limit", type=float, default=0.0,
+                   help="IBM overlap limit θ (ParticleConfig.overlap_limit; default 0 = off)")
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json")
     args = p.parse_args(argv)
-    opts = (args.steps, args.repeats, args.marker_spacing)
+    opts = (args.steps, args.repeats, args.marker_spacing, args.overlap_limit)
     rows = [_case(args.size, n, args.diameter, "sphere", *opts) for n in args.counts]
     if args.cylinder:
         rows.append(_case(args.size, 1, args.diameter, "cylinder", *opts))
     print(f"\n{args.size}³ lattice, D3Q19 regularized, float32, d = {args.diameter:g}, marker spacing "
-          f"{args.marker_spacing:g}; ms per step (median)")
+          f"{args.marker_spacing:g}, overlap limit {args.overlap_limit:g}; ms per step (median)")
     print("| particles | shape | markers | step | fluid-only step | particle stage | ratio | µs per marker |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -124,7 +127,7 @@ def main(argv=None) -> dict:
         exponent = float(np.polyfit(np.log(m), np.log(cost), 1)[0])
         print(f"particle-stage cost ∝ markers^{exponent:.2f}")
     report = {"benchmark": "coupled", "size": args.size, "diameter": args.diameter,
-              "marker_spacing": args.marker_spacing, "device": str(jax.devices()[0]),
+              "marker_spacing": args.marker_spacing, "overlap_limit": args.overlap_limit, "device": str(jax.devices()[0]),
               "jax": jax.__version__, "rows": rows, "stage_exponent": exponent}
     if args.json:
         with open(args.json, "w") as fh:

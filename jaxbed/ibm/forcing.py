@@ -7,6 +7,20 @@ With Guo's scheme the velocity seen by the collision is u = u* + F/(2ρ), so one
 
 (Uhlmann 2005, with Δt = Δx = 1); `iterations` > 1 repeats the pass on the corrected field and
 accumulates f_l, the multi-direct forcing of Luo, Wang, Fan & Cen (2007) / Breugem (2012).
+
+Stability where marker shells overlap. One pass changes the marker slip e = U − I[u*] by the operator
+A e = I[S[ΔV e]], A_lm = ΔV_m Σ_n δ_h(x_n − X_l) δ_h(x_n − X_m) (non-negative, with real eigenvalues
+≥ 0). The collision sees the half impulse, u* + F/2ρ (slip (1 − A) e), but the populations carry all
+of F, so the fluid the next step streams from has slip (1 − 2A) e: one pass per step is linearly
+stable only while the spectral radius of A is below 1 (two passes: (1 − 2A(2 − A)), below 2). A lone
+shell stays well inside (Roma 3-point, markers 0.6Δ apart, retracted 0.4Δ: row sums a_l = Σ_m A_lm
+≤ 0.83 for a sphere of d = 4, 0.69 at d = 6, 0.64 at d = 8), but where the shells of particles that
+overlap (soft contacts) cross, A reaches 1.1 for two spheres overlapping by 0.2 d and ≈ 1.9 for four
+— the slip there oscillates with growing amplitude while the bodies hardly move (benchmarks/RESULTS.md,
+"IBM stability where shells overlap"). With `overlap_limit` θ ∈ (0, 1) each marker's force is scaled
+by r_l = min(1, θ/a_l): the spectrum of A·diag(r) is that of diag(r)·A, whose row sums are ≤ θ, so the
+spectral radius is ≤ θ (a non-negative matrix's is at most its largest row sum) and one pass is stable
+whatever the overlap; markers with a_l ≤ θ (every lone shell above) are forced exactly as before.
 """
 
 from __future__ import annotations
@@ -20,6 +34,8 @@ from ..particles import quaternion as quat
 from .kernels import DeltaKernel
 from .markers import marker_template
 from .transfer import build_stencil, interpolate, spread
+
+IBM_OVERLAP_LIMIT = 0.9  # θ of scenes with two or more particles (scene key numerics.ibm_overlap_limit)
 
 
 class Markers(eqx.Module):
@@ -55,18 +71,32 @@ def marker_kinematics(position, quaternion, velocity, omega, markers: Markers):
 
 
 def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: DeltaKernel, shape, boundaries,
-                   iterations: int = 1):
+                   iterations: int = 1, overlap_limit: float = 0.0):
     """IBM force density on the lattice F (3, nx, ny, nz) and the marker forces f_l ΔV_l (M, 3).
 
     `u` is the Guo-shifted velocity without the IBM force and `rho` the density (nx, ny, nz).
+    `overlap_limit` θ (static; 0 = off): scale each marker's force by min(1, θ/a_l), a_l the row sum of
+    the forcing operator (module docstring), which keeps one pass stable where marker shells overlap.
     """
     stencil = build_stencil(x_markers, kernel, shape, boundaries)
     rho_m = interpolate(rho[None], stencil)[:, 0]
+    scale = 2.0 * rho_m
+    if overlap_limit:
+        rows = interpolate(spread(markers.volume[:, None], stencil, shape), stencil)[:, 0]  # a_l = Σ_m A_lm
+        scale = scale * overlap_relaxation(rows, overlap_limit)
     field = jnp.zeros_like(u)
     marker_force = jnp.zeros_like(u_markers)
     for it in range(iterations):
         current = u if it == 0 else u + field / (2.0 * rho)
-        df = 2.0 * rho_m[:, None] * (u_markers - interpolate(current, stencil)) * markers.volume[:, None]
+        df = scale[:, None] * (u_markers - interpolate(current, stencil)) * markers.volume[:, None]
         marker_force = marker_force + df
         field = field + spread(df, stencil, shape)
     return field, marker_force
+
+
+def overlap_relaxation(rows, limit: float):
+    """Per-marker force factor r_l = min(1, θ/a_l) (M,) for row sums a_l ≥ 0 of the forcing operator.
+
+    a_l = 0 (a marker whose whole support lies outside the fluid) gets r_l = 1: it forces nothing."""
+    safe = jnp.where(rows > limit, rows, jnp.ones_like(rows))
+    return jnp.where(rows > limit, limit / safe, jnp.ones_like(rows))

@@ -72,7 +72,8 @@ def initial_coupling(drho, u, particles, params, config) -> Coupling:
 
 
 def add_particles(config, params, state, props, particles, *, kernel=None, iterations: int = 1,
-                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0):
+                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0,
+                  overlap_limit: float = 0.0):
     """(Config, Params, State) of a fluid simulation with rigid particles added (lattice units).
 
     `props` (ParticleProperties) and `particles` (ParticleState) describe the bodies; the static
@@ -83,6 +84,7 @@ def add_particles(config, params, state, props, particles, *, kernel=None, itera
     has_cylinders = bool(np.any(kinds == CYLINDER))
     groups = solid_groups(props)
     pc = ParticleConfig(n_particles=int(kinds.shape[0]), kernel=kernel or Roma3(), iterations=iterations,
+                        overlap_limit=float(overlap_limit),
                         box=stencil_box(props), has_cylinders=has_cylinders,
                         solid_groups=groups if (len(groups) > 1 or np.any(np.asarray(props.fixed))) else (),
                         virtual_mass=float(virtual_mass))
@@ -111,7 +113,7 @@ def particle_stage(drho, u, state, params, config):
     p = state.particles
     x_m, arm, u_m = marker_kinematics(p.position, p.quaternion, p.velocity, p.omega, params.markers)
     field, marker_force = direct_forcing(u, rho, x_m, u_m, params.markers, pc.kernel, config.shape,
-                                         config.boundaries, pc.iterations)
+                                         config.boundaries, pc.iterations, pc.overlap_limit)
     weight = net_gravity_force(params.particles, params.gravity)
     if pc.balance_weight:  # −Σ(ρ_p − ρ)V g spread uniformly over the box, periodic axes only
         periodic = jnp.asarray(config.periodic, field.dtype)

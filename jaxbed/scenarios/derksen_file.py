@@ -10,7 +10,7 @@ A derksen scene has the top-level keys name, description, scenario and three tab
                 (see `DerksenCase`),
                 bed_settling ("dry": damped, fast — the default; "wet": through the liquid),
                 and the generic IBM/lattice keys passed through unchanged:
-                lattice, trt_magic, ibm_kernel, ibm_iterations, marker_spacing, marker_retraction,
+                lattice, trt_magic, ibm_kernel, ibm_iterations, ibm_overlap_limit, marker_spacing, marker_retraction,
                 mach_limit, mach_warn, velocity_scale (m/s; default below), virtual_mass. `viscous_steps = "none"` (or
                 `tau = "none"`) clears a value the file gives, so `--set numerics.viscous_steps=none
                 --set numerics.tau=0.6` switches a built-in scene to a given τ.
@@ -49,8 +49,9 @@ from .derksen import (NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, Derkse
 
 DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "run")
 DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
-PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", "marker_spacing",
-                        "marker_retraction", "mach_limit", "mach_warn", "velocity_scale", "virtual_mass")
+PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", "ibm_overlap_limit",
+                        "marker_spacing", "marker_retraction", "mach_limit", "mach_warn", "velocity_scale",
+                        "virtual_mass")
 DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
 PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
 PAPER_VISCOUS_STEPS = 25600.0
