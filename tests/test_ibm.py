@@ -371,3 +371,29 @@ def test_overlap_limit_leaves_a_lone_shell_unchanged(shape, d, length):
     rows = _forcing_operator(m.points + n / 2 + 0.17, m.volume, (n, n, n))(jnp.ones(m.owner.shape[0]))
     assert float(jnp.max(rows)) < IBM_OVERLAP_LIMIT
     np.testing.assert_array_equal(np.asarray(overlap_relaxation(rows, IBM_OVERLAP_LIMIT)), 1.0)
+
+
+def test_overlap_limited_forcing_is_differentiable_in_the_marker_positions():
+    """The limited forcing (factors < 1 on many markers of the overlapping cluster) has finite forward- and
+    reverse-mode derivatives in the marker positions that match central differences (float64)."""
+    from jaxbed.ibm.forcing import Markers, direct_forcing
+
+    x, volume = _cluster_markers(6.0, 0.3)
+    shape = (24, 24, 24)
+    markers = Markers(x, volume, jnp.zeros(x.shape[0], jnp.int32))
+    u = 1e-3 * jnp.asarray(_rng(3).standard_normal((3,) + shape))
+    rho = jnp.ones(shape)
+    direction = jnp.asarray(_rng(4).standard_normal(x.shape))
+
+    def loss(s):
+        field, force = direct_forcing(u, rho, x + s * direction, jnp.zeros_like(x), markers, Roma3(), shape,
+                                      PERIODIC, 1, 0.9)
+        return jnp.sum(force**2) + jnp.sum(field**2)
+
+    s0, h = 0.05, 1e-5
+    fd = (loss(s0 + h) - loss(s0 - h)) / (2 * h)
+    _, tangent = jax.jvp(loss, (s0,), (1.0,))
+    grad = jax.grad(loss)(s0)
+    assert np.isfinite(float(tangent)) and abs(float(fd)) > 0
+    np.testing.assert_allclose(float(tangent), float(fd), rtol=1e-5)
+    np.testing.assert_allclose(float(grad), float(tangent), rtol=1e-10)

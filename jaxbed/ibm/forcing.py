@@ -15,9 +15,9 @@ of F, so the fluid the next step streams from has slip (1 − 2A) e: one pass pe
 stable only while the spectral radius of A is below 1 (two passes: (1 − 2A(2 − A)), below 2). A lone
 shell stays well inside (Roma 3-point, markers 0.6Δ apart, retracted 0.4Δ: row sums a_l = Σ_m A_lm
 ≤ 0.83 for a sphere of d = 4, 0.69 at d = 6, 0.64 at d = 8), but where the shells of particles that
-overlap (soft contacts) cross, A reaches 1.1 for two spheres overlapping by 0.2 d and ≈ 1.9 for four
-— the slip there oscillates with growing amplitude while the bodies hardly move (benchmarks/RESULTS.md,
-"IBM stability where shells overlap"). With `overlap_limit` θ ∈ (0, 1) each marker's force is scaled
+overlap (soft contacts) cross, the spectral radius reaches 1.1 for two spheres overlapping by 0.2 d and
+≈ 1.9 for four — the slip there oscillates with growing amplitude while the bodies hardly move
+(benchmarks/RESULTS.md, "IBM stability where marker shells overlap"). With `overlap_limit` θ ∈ (0, 1) each marker's force is scaled
 by r_l = min(1, θ/a_l): the spectrum of A·diag(r) is that of diag(r)·A, whose row sums are ≤ θ, so the
 spectral radius is ≤ θ (a non-negative matrix's is at most its largest row sum) and one pass is stable
 whatever the overlap; markers with a_l ≤ θ (every lone shell above) are forced exactly as before.
