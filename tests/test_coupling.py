@@ -312,3 +312,48 @@ def test_overlapping_shells_are_stable_with_the_overlap_limit():
     _, u_reference = _cluster_flow(0.0, iterations=3)
     assert limited < 0.01
     assert abs(u_limited / u_reference - 1) < 0.10
+
+
+def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
+    """Ten coupled steps of three free spheres (ρ_p/ρ = 1.5, d = 6) overlapping by 0.3 d, where the limit scales
+    many markers' forces: d(Σ particle velocity²)/d(displacement along a direction) by forward and reverse mode
+    agree to 1e-10 and with central differences to 1e-5 (float64)."""
+    from jaxbed.config import Config
+    from jaxbed.particles import ParticleState
+    from jaxbed.particles.coupling import add_particles
+    from jaxbed.state import initial_state
+
+    shape, d = (20, 20, 20), 6.0
+    config = Config(shape, collision=Regularized(), body_force=True, precision="float64")
+    params = Params.create(0.8, body_force=(1e-5, 0.0, 0.0), gravity=(0.0, 0.0, -1e-5), dtype=jnp.float64)
+    c, sep = np.array(shape) / 2 + 0.13, d * 0.7
+    centres = np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+    props = ParticleProperties.create([0] * 3, d, density=1.5, dtype=jnp.float64)
+    config, params, state = add_particles(config, params, initial_state(config), props,
+                                          ParticleState.create(jnp.asarray(centres), dtype=jnp.float64),
+                                          overlap_limit=0.9)
+    direction = jnp.asarray(np.random.default_rng(5).standard_normal((3, 3)))
+    from jaxbed.ibm import build_stencil, interpolate, spread
+    from jaxbed.ibm.forcing import marker_kinematics, overlap_relaxation
+
+    p0 = state.particles
+    x_m = marker_kinematics(p0.position, p0.quaternion, p0.velocity, p0.omega, params.markers)[0]
+    stencil = build_stencil(x_m, config.particles.kernel, shape, config.boundaries)
+    rows = interpolate(spread(params.markers.volume[:, None], stencil, shape), stencil)[:, 0]
+    assert float(jnp.mean(overlap_relaxation(rows, 0.9) < 1.0)) > 0.1  # the limit acts on many markers
+
+    def loss(s):
+        p = state.particles
+        start = type(state)(state.f, state.step, type(p)(**{**vars(p), "position": p.position + s * direction}),
+                            state.coupling)
+        final = jax.lax.fori_loop(0, 10, lambda i, st: step(st, params, config), start)
+        return jnp.sum(final.particles.velocity**2) * 1e8
+
+    loss = jax.jit(loss)
+    s0, h = 0.02, 1e-5
+    fd = (loss(s0 + h) - loss(s0 - h)) / (2 * h)
+    _, tangent = jax.jvp(loss, (s0,), (1.0,))
+    grad = jax.grad(loss)(s0)
+    assert np.isfinite(float(grad)) and abs(float(fd)) > 1e-8
+    np.testing.assert_allclose(float(grad), float(tangent), rtol=1e-10)
+    np.testing.assert_allclose(float(tangent), float(fd), rtol=1e-5)
