@@ -272,6 +272,12 @@ def test_force_continuous_across_periodic_boundary():
     assert np.max(np.abs(np.diff(fz[i - 50:i + 50]))) < 0.01 * mean
 
 
+def _cluster_centres(shape, d, overlap):
+    """Centres (3, 3) of three spheres of diameter d overlapping pairwise by `overlap` d near the box centre."""
+    c, sep = np.array(shape) / 2 + 0.13, d * (1.0 - overlap)
+    return np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+
+
 def _cluster_flow(overlap_limit, iterations=1, steps=300, tau=1.0, g=1e-5):
     """Flow driven by a body force through three fixed spheres (d = 6) overlapping pairwise by 0.2 d, in a
     periodic 24 × 16 × 16 box: (largest |u| over the run, mean u_x at the end), lattice units, float64."""
@@ -283,8 +289,7 @@ def _cluster_flow(overlap_limit, iterations=1, steps=300, tau=1.0, g=1e-5):
     shape, d = (24, 16, 16), 6.0
     config = Config(shape, collision=Regularized(), body_force=True, precision="float64")
     params = Params.create(tau, body_force=(g, 0.0, 0.0), dtype=jnp.float64)
-    c, sep = np.array(shape) / 2 + 0.13, d * 0.8
-    centres = np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+    centres = _cluster_centres(shape, d, 0.2)
     props = ParticleProperties.create([0] * 3, d, fixed=True, dtype=jnp.float64)
     config, params, state = add_particles(config, params, initial_state(config), props,
                                           ParticleState.create(jnp.asarray(centres), dtype=jnp.float64),
@@ -319,6 +324,8 @@ def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
     many markers' forces: d(Σ particle velocity²)/d(displacement along a direction) by forward and reverse mode
     agree to 1e-10 and with central differences to 1e-5 (float64)."""
     from jaxbed.config import Config
+    from jaxbed.ibm import build_stencil
+    from jaxbed.ibm.forcing import forcing_row_sums, marker_kinematics, overlap_relaxation
     from jaxbed.particles import ParticleState
     from jaxbed.particles.coupling import add_particles
     from jaxbed.state import initial_state
@@ -326,20 +333,16 @@ def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
     shape, d = (20, 20, 20), 6.0
     config = Config(shape, collision=Regularized(), body_force=True, precision="float64")
     params = Params.create(0.8, body_force=(1e-5, 0.0, 0.0), gravity=(0.0, 0.0, -1e-5), dtype=jnp.float64)
-    c, sep = np.array(shape) / 2 + 0.13, d * 0.7
-    centres = np.array([c - [0, sep / 2, 0], c + [0, sep / 2, 0], c + [0, 0, sep * 3**0.5 / 2]])
+    centres = _cluster_centres(shape, d, 0.3)
     props = ParticleProperties.create([0] * 3, d, density=1.5, dtype=jnp.float64)
     config, params, state = add_particles(config, params, initial_state(config), props,
                                           ParticleState.create(jnp.asarray(centres), dtype=jnp.float64),
                                           overlap_limit=0.9)
     direction = jnp.asarray(np.random.default_rng(5).standard_normal((3, 3)))
-    from jaxbed.ibm import build_stencil, interpolate, spread
-    from jaxbed.ibm.forcing import marker_kinematics, overlap_relaxation
-
     p0 = state.particles
     x_m = marker_kinematics(p0.position, p0.quaternion, p0.velocity, p0.omega, params.markers)[0]
     stencil = build_stencil(x_m, config.particles.kernel, shape, config.boundaries)
-    rows = interpolate(spread(params.markers.volume[:, None], stencil, shape), stencil)[:, 0]
+    rows = forcing_row_sums(stencil, params.markers.volume, shape)
     assert float(jnp.mean(overlap_relaxation(rows, 0.9) < 1.0)) > 0.1  # the limit acts on many markers
 
     def loss(s):

@@ -82,8 +82,7 @@ def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: Delta
     rho_m = interpolate(rho[None], stencil)[:, 0]
     scale = 2.0 * rho_m
     if overlap_limit:
-        rows = interpolate(spread(markers.volume[:, None], stencil, shape), stencil)[:, 0]  # a_l = Σ_m A_lm
-        scale = scale * overlap_relaxation(rows, overlap_limit)
+        scale = scale * overlap_relaxation(forcing_row_sums(stencil, markers.volume, shape), overlap_limit)
     field = jnp.zeros_like(u)
     marker_force = jnp.zeros_like(u_markers)
     for it in range(iterations):
@@ -94,9 +93,12 @@ def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: Delta
     return field, marker_force
 
 
-def overlap_relaxation(rows, limit: float):
-    """Per-marker force factor r_l = min(1, θ/a_l) (M,) for row sums a_l ≥ 0 of the forcing operator.
+def forcing_row_sums(stencil, volume, shape):
+    """Row sums a_l = Σ_m A_lm (M,) of the one-pass forcing operator A e = I[S[ΔV e]] (module docstring)."""
+    return interpolate(spread(volume[:, None], stencil, shape), stencil)[:, 0]
 
-    a_l = 0 (a marker whose whole support lies outside the fluid) gets r_l = 1: it forces nothing."""
-    safe = jnp.where(rows > limit, rows, jnp.ones_like(rows))
-    return jnp.where(rows > limit, limit / safe, jnp.ones_like(rows))
+
+def overlap_relaxation(rows, limit: float):
+    """Per-marker force factor r_l = min(1, θ/a_l) (M,) for row sums a_l ≥ 0 of the forcing operator
+    (a_l = 0, a marker whose whole support lies outside the fluid, gets 1)."""
+    return limit / jnp.maximum(rows, limit)
