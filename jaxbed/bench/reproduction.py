@@ -5,7 +5,8 @@ s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
 
     jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
                               [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--stiffness-factor K]
-                              [--virtual-mass C_V] [--archimedes AR --tau T] [--gap H] [--dir reproduction]
+                              [--virtual-mass C_V] [--archimedes AR --tau T] [--gap H] [--aspect A --height Z]
+                              [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
@@ -54,6 +55,9 @@ class Variant:
     archimedes        Ar of the γ = γ₀ cases (-ar<Ar>); a horizontal case of γ gets Ar (γ − 1)/(γ₀ − 1)
     tau               numerics.tau, the relaxation time that sets the lattice viscosity (-tau<τ>)
     gap_db            derksen.gap_db, the release gap h/d_b above the bed surface (-gap<h>; the scene: 1)
+    aspect            derksen.aspect, the cylinder's ℓ_a/d_a (-asp<A>; the scene: 2, the paper: 4)
+    height_db         the domain height L_z in d_b (-z<Z>; the scene: 12). A dry-settled sphere bed does not
+                      depend on it (the same seed gives the same bed to the last bit at 12 and 18 d_b).
     """
 
     stiffness_factor: float = 1.0
@@ -61,6 +65,8 @@ class Variant:
     archimedes: float | None = None
     tau: float | None = None
     gap_db: float | None = None
+    aspect: float | None = None
+    height_db: float | None = None
 
     @classmethod
     def of_row(cls, row: dict) -> "Variant":
@@ -73,11 +79,14 @@ class Variant:
         parts += [(f"-ar{self.archimedes:g}", f"Ar = {self.archimedes:g}")] if self.archimedes is not None else []
         parts += [(f"-tau{self.tau:g}", f"τ = {self.tau:g}")] if self.tau is not None else []
         parts += [(f"-gap{self.gap_db:g}", f"h = {self.gap_db:g} d_b")] if self.gap_db is not None else []
+        parts += [(f"-asp{self.aspect:g}", f"ℓ_a/d_a = {self.aspect:g}")] if self.aspect is not None else []
+        parts += [(f"-z{self.height_db:g}", f"L_z = {self.height_db:g} d_b")] if self.height_db is not None else []
         return parts
 
     @property
     def suffix(self) -> str:
-        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap… in this order."""
+        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap…, -asp…, -z… in
+        this order."""
         return "".join(p[0] for p in self._parts())
 
     @property
@@ -111,6 +120,11 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
         out.append(f"numerics.tau={variant.tau!r}")
     if variant.gap_db is not None:
         out.append(f"derksen.gap_db={variant.gap_db!r}")
+    if variant.aspect is not None:
+        out.append(f"derksen.aspect={variant.aspect!r}")
+    if variant.height_db is not None:
+        lx, ly, _ = base.domain_db
+        out.append(f"derksen.domain_db=[{lx!r}, {ly!r}, {variant.height_db!r}]")
     return out
 
 
@@ -246,6 +260,11 @@ def main(argv=None) -> dict:
     p.add_argument("--tau", type=float, help="numerics.tau of every run, e.g. 0.51 with Ar = 1.1e5 (run files get -tau<τ>)")
     p.add_argument("--gap", type=float, metavar="H", dest="gap_db",
                    help="release gap h/d_b of every run (the scene: 1; the domain is 12 d_b high; run files get -gap<h>)")
+    p.add_argument("--aspect", type=float, metavar="A",
+                   help="cylinder aspect ratio ℓ_a/d_a of every run (the scene: 2, the paper: 4; a horizontal cylinder "
+                        "must fit the 8 d_b period; run files get -asp<A>)")
+    p.add_argument("--height", type=float, metavar="Z", dest="height_db",
+                   help="domain height in d_b (the scene: 12; ℓ_a/d_a = 4 with h = 3 needs ≥ 16; run files get -z<Z>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -256,7 +275,8 @@ def main(argv=None) -> dict:
     jobs = [(c, s) for c in args.cases for s in args.seeds]
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
-    variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db)
+    variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db, args.aspect,
+                      args.height_db)
     rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:
