@@ -598,6 +598,37 @@ def _velocity_scale(fluid, particles, size, boundaries, walls, duration, warning
 
 
 # ------------------------------------------------------------------------------ resolution
+def image_contact_angle(length: float, diameter: float, period: float) -> float | None:
+    """Smallest angle Ψ (deg) between a cylinder's axis and the plane normal to a periodic axis of period L
+    at which the cylinder ℓ × d spans that period, ℓ sin Ψ + d cos Ψ ≥ L, i.e. touches its own image; None
+    if it never does. Example: the paper's ℓ_a = 8 d_b, d_a = 2 d_b, upright in its smallest lateral box
+    L = 8 d_b, leaning 61.9° from the vertical."""
+    reach = math.hypot(length, diameter)  # the widest projection, at Ψ = atan(ℓ/d)
+    if reach < period:
+        return None
+    return max(0.0, math.degrees(math.asin(period / reach) - math.atan2(diameter, length)))
+
+
+def _periodic_image_warnings(particles, size, boundaries) -> list[str]:
+    """A free cylinder that can reach its own image across a periodic axis (contacts with one's own image
+    are not modelled, and the solid fraction sees only the part within half a period of the centre)."""
+    out = []
+    for axis, period in zip("xyz", size):
+        if boundaries[axis] != "periodic":
+            continue
+        for i, p in enumerate(particles):
+            if p.shape != "cylinder" or p.fixed:
+                continue
+            angle = image_contact_angle(p.length, p.diameter, period)
+            if angle is not None:
+                plane = {"x": "y–z", "y": "x–z", "z": "x–y"}[axis]
+                out.append(f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m spans "
+                           f"the periodic {axis} extent {period:g} m, touching its own image (not modelled), once its "
+                           f"axis leans more than {angle:.1f}° out of the {plane} plane")
+                break  # one line per axis
+    return out
+
+
 def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     """Validate a scene dict (after overrides) and resolve it; raises SceneError.
 
@@ -647,6 +678,7 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
             warnings.append("fluid.initial.kind = 'shear_wave' is periodic in z but domain.boundaries.z is not")
     if particles and (dmin := min(p.diameter for p in particles)) / numerics.dx < 4:
         warnings.append(f"smallest particle diameter {dmin:g} m is only {dmin / numerics.dx:.3g} cells (< 4)")
+    warnings += _periodic_image_warnings(particles, size, boundaries)
     scene = Scene(
         name=name, description=description, scenario=scenario, domain_size=size, boundaries=boundaries,
         wall_velocity=walls, fluid=fluid, numerics=numerics, particles=particles, contact=contact, run=run,

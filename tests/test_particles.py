@@ -316,6 +316,26 @@ def test_solid_fraction_periodic_wrap_and_walls():
     assert int(jnp.min(idx)) >= 0 and int(jnp.max(idx)) < 24**3
 
 
+def test_solid_fraction_of_a_long_cylinder_in_a_periodic_box_narrower_than_its_stencil():
+    # ℓ = 24, d = 6: the orientation-free stencil box is 27 cells, more than the 16-cell periodic x and y
+    # axes (as the paper's ℓ_a = 8 d_b cylinder in its 8 d_b lateral box); tilted 15° about x it reaches
+    # 6 cells from its centre along y, so it does not touch its own image and the field must equal the
+    # one in a box wide enough for the whole stencil, cell by cell
+    props = ParticleProperties.create([CYLINDER], 6.0, 24.0, dtype=F64)
+    q = Q.from_axis_angle(jnp.array([[1.0, 0.0, 0.0]]), math.radians(15.0))
+    pos = jnp.array([[8.3, 7.6, 20.2]])
+    narrow, wide = (16, 16, 40), (40, 40, 40)
+    assert stencil_box(props) > narrow[0]
+    idx_n, phi_n = _phi(props, pos, q, narrow)
+    idx_w, phi_w = _phi(props, pos, q, wide)
+    assert idx_n.shape[1] == 16 * 16 * 27 and len(np.unique(np.asarray(idx_n))) == idx_n.shape[1]  # each cell once
+    field_n = np.asarray(solid_fraction_field(idx_n, phi_n, narrow))
+    field_w = np.asarray(solid_fraction_field(idx_w, phi_w, wide))
+    assert field_w[16:].max() == 0.0 and field_w[:, 16:].max() == 0.0  # the body lies in x, y < 16
+    np.testing.assert_allclose(field_n, field_w[:16, :16], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(field_n.sum(), props.volume[0], rtol=0.02)
+
+
 def test_solid_fraction_gradient_wrt_position():
     props = ParticleProperties.create([SPHERE, CYLINDER], [6.0, 4.0], [0.0, 10.0], dtype=F64)
     q = _random_quats(2, 9)

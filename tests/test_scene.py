@@ -313,3 +313,21 @@ def test_ibm_overlap_limit_reaches_scenes_of_two_or_more_particles():
     off = load_scene(scene(("numerics.ibm_overlap_limit", 0.0), particles=[SPHERE, other]))
     assert load_scene(tomllib.loads(off.to_toml())).numerics.ibm_overlap_limit == 0.0
     assert build(off).config.particles.overlap_limit == 0.0
+
+
+def test_a_cylinder_that_can_reach_its_own_periodic_image_is_warned_about():
+    from jaxbed.scene import image_contact_angle
+
+    # ℓ sin Ψ + d cos Ψ = L: ℓ = 8, d = 2, L = 8 at Ψ = asin(8/√68) − atan(2/8) = 61.93°
+    assert image_contact_angle(8.0, 2.0, 8.0) == pytest.approx(
+        math.degrees(math.asin(8.0 / math.sqrt(68.0)) - math.atan(0.25)), rel=1e-12)
+    assert 8.0 * math.sin(math.radians(61.93)) + 2.0 * math.cos(math.radians(61.93)) == pytest.approx(8.0, abs=1e-3)
+    assert image_contact_angle(4.0, 2.0, 8.0) is None  # the diagonal √20 < 8: never
+    assert image_contact_angle(8.0, 9.0, 8.0) == 0.0  # wider than the period even upright
+    # the paper's base-case cylinder (ℓ_a = 8 d_b, d_a = 2 d_b, d_b = 1 cm) in its 8 d_b lateral box
+    scene = load_scene({"domain": {"size": [0.08, 0.08, 0.16]}, "fluid": {"viscosity": 1e-6},
+                        "numerics": {"dx": 0.002, "tau": 0.6}, "run": {"duration": 0.01},
+                        "particle": [{"shape": "cylinder", "diameter": 0.02, "length": 0.08, "density": 2000.0,
+                                      "position": [0.04, 0.04, 0.08]}]})
+    lines = [w for w in scene.warnings if "own image" in w]
+    assert len(lines) == 2 and "61.9°" in lines[0] and "y–z plane" in lines[0] and "x–z plane" in lines[1]

@@ -79,34 +79,35 @@ def solid_fraction_stencil(
 
     position (N, 3), quaternion (N, 4); `shape` (nx, ny, nz), `box`, `n_sub`, `periodic`, `width`
     static. Returns (index (N, B) int32 flat C-order cell indices i·ny·nz + j·nz + k, φ (N, B)),
-    B = box³: the box of cells [i₀, i₀ + box) per axis with i₀ = ⌊x + ½ − box/2⌋, which covers at
-    least box/2 − ½ on each side of the centre. `box` ≥ ceil(max extent) + 2 keeps the smoothed
-    shape (which reaches `width` ≤ ½ beyond the surface) inside it. Periodic axes wrap indices;
-    on the others out-of-range cells get φ = 0 and a clamped index. `width` defaults to 1/n_sub.
+    B = b_x b_y b_z: the box of cells [i₀, i₀ + b_a) per axis with i₀ = ⌊x + ½ − b_a/2⌋, which covers
+    at least b_a/2 − ½ on each side of the centre; b_a = `box`, or the axis length n_a on a periodic
+    axis shorter than `box` (each cell then enters once, from the image within n_a/2 of the centre:
+    exact while the body reaches less than n_a/2 − 1 from its centre along that axis, i.e. does not
+    touch its own periodic image — a long cylinder in a narrow box, upright or leaning). `box` ≥
+    ceil(max extent) + 2 keeps the smoothed shape (which reaches `width` ≤ ½ beyond the surface) inside
+    it. Periodic axes wrap indices; on the others out-of-range cells get φ = 0 and a clamped index.
+    `width` defaults to 1/n_sub.
     """
     w = 1.0 / n_sub if width is None else float(width)
     if not 0.0 < w <= 0.5:
         raise ValueError(f"solid_fraction_stencil width = {w}; valid: 0 < width <= 0.5")
-    for a, (n, per) in enumerate(zip(shape, periodic)):
-        if per and box > n:
-            raise ValueError(f"solid_fraction_stencil box = {box} exceeds the periodic axis {'xyz'[a]} ({n} cells)")
+    sizes = tuple(min(box, n) if per else box for n, per in zip(shape, periodic))  # (b_x, b_y, b_z)
     dtype = position.dtype
     nb = position.shape[0]
-    cells = jnp.arange(box)
     sub = (jnp.arange(n_sub, dtype=dtype) + 0.5) / n_sub
 
-    base = jnp.floor(jax.lax.stop_gradient(position) + 0.5 - 0.5 * box).astype(jnp.int32)  # (N, 3)
-    idx = base[:, :, None] + cells  # (N, 3, box) unwrapped cell indices
-    # sub-point offsets from the particle centre, per axis: (N, 3, box, n_sub)
-    rel = idx[..., None].astype(dtype) + sub - position[:, :, None, None]
+    base = jnp.floor(jax.lax.stop_gradient(position) + 0.5 - 0.5 * jnp.asarray(sizes, dtype)).astype(jnp.int32)
+    idx = [base[:, a, None] + jnp.arange(b) for a, b in enumerate(sizes)]  # per axis (N, b_a) unwrapped cells
+    # sub-point offsets from the particle centre, per axis: (N, b_a, n_sub)
+    rel = [i[..., None].astype(dtype) + sub - position[:, a, None, None] for a, i in enumerate(idx)]
     # world axes in broadcast slots (N, box_x, box_y, box_z, sub_z); the x and y sub-points are summed
     # one (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at
     # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time;
     # the body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub²
     # arrays of (N, box³, n_sub) distances and Heaviside values.
-    rx = jnp.moveaxis(rel[:, 0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, box, 1, 1, 1)
-    ry = jnp.moveaxis(rel[:, 1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, box, 1, 1)
-    rz = rel[:, 2, None, None, :, :]  # (N, 1, 1, box, n_sub)
+    rx = jnp.moveaxis(rel[0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, b_x, 1, 1, 1)
+    ry = jnp.moveaxis(rel[1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, b_y, 1, 1)
+    rz = rel[2][:, None, None, :, :]  # (N, 1, 1, b_z, n_sub)
     pairs = (jnp.repeat(rx, n_sub, axis=0), jnp.tile(ry, (n_sub,) + (1,) * (ry.ndim - 1)))
 
     def per_particle(a):
@@ -126,12 +127,12 @@ def solid_fraction_stencil(
             sd = _safe_sqrt(x * x + y * y + rz * rz) - radius
         return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
 
-    phi = jax.lax.scan(jax.checkpoint(sub_line), jnp.zeros((nb, box, box, box), dtype), pairs)[0] / n_sub**3  # (N, box, box, box)
+    phi = jax.lax.scan(jax.checkpoint(sub_line), jnp.zeros((nb,) + sizes, dtype), pairs)[0] / n_sub**3  # (N, b_x, b_y, b_z)
 
-    valid = jnp.ones((nb, box, box, box), bool)
+    valid = jnp.ones((nb,) + sizes, bool)
     wrapped = []
     for a, (n, per) in enumerate(zip(shape, periodic)):
-        ia = idx[:, a]
+        ia = idx[a]
         if per:
             ia = jnp.mod(ia, n)
         else:
@@ -144,7 +145,8 @@ def solid_fraction_stencil(
     nx, ny, nz = shape
     flat = (wrapped[0][:, :, None, None] * ny + wrapped[1][:, None, :, None]) * nz + wrapped[2][:, None, None, :]
     phi = jnp.where(valid, phi, 0.0)
-    return flat.reshape(nb, box**3).astype(jnp.int32), phi.reshape(nb, box**3)
+    cells = sizes[0] * sizes[1] * sizes[2]
+    return flat.reshape(nb, cells).astype(jnp.int32), phi.reshape(nb, cells)
 
 
 def solid_fraction_field(index, phi, shape):
