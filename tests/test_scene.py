@@ -331,3 +331,8 @@ def test_a_cylinder_that_can_reach_its_own_periodic_image_is_warned_about():
                                       "position": [0.04, 0.04, 0.08]}]})
     lines = [w for w in scene.warnings if "own image" in w]
     assert len(lines) == 2 and "61.9°" in lines[0] and "y–z plane" in lines[0] and "x–z plane" in lines[1]
+    # the built-in lateral_8 (the paper's smallest lateral size) says so before its bed is built
+    from jaxbed.scene import preview_scene
+
+    assert sum("own image" in w for w in preview_scene("lateral_8").warnings) == 2
+    assert not any("own image" in w for w in preview_scene("base_case").warnings)
