@@ -75,7 +75,7 @@ def test_release_gap_variant_moves_the_cylinder_and_names_its_run_files(tmp_path
     assert reproduction.Variant.of_row({"gap_db": 3.0}).label == "h = 3 d_b"
 
 
-def test_aspect_and_height_variant_builds_the_papers_cylinder_in_a_taller_domain(tmp_path):
+def test_aspect_height_and_bed_depth_variants_build_their_scenes(tmp_path):
     paper = reproduction.Variant(virtual_mass=1.0, gap_db=3.0, aspect=4.0, height_db=18.0)
     long = preview_scene(reproduction.SCENE, reproduction.overrides("mu25", 0, None, tmp_path, paper))
     assert long.spec.case.aspect == 4.0 and long.spec.case.domain_db == pytest.approx((8.0, 8.0, 18.0))
@@ -85,6 +85,10 @@ def test_aspect_and_height_variant_builds_the_papers_cylinder_in_a_taller_domain
     assert alien.length == pytest.approx(4.0 * alien.diameter, rel=1e-12)
     assert reproduction.run_file(tmp_path, "mu25", 0, paper).name == "mu25-s0-vm1-gap3-asp4-z18.h5"
     assert reproduction.Variant.of_row({"aspect": 4.0, "height_db": 18.0}).label == "ℓ_a/d_a = 4, L_z = 18 d_b"
+    deep = preview_scene(reproduction.SCENE, reproduction.overrides(
+        "mu25", 0, None, tmp_path, reproduction.Variant(gap_db=3.0, height_db=16.0, bed_depth_db=8.0)))
+    assert deep.spec.case.bed_depth_db == 8.0 and deep.n_bed == 2 * preview_scene(reproduction.SCENE).n_bed
+    assert reproduction.Variant(bed_depth_db=8.0, height_db=16.0).suffix == "-z16-bed8"
     # in the scene's 12 d_b the long cylinder released 3 d_b above the 4 d_b bed does not fit: a clear error
     with pytest.raises(ValueError, match="domain_db"):
         preview_scene(reproduction.SCENE, reproduction.overrides("mu25", 0, None, tmp_path,

@@ -6,7 +6,7 @@ s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.
     jaxbed bench reproduction [--cases mu15 mu25 mu50 gamma2 gamma4 gamma6 gamma4_mu15 gamma4_mu50] [--seeds 0]
                               [--seed-case mu25 --extra-seeds 1 2] [--steps N] [--stiffness-factor K]
                               [--virtual-mass C_V] [--archimedes AR --tau T] [--gap H] [--aspect A --height Z]
-                              [--dir reproduction]
+                              [--bed-depth B] [--dir reproduction]
                               [--out reproduction.json] [--markdown reproduction.md]
 
 Every case is the built-in `reduced_base_case` (6 cells per d_b, 8·8 d_b, a 303-sphere bed 4 d_b deep,
@@ -58,6 +58,8 @@ class Variant:
     aspect            derksen.aspect, the cylinder's ℓ_a/d_a (-asp<A>; the scene: 2, the paper: 4)
     height_db         the domain height L_z in d_b (-z<Z>; the scene: 12). A dry-settled sphere bed does not
                       depend on it (the same seed gives the same bed to the last bit at 12 and 18 d_b).
+    bed_depth_db      derksen.bed_depth_db, the bed's depth in d_b (-bed<B>; the scene: 4, of which the bottom
+                      1.5 d_b are fixed; the paper: 16); a deeper bed has more spheres, so other realizations
     """
 
     stiffness_factor: float = 1.0
@@ -67,6 +69,7 @@ class Variant:
     gap_db: float | None = None
     aspect: float | None = None
     height_db: float | None = None
+    bed_depth_db: float | None = None
 
     @classmethod
     def of_row(cls, row: dict) -> "Variant":
@@ -81,12 +84,13 @@ class Variant:
         parts += [(f"-gap{self.gap_db:g}", f"h = {self.gap_db:g} d_b")] if self.gap_db is not None else []
         parts += [(f"-asp{self.aspect:g}", f"ℓ_a/d_a = {self.aspect:g}")] if self.aspect is not None else []
         parts += [(f"-z{self.height_db:g}", f"L_z = {self.height_db:g} d_b")] if self.height_db is not None else []
+        parts += [(f"-bed{self.bed_depth_db:g}", f"bed {self.bed_depth_db:g} d_b")] if self.bed_depth_db is not None else []
         return parts
 
     @property
     def suffix(self) -> str:
-        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap…, -asp…, -z… in
-        this order."""
+        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap…, -asp…, -z…, -bed…
+        in this order."""
         return "".join(p[0] for p in self._parts())
 
     @property
@@ -125,6 +129,8 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
     if variant.height_db is not None:
         lx, ly, _ = base.domain_db
         out.append(f"derksen.domain_db=[{lx!r}, {ly!r}, {variant.height_db!r}]")
+    if variant.bed_depth_db is not None:
+        out.append(f"derksen.bed_depth_db={variant.bed_depth_db!r}")
     return out
 
 
@@ -265,6 +271,9 @@ def main(argv=None) -> dict:
                         "must fit the 8 d_b period; run files get -asp<A>)")
     p.add_argument("--height", type=float, metavar="Z", dest="height_db",
                    help="domain height in d_b (the scene: 12; ℓ_a/d_a = 4 with h = 3 needs ≥ 16; run files get -z<Z>)")
+    p.add_argument("--bed-depth", type=float, metavar="B", dest="bed_depth_db",
+                   help="bed depth in d_b (the scene: 4, the bottom 1.5 d_b fixed; raise --height with it; run files "
+                        "get -bed<B>)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -276,7 +285,7 @@ def main(argv=None) -> dict:
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
     variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db, args.aspect,
-                      args.height_db)
+                      args.height_db, args.bed_depth_db)
     rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:
