@@ -180,7 +180,22 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
             "end_time_s": float(np.asarray(run["time"])[-1]),
             "end_speed_ratio": float(np.linalg.norm(np.asarray(run["series_particles"]["velocity"])[-1, alien])) / u_i,
             "max_overlap_db": max_overlap(final[bed], d_b, box, [q is not None for q in periods]),
+            "floor_clearance_db": _floor_clearance(res, final, parts, bed, d_a, length_a, d_b),
             "file": str(path), "wall_s": float(res.get("wall_s", float("nan"))), "status": "completed"}
+
+
+def _floor_clearance(res: dict, final, parts, bed, d_a: float, length_a: float, d_b: float) -> float:
+    """Height (d_b) of the cylinder's final lowest point above the top of the bed's fixed layer (the highest
+    fixed sphere's top): ≤ 0 when the tip has reached the fixed spheres, so that the bed's depth, not the
+    friction, bounds the penetration. NaN for a bed without fixed particles."""
+    from ..metrics import lowest_point_depth
+
+    fixed = bed & np.asarray(parts["fixed"]).astype(bool)
+    if not fixed.any():
+        return float("nan")
+    tip = float(res["bed_surface"]) - d_b * float(lowest_point_depth(res["penetration_depth"], res["final_angle_deg"],
+                                                                       d_a, length_a, d_b))
+    return (tip - float(np.max(final[fixed, 2])) - 0.5 * d_b) / d_b
 
 
 def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) -> Path:
@@ -226,21 +241,22 @@ def _fmt(v, spec=".3g"):
 def markdown(report: dict) -> str:
     lines = [f"Reduced-scale reproduction (`{SCENE}`, {report['device']}): one row per run", "",
              "| case | orientation | γ | μ_bb | μ_ab | seed | Re_i | s (d_b) | Ψ∞ (deg) | lowest point (d_b) "
-             "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| at rest (t u_i/d_a after contact) | end speed / u_i | max overlap (d_b) | tip above the fixed layer (d_b) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in report["runs"]:
         label = Variant.of_row(r).label
         name = r["case"] + (f" ({label})" if label else "")
         if "depth_db" not in r:
             lines.append(f"| {name} | {CASES[r['case']]['orientation']} | | | | {r['seed']} | {r.get('status')}: "
-                         f"{r.get('message', '')} | | | | | | | {_fmt(r['wall_s'], '.0f')} |")
+                         f"{r.get('message', '')} | | | | | | | | {_fmt(r['wall_s'], '.0f')} |")
             continue
         lines.append(f"| {name} | {r['orientation']} | {r['gamma']:g} | {r['mu_bb']:g} | {r['mu_ab']:g} | "
                      f"{r['seed']} | {_fmt(r['impact_reynolds'])} | "
                      f"{r['depth_db']:.3f} | {r['final_angle_deg']:.1f} | {_fmt(r.get('lowest_point_db'), '.3f')} | "
                      f"{_fmt(r['rest_time_scaled'], '.1f')} | "
                      f"{r['end_speed_ratio']:.3f} | "
-                     f"{r['max_overlap_db']:.3f} | {_fmt(r['wall_s'], '.0f')} |")
+                     f"{r['max_overlap_db']:.3f} | {_fmt(r.get('floor_clearance_db'), '.2f')} | "
+                     f"{_fmt(r['wall_s'], '.0f')} |")
     for case, g in report["realizations"].items():
         lines.append(f"\n{case}: {g['n']} realizations, s = {g['mean']:.3f} ± {g['std']:.3f} d_b (sample std), "
                      f"Ψ∞ = {g['angle_mean']:.1f} ± {g['angle_std']:.1f} deg"
