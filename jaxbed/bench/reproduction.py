@@ -57,9 +57,10 @@ class Variant:
     gap_db            derksen.gap_db, the release gap h/d_b above the bed surface (-gap<h>; the scene: 1)
     aspect            derksen.aspect, the cylinder's ℓ_a/d_a (-asp<A>; the scene: 2, the paper: 4)
     height_db         the domain height L_z in d_b (-z<Z>; the scene: 12). A dry-settled sphere bed does not
-                      depend on it (the same seed gives the same bed to the last bit at 12 and 18 d_b).
+                      depend on it (bed 0 is the same to the last bit at 12 and 18 d_b).
     bed_depth_db      derksen.bed_depth_db, the bed's depth in d_b (-bed<B>; the scene: 4, of which the bottom
-                      1.5 d_b are fixed; the paper: 16); a deeper bed has more spheres, so other realizations
+                      1.5 d_b are fixed; the paper: 16); a deeper bed has more spheres, so its seeds give other
+                      realizations than the 4 d_b bed's
     """
 
     stiffness_factor: float = 1.0
@@ -199,7 +200,7 @@ def _floor_clearance(res: dict, final, parts, bed, d_a: float, length_a: float, 
 
 
 def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) -> Path:
-    """DIR/<case>-s<seed>.h5, with the variant's suffix (-k<factor>, -vm<C_V>, -ar<Ar>, -tau<τ>, -gap<h>) before the extension."""
+    """DIR/<case>-s<seed>.h5, with the variant's suffix (`Variant.suffix`: -k<factor>, -vm<C_V>, …) before the extension."""
     return out_dir / (f"{case}-s{seed}{variant.suffix}.h5")
 
 
