@@ -151,6 +151,20 @@ def test_reduced_base_case_scene():
     assert h.skeleton.particles[-1].length / h.skeleton.units.dx == pytest.approx(24)  # 4 d_b: fits the 8 d_b period
 
 
+def test_reduced_deep_bed_scene_is_the_reproduction_variant_it_names(tmp_path):
+    """`reduced_deep_bed` is `reduced_base_case` run as `jaxbed bench reproduction --archimedes 1.1e5 --tau 0.51
+    --virtual-mass 1 --gap 3 --steps 3300 --height 16 --bed-depth 8` (the series of benchmarks/RESULTS.md)."""
+    from jaxbed.bench import reproduction
+
+    deep = preview_scene("reduced_deep_bed")
+    variant = reproduction.Variant(virtual_mass=1.0, archimedes=1.1e5, tau=0.51, gap_db=3.0, height_db=16.0,
+                                   bed_depth_db=8.0)
+    bench = preview_scene("reduced_base_case", reproduction.overrides("mu25", 0, 3300, tmp_path, variant))
+    assert deep.spec.case == bench.spec.case
+    assert deep.skeleton.numerics == bench.skeleton.numerics and deep.n_steps == bench.n_steps == 3300
+    assert deep.skeleton.shape == (48, 48, 96) and deep.n_bed == 606
+
+
 def test_preview_toml_round_trip():
     p = preview_scene("cylinder_bed_shaken", ["numerics.cells_per_db=6", "run.seed=2"])
     again = preview_scene(p.to_toml())
