@@ -110,14 +110,15 @@ def test_lowest_point_depth_of_upright_toppled_and_tilted_cylinders():
 
 
 def test_floor_clearance_is_the_tip_height_above_the_fixed_spheres():
+    from jaxbed.metrics import lowest_point_depth
+
     # d_b = 1; an upright cylinder d_a = 2, ℓ_a = 4 with its centre s = 1 below z_bs = 10 has its tip at
     # 10 − 1 − 2 = 7; the highest fixed sphere (centre 3) tops out at 3.5: clearance 3.5 d_b
-    res = {"bed_surface": 10.0, "penetration_depth": 1.0, "final_angle_deg": 0.0}
     final = np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 2.0], [0.0, 0.0, 6.5], [0.0, 0.0, 9.0]])
-    parts = {"fixed": np.array([True, True, False, False])}
-    bed = np.array([True, True, True, False])
-    assert reproduction._floor_clearance(res, final, parts, bed, 2.0, 4.0, 1.0) == pytest.approx(3.5, rel=1e-12)
+    fixed = np.array([True, True, False, False])
+    upright = float(lowest_point_depth(1.0, 0.0, 2.0, 4.0, 1.0))
+    assert reproduction._floor_clearance(10.0, upright, final, fixed, 1.0) == pytest.approx(3.5, rel=1e-12)
     # lying flat (Ψ = 90°) its lowest point is d_a/2 below the centre: 10 − 1 − 1 − 3.5 = 4.5
-    flat = dict(res, final_angle_deg=90.0)
-    assert reproduction._floor_clearance(flat, final, parts, bed, 2.0, 4.0, 1.0) == pytest.approx(4.5, rel=1e-12)
-    assert math.isnan(reproduction._floor_clearance(res, final, {"fixed": np.zeros(4, bool)}, bed, 2.0, 4.0, 1.0))
+    flat = float(lowest_point_depth(1.0, 90.0, 2.0, 4.0, 1.0))
+    assert reproduction._floor_clearance(10.0, flat, final, fixed, 1.0) == pytest.approx(4.5, rel=1e-12)
+    assert math.isnan(reproduction._floor_clearance(10.0, upright, final, np.zeros(4, bool), 1.0))

@@ -323,6 +323,8 @@ def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
     """Ten coupled steps of three free spheres (ρ_p/ρ = 1.5, d = 6) overlapping by 0.3 d, where the limit scales
     many markers' forces: d(Σ particle velocity²)/d(displacement along a direction) by forward and reverse mode
     agree to 1e-10 and with central differences to 1e-5 (float64)."""
+    import equinox as eqx
+
     from jaxbed.config import Config
     from jaxbed.ibm import build_stencil
     from jaxbed.ibm.forcing import forcing_row_sums, marker_kinematics, overlap_relaxation
@@ -346,9 +348,7 @@ def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
     assert float(jnp.mean(overlap_relaxation(rows, 0.9) < 1.0)) > 0.1  # the limit acts on many markers
 
     def loss(s):
-        p = state.particles
-        start = type(state)(state.f, state.step, type(p)(**{**vars(p), "position": p.position + s * direction}),
-                            state.coupling)
+        start = eqx.tree_at(lambda st: st.particles.position, state, state.particles.position + s * direction)
         final = jax.lax.fori_loop(0, 10, lambda i, st: step(st, params, config), start)
         return jnp.sum(final.particles.velocity**2) * 1e8
 

@@ -169,34 +169,31 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     length_a = float(np.asarray(parts["length"])[alien])
     u_i = float(res["impact_reynolds"]) * float(scene["fluid"]["viscosity"]) / d_a
     rest = float(res["rest_time"])
+    lowest = float(lowest_point_depth(res["penetration_depth"], res["final_angle_deg"], d_a, length_a, d_b))
     return {"case": case, "seed": seed, "orientation": CASES[case]["orientation"],
             **{name: run_parameter(run, name) for name in ("gamma", "mu_bb", "mu_ab")},
             "impact_reynolds": float(res["impact_reynolds"]), "depth_db": float(res["penetration_depth"]),
             "final_angle_deg": float(res["final_angle_deg"]),
-            "lowest_point_db": float(lowest_point_depth(res["penetration_depth"], res["final_angle_deg"], d_a, length_a,
-                                                        d_b)),
+            "lowest_point_db": lowest,
             "first_contact_s": float(res["first_contact_time"]),
             "rest_time_s": rest,
             "rest_time_scaled": (rest - float(res["first_contact_time"])) * u_i / d_a if math.isfinite(rest) else rest,
             "end_time_s": float(np.asarray(run["time"])[-1]),
             "end_speed_ratio": float(np.linalg.norm(np.asarray(run["series_particles"]["velocity"])[-1, alien])) / u_i,
             "max_overlap_db": max_overlap(final[bed], d_b, box, [q is not None for q in periods]),
-            "floor_clearance_db": _floor_clearance(res, final, parts, bed, d_a, length_a, d_b),
+            "floor_clearance_db": _floor_clearance(float(res["bed_surface"]), lowest, final,
+                                                   bed & np.asarray(parts["fixed"]).astype(bool), d_b),
             "file": str(path), "wall_s": float(res.get("wall_s", float("nan"))), "status": "completed"}
 
 
-def _floor_clearance(res: dict, final, parts, bed, d_a: float, length_a: float, d_b: float) -> float:
-    """Height (d_b) of the cylinder's final lowest point above the top of the bed's fixed layer (the highest
-    fixed sphere's top): ≤ 0 when the tip has reached the fixed spheres, so that the bed's depth, not the
-    friction, bounds the penetration. NaN for a bed without fixed particles."""
-    from ..metrics import lowest_point_depth
-
-    fixed = bed & np.asarray(parts["fixed"]).astype(bool)
+def _floor_clearance(z_bs: float, lowest_db: float, final, fixed, d_b: float) -> float:
+    """Height (d_b) of the cylinder's final lowest point, `lowest_db` below the bed surface z_bs (lattice units),
+    above the top of the bed's fixed layer (the highest of the `fixed` spheres at `final` positions): ≤ 0 when
+    the tip has reached the fixed spheres, so that the bed's depth, not the friction, bounds the penetration.
+    NaN for a bed without fixed particles."""
     if not fixed.any():
         return float("nan")
-    tip = float(res["bed_surface"]) - d_b * float(lowest_point_depth(res["penetration_depth"], res["final_angle_deg"],
-                                                                       d_a, length_a, d_b))
-    return (tip - float(np.max(final[fixed, 2])) - 0.5 * d_b) / d_b
+    return (z_bs - d_b * lowest_db - float(np.max(final[fixed, 2])) - 0.5 * d_b) / d_b
 
 
 def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) -> Path:

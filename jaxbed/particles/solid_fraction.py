@@ -100,11 +100,11 @@ def solid_fraction_stencil(
     idx = [base[:, a, None] + jnp.arange(b) for a, b in enumerate(sizes)]  # per axis (N, b_a) unwrapped cells
     # sub-point offsets from the particle centre, per axis: (N, b_a, n_sub)
     rel = [i[..., None].astype(dtype) + sub - position[:, a, None, None] for a, i in enumerate(idx)]
-    # world axes in broadcast slots (N, box_x, box_y, box_z, sub_z); the x and y sub-points are summed
+    # world axes in broadcast slots (N, b_x, b_y, b_z, sub_z); the x and y sub-points are summed
     # one (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at
     # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time;
     # the body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub²
-    # arrays of (N, box³, n_sub) distances and Heaviside values.
+    # arrays of (N, B, n_sub) distances and Heaviside values.
     rx = jnp.moveaxis(rel[0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, b_x, 1, 1, 1)
     ry = jnp.moveaxis(rel[1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, b_y, 1, 1)
     rz = rel[2][:, None, None, :, :]  # (N, 1, 1, b_z, n_sub)
