@@ -111,6 +111,7 @@ def cmd_demo(args) -> int:
 
 def cmd_plot(args) -> int:
     from .plot import plot_run
+    from .plots.compare import plot_compare
     from .plots.sweep import PARAMETERS, plot_sweep
 
     missing = [r for r in args.runs if not Path(r).exists()]
@@ -123,6 +124,11 @@ def cmd_plot(args) -> int:
         except ValueError:
             return _error(f"--times {args.times!r}: expected comma-separated times in s, e.g. 0.01,0.02")
     try:
+        if args.sweep and args.compare:
+            return _error("--sweep and --compare: choose one")
+        if args.compare:
+            print(plot_compare(args.runs, args.out or Path(args.runs[0]).parent))
+            return EXIT_OK
         if args.sweep:
             if args.sweep not in PARAMETERS:
                 return _error(f"--sweep {args.sweep!r}: valid parameters are {', '.join(PARAMETERS)}")
@@ -204,11 +210,13 @@ def parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=cmd_scenes)
 
     pl = sub.add_parser("plot", help="plot run files (Derksen panels for runs with an alien and a bed), or a "
-                        "sweep of depth and final angle over several runs (--sweep)")
+                        "sweep of depth and final angle over several runs (--sweep), or several runs' histories overlaid (--compare)")
     pl.add_argument("runs", nargs="+", metavar="run.h5")
     pl.add_argument("--out", help="folder for the figures (default: next to the (first) run file)")
     pl.add_argument("--sweep", metavar="PARAMETER", help="plot s and Psi_inf of all the run files against "
                     "mu_ab, mu_bb or gamma (runs sharing a value are realizations: mean and std)")
+    pl.add_argument("--compare", action="store_true", help="overlay the Fig. 4 panels (z_a, u_za, psi against "
+                    "t|u_zi|/d_a) of all the run files in one figure, compare_history.png")
     pl.add_argument("--times", help="mid-plane velocity figures at these times, comma-separated, in s "
                     "(default: four spread over the run)")
     pl.set_defaults(func=cmd_plot)

@@ -9,9 +9,9 @@ import pytest
 from jaxbed.cli import main
 from jaxbed.io import RunWriter, read_run
 from jaxbed.plot import plot_run
-from jaxbed.plots import (alien_history, configuration_figure, cylinder_axis, cylinder_projection,
+from jaxbed.plots import (alien_history, compare_figure, configuration_figure, cylinder_axis, cylinder_projection,
                           cylinder_section_field, history_figure, midplane_figure, midplane_speed, read_sweep,
-                          run_parameter, sweep_figure)
+                          run_labels, run_parameter, sweep_figure)
 
 DX = 1e-4                      # m; 20 x 20 x 40 cells: 2 x 2 x 4 mm
 SHAPE = (20, 20, 40)
@@ -245,3 +245,36 @@ def test_cli_plot_and_sweep(tmp_path, capsys):
     assert main(["plot", "--sweep", "gamma", str(a), str(c)]) == 2
     assert "no Derksen outcome" in capsys.readouterr().err
     assert main(["plot", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_compare_overlays_every_run_with_its_own_normalisation_and_labels(tmp_path):
+    """Two runs of the same trajectory with different μ_ab and outcomes: each run's three lines have the
+    single-run figure's data, and the labels name μ_ab (which differs) but not μ_bb or γ (shared)."""
+    a = write_run(tmp_path / "a.h5", mu_ab=0.15, fields=False, results={**RESULTS, "penetration_depth": 2.0})
+    b = write_run(tmp_path / "b.h5", mu_ab=0.5, fields=False, results={**RESULTS, "penetration_depth": 0.5})
+    runs = [(p.stem, read_run(p, load_fields=False)) for p in (a, b)]
+    labels = run_labels(runs)
+    assert labels[0].startswith("a: μ_ab = 0.15,") and "s = 2.00 d_b" in labels[0] and "Ψ∞ = 20°" in labels[0]
+    assert labels[1].startswith("b: μ_ab = 0.5,") and "s = 0.50 d_b" in labels[1]
+    assert not any("μ_bb" in s or "γ" in s for s in labels)
+    fig = compare_figure(runs)
+    single = history_figure(runs[0][1])
+    for k in range(2):
+        for ax, ax1, gid in zip(fig.axes, single.axes, ("z_a", "u_za", "psi")):
+            line = _line(ax, f"{gid}:{k}")
+            np.testing.assert_allclose(line.get_xdata(), T * U0 / D_A, rtol=1e-12)
+            np.testing.assert_allclose(line.get_ydata(), _line(ax1, gid).get_ydata(), rtol=1e-12)
+            assert line.get_label() == labels[k]
+    assert _line(fig.axes[0], "z_bs").get_ydata()[0] == 0.0
+
+
+def test_cli_plot_compare(tmp_path, capsys):
+    a = write_run(tmp_path / "a.h5", mu_ab=0.15, fields=False, results=RESULTS)
+    b = write_run(tmp_path / "b.h5", mu_ab=0.5, fields=False, results=RESULTS)
+    assert main(["plot", "--compare", str(a), str(b), "--out", str(tmp_path / "f")]) == 0
+    assert (tmp_path / "f" / "compare_history.png").stat().st_size > 0
+    assert main(["plot", "--compare", "--sweep", "mu_ab", str(a), str(b)]) != 0
+    assert "choose one" in capsys.readouterr().err
+    other = write_run(tmp_path / "other.h5", groups=("a", "b"), fields=False)
+    assert main(["plot", "--compare", str(a), str(other)]) != 0
+    assert "other.h5: not a Derksen run" in capsys.readouterr().err

@@ -106,17 +106,23 @@ def alien_history(run: dict) -> dict:
             "penetration_depth": depth, "final_angle_deg": float(res.get("final_angle_deg", psi[-1]))}
 
 
+def history_panels(h: dict) -> tuple[np.ndarray, str, list]:
+    """The normalised Fig. 4 series of one `alien_history`: (t|u_zi|/d_a (T,), the velocity scale's name,
+    [(gid, values (T,), axis label, panel title)] for (z_a − z_bs)/d_b, u_za/|u_zi| and ψ (deg))."""
+    ref = "|u_zi|" if h["contact"] else "max|u_za|"
+    panels = [("z_a", (h["z"] - h["z_bs"]) / h["d_b"], "(z_a − z_bs) / d_b (–)", "centre height"),
+              ("u_za", h["u_z"] / h["u_i"], f"u_za / {ref} (–)", "vertical velocity"),
+              ("psi", h["psi"], "ψ (deg)", "tilt from the vertical")]
+    return h["t"] * h["u_i"] / h["d_a"], ref, panels
+
+
 def history_figure(run: dict) -> Figure:
     """Fig. 4: (z_a − z_bs)/d_b, u_za/|u_zi| and ψ against t|u_zi|/d_a (lines carry gids z_a, u_za, psi)."""
     h = alien_history(run)
-    tau = h["t"] * h["u_i"] / h["d_a"]
-    ref = "|u_zi|" if h["contact"] else "max|u_za|"
+    tau, ref, panels = history_panels(h)
     fig = Figure(figsize=(11, 3.4), layout="constrained")
     axes = fig.subplots(1, 3, sharex=True)
-    series = [("z_a", (h["z"] - h["z_bs"]) / h["d_b"], "(z_a − z_bs) / d_b (–)", "centre height"),
-              ("u_za", h["u_z"] / h["u_i"], f"u_za / {ref} (–)", "vertical velocity"),
-              ("psi", h["psi"], "ψ (deg)", "tilt from the vertical")]
-    for ax, (gid, y, label, title) in zip(axes, series):
+    for ax, (gid, y, label, title) in zip(axes, panels):
         ax.plot(tau, y, color=ALIEN_COLOUR, gid=gid)
         ax.set(xlabel=f"t {ref} / d_a (–)", ylabel=label, title=title)
         for t_mark, style, name in ((h["first_contact_time"], ":", "first contact"),
