@@ -18,6 +18,10 @@ from jaxbed.step import step
 F64 = jnp.float64
 
 
+def _length(v):
+    return jnp.linalg.norm(v, axis=-1)
+
+
 def _run(config, params, state, n_records, every=1):
     """Final state and per-record (position, velocity, omega) of all bodies."""
     save = lambda s, p, c: (s.particles.position, s.particles.velocity, s.particles.omega)  # noqa: E731
@@ -369,11 +373,36 @@ def test_smoothed_coulomb_limit_recovers_the_hard_law_and_is_differentiable():
     np.testing.assert_allclose(np.linalg.norm(hard, axis=-1), [0.1, 0.05, 0.0], rtol=1e-12)
     np.testing.assert_array_equal(coulomb_limit(s, limit, jnp.asarray(0.0), smooth=False), hard)
     errors = [float(jnp.max(jnp.abs(coulomb_limit(s, limit, jnp.asarray(w)) - hard))) for w in (0.3, 0.1, 0.03)]
-    assert errors[0] > errors[1] > errors[2] and errors[2] < 0.05 * 0.1  # → hard law as width → 0
+    assert max(errors) < 1e-6 * 0.1  # far from the knee (x = 0.5, 5) the smoothed law is the hard one
+    # |g(x) − min(x, 1)| ≤ w (1 − tanh 1) L, the largest gap at x = 1
+    mags = jnp.linspace(0.0, 0.3, 3001)[:, None] * jnp.array([[0.6, 0.8, 0.0]])
+    for w in (0.3, 0.1, 0.03):
+        gap = jnp.abs(_length(coulomb_limit(mags, limit, jnp.asarray(w))) - jnp.minimum(_length(mags), limit))
+        assert float(jnp.max(gap)) <= w * (1.0 - math.tanh(1.0)) * 0.1 * (1 + 1e-9)
+        assert math.isclose(float(jnp.max(gap)), w * (1.0 - math.tanh(1.0)) * 0.1, rel_tol=1e-3)
     grad = jax.grad(lambda w, lim: jnp.sum(coulomb_limit(s, lim, w) ** 2), argnums=(0, 1))(jnp.asarray(0.1), limit)
     assert all(np.isfinite(float(g)) for g in grad)
     g0 = jax.grad(lambda lim: jnp.sum(coulomb_limit(s, lim, jnp.asarray(0.1))))(jnp.asarray(0.0))
     assert np.isfinite(float(g0))  # no NaN at a zero limit (contact just opening)
+
+
+def test_smoothed_coulomb_limit_keeps_a_stuck_spring_below_the_knee():
+    """Applied every step to a contact without relative motion, the smoothed law leaves a spring below
+    (1 − w)L unchanged — no creep of stuck contacts — and lets one above it relax no further than (1 − w)L;
+    g(x) = |s|/L is C¹ at the knee (one-sided slopes 1) and saturates at L."""
+    from jaxbed.contacts.laws import coulomb_limit
+
+    limit, w = jnp.asarray(1.0), jnp.asarray(0.1)
+    relax = jax.jit(lambda s: jax.lax.fori_loop(0, 1000, lambda _, s: coulomb_limit(s, limit, w), s))
+    below = jnp.array([[0.0, 0.89, 0.0]])
+    np.testing.assert_array_equal(relax(below), below)
+    above = float(_length(relax(jnp.array([[0.0, 0.99, 0.0]])))[0])
+    assert 0.9 <= above < 0.99
+    g = lambda x: float(_length(coulomb_limit(jnp.array([[x, 0.0, 0.0]]), limit, w))[0])  # noqa: E731
+    h = 1e-6
+    assert math.isclose((g(0.9 + h) - g(0.9)) / h, 1.0, rel_tol=1e-4)
+    assert math.isclose((g(0.9) - g(0.9 - h)) / h, 1.0, rel_tol=1e-9)
+    assert 0.999 < g(2.0) < 1.0 and g(1e6) == 1.0
 
 
 def test_smoothed_spring_onset_recovers_the_hard_law_and_has_no_kink():
@@ -443,3 +472,17 @@ def test_pair_list_with_a_big_body_matches_brute_force():
     valid = np.asarray(pairs.valid)
     got = set(zip(np.asarray(pairs.i)[valid].tolist(), np.asarray(pairs.j)[valid].tolist()))
     assert got == expect and any(j == n - 1 for _, j in got) and not bool(pairs.overflow)
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError, reason="cylinder-cylinder contacts between cylinders of different "
+                   "sizes are not implemented (one body-frame marker template for all cylinders); the paper's "
+                   "cylinder-bed cases need them (`jaxbed.scenarios.derksen.unsupported`)")
+def test_unequal_cylinders_collide():
+    """A long cylinder (d = 8, ℓ = 32) falling on a short one (d = ℓ = 6): the contact should stop it."""
+    props = ParticleProperties.create([CYLINDER, CYLINDER], [8.0, 6.0], [32.0, 6.0], 2.0, dtype=F64)
+    ps = ParticleState.create([[24.0, 16.0, 15.0], [24.0, 16.0, 3.05]], velocity=[[0, 0, -0.01], [0, 0, 0]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=0.0, dtype=F64)
+    config, params, state = dry_simulation((48, 32, 40), props, ps, cp, precision="float64", lubrication=False,
+                                           friction=False)
+    state = rollout(state, params, config, 400)
+    assert float(state.particles.velocity[0, 2]) > 0  # bounced off the short cylinder

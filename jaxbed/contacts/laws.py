@@ -14,9 +14,9 @@ body 2 receives the opposite force at the same point (Newton's third law is buil
   friction     s ← P_t(s) + Δu_t Δt,  F₁ = k_t s,  |k_t s| ≤ μ|Fⁿ| (s truncated to the Coulomb limit);
                P_t turns s into the current tangent plane keeping |s|; s = 0 once the contact opens.
 
-The Coulomb switch has a kink at k_t|s| = μ|Fⁿ|; `friction_width` > 0 replaces the hard truncation by
-a smooth saturation of |s| at the limit (see `coulomb_limit`), recovering the hard law as
-the width → 0, for gradient-based calibration.
+The Coulomb switch has a kink at k_t|s| = μ|Fⁿ|; `friction_width` w > 0 replaces the hard truncation by
+a smooth saturation of |s| between (1 − w) and 1 times the limit (see `coulomb_limit`; the identity below,
+so stuck contacts do not creep), recovering the hard law as w → 0, for gradient-based calibration.
 """
 
 from __future__ import annotations
@@ -80,6 +80,11 @@ class ContactParams(eqx.Module):
         if not 0 < float(contact_range) <= float(lubrication_range):
             raise ValueError(f"contact_range = {contact_range} must lie in (0, lubrication_range = {lubrication_range}]")
         min_gap = contact_range if lubrication_min_gap is None else lubrication_min_gap
+        if not 0 < float(min_gap) <= float(lubrication_range):
+            raise ValueError(f"ContactParams.lubrication_min_gap = {min_gap}; must lie in (0, lubrication_range = "
+                             f"{lubrication_range}] (above it the lubrication force would attract approaching bodies)")
+        if not 0 <= float(friction_width) <= 1:
+            raise ValueError(f"ContactParams.friction_width = {friction_width}; must lie in [0, 1]")
         kt = stiffness if tangential_stiffness is None else tangential_stiffness
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
@@ -143,24 +148,30 @@ def spring_force(gap, normal, params: ContactParams, smooth: bool = False):
 
 
 def coulomb_limit(s, limit, width, smooth: bool = True):
-    """Spring elongation s (…, 3) truncated to |s| ≤ limit; smoothed when `width` > 0.
+    """Spring elongation s (…, 3) truncated to |s| ≤ limit L; smoothed when `width` w > 0.
 
-    Hard: s·min(1, L/|s|). Smooth: |s| → |s| (1 + (|s|/L)^p)^(−1/p) with p = 1/width (width in
-    (0, 1]), which tends to min(|s|, L) as width → 0 and is smooth for width > 0. With `smooth`
-    False (static) only the hard switch is traced, whatever `width` is.
+    Hard: s·min(1, L/|s|). Smooth: |s| → L g(|s|/L) with
+        g(x) = x                                   for x ≤ 1 − w,
+        g(x) = 1 − w + w tanh((x − 1 + w)/w)        above,
+    w in (0, 1]: the identity below (1 − w)L — a stuck contact keeps its spring there, so the law applied
+    every step does not make it creep — C² at the junction, saturating at L, and min(x, 1) as w → 0.
+    A stuck contact loaded between (1 − w)L and L relaxes towards (1 − w)L (static friction at least
+    (1 − w)μ|Fⁿ|); a sliding one carries k_t|s| between (1 − w) and 1 times μ|Fⁿ|.
+    With `smooth` False (static) only the hard switch is traced, whatever `width` is.
     """
     mag = _norm(s)
     safe = jnp.where(mag > 0, mag, 1.0)
     hard = jnp.where(mag > limit, limit / safe, 1.0)
     if not smooth:  # static: the hard switch only (no smooth branch traced)
         return s * hard[..., None]
-    # smooth: scale = g(x)/x, x = |s|/L, evaluated without overflow on either side of x = 1
-    p = 1.0 / jnp.clip(width, 1e-3, 1.0)
+    w = jnp.clip(width, 1e-3, 1.0)
     x = mag / jnp.maximum(limit, 1e-30)
-    below, above_inv = jnp.minimum(x, 1.0), 1.0 / jnp.maximum(x, 1.0)
-    smooth = jnp.where(x <= 1.0, jnp.exp(-jnp.log1p(below**p) / p),
-                       above_inv * jnp.exp(-jnp.log1p(above_inv**p) / p))
-    scale = jnp.where(width > 0, smooth, hard)
+    knee = 1.0 - w
+    saturated = knee + w * jnp.tanh(jnp.maximum(x - knee, 0.0) / w)  # g(x) above the knee
+    above = x > knee
+    scale_above = saturated / jnp.where(above, x, 1.0)  # g(x)/x, x > knee ≥ 0
+    smooth_scale = jnp.where(above, scale_above, 1.0)
+    scale = jnp.where(width > 0, smooth_scale, hard)
     return s * scale[..., None]
 
 

@@ -14,7 +14,7 @@ from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState
 from ..state import State
 from .assemble import ContactConfig, initial_contacts
 from .geometry import cylinder_contact_markers
-from .laws import ContactParams
+from .laws import SMOOTH_REACH, ContactParams
 
 
 def _cylinder_markers(props: ParticleProperties, spacing: float):
@@ -31,8 +31,8 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
                  marker_spacing: float = 0.6, support_width=None):
     """(Config, Params, State) with contacts between the particles (and with the domain's walls).
 
-    The neighbour grid reaches the lubrication range δ_d (the spring range δ₀ without lubrication) plus
-    `skin`; `capacity` (pairs) and
+    The neighbour grid reaches the lubrication range δ_d (the spring range δ₀ without lubrication; δ₀ + 8w
+    with a smoothed onset of width w if that is farther) plus `skin`; `capacity` (pairs) and
     `cell_capacity` default to generous bounds and are enlarged by the driver on overflow. Walls default
     to the planes bounding each non-periodic axis. Lubrication and friction can be compiled out; the
     smoothed Coulomb law is compiled only if `contact_params.friction_width` > 0, the smoothed spring onset
@@ -44,7 +44,9 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     if config.particles is None or params.particles is None:
         raise ValueError("add_contacts: the simulation has no particles; add them first")
     props = params.particles
-    reach = float(contact_params.lubrication_range if lubrication else contact_params.contact_range)
+    # a smoothed onset makes springs and friction act out to δ₀ + 8w (`ContactConfig.closed`)
+    spring_reach = float(contact_params.contact_range) + SMOOTH_REACH * float(contact_params.contact_width)
+    reach = max(float(contact_params.lubrication_range), spring_reach) if lubrication else spring_reach
     cc = ContactConfig.create(props, tuple(float(n) for n in config.shape), config.periodic, walls, skin,
                               reach, lubrication, friction, capacity, cell_capacity,
                               smooth_friction=float(contact_params.friction_width) > 0,

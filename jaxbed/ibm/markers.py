@@ -9,8 +9,9 @@ Retraction. The marker shell may be moved inward by `retraction` (Breugem 2012 r
 fraction of Δx so the effective diameter of the diffuse interface matches the nominal one). The
 points then lie on the retracted surface (radius d/2 − retraction; cylinder half-length
 ℓ/2 − retraction), but the areas refer to the *nominal* surface: ΔA_l is the patch of the nominal
-surface that marker l stands for, Σ ΔA_l = π d² (sphere) or π d ℓ + π d²/2 (cylinder). A marker
-force density f_l therefore is a force per unit nominal area, and F_l = f_l ΔA_l its force.
+surface that marker l stands for, Σ ΔA_l = π d² (sphere) or π d ℓ + π d²/2 (cylinder). The direct
+forcing's marker force density f_l is a force per unit volume (`jaxbed.ibm.forcing`), spread with the
+shell volume ΔV_l = ΔA_l Δx; the marker's force is f_l ΔV_l.
 """
 
 from __future__ import annotations

@@ -7,8 +7,9 @@ With nodes at cell centres x_n = n + 1/2 (lattice units, Δx = 1) and the tensor
     f(x_n) = Σ_l F_l δ_h(x_n − X_l)                    (spread)
 
 with the *same* weights, so the two are exact adjoints: ⟨interpolate(u), F⟩ = ⟨u, spread(F)⟩.
-Here F_l is whatever per-marker quantity is transferred; to spread a force density f_l (per unit
-area) onto a force density per unit volume pass F_l = f_l ΔA_l (Δx³ = 1).
+Here F_l is whatever per-marker quantity is transferred; to spread a marker force density f_l (per
+unit volume, `jaxbed.ibm.forcing`) onto the lattice's force density pass F_l = f_l ΔV_l, ΔV_l = ΔA_l Δx
+(lattice units, Δx³ = 1).
 
 The weights are built once per step into a `Stencil`, kept in tensor-product form: for each marker
 and axis the S node indices and 1-D weights of its kernel support; the flat cell index into

@@ -119,9 +119,11 @@ def particle_stage(drho, u, state, params, config):
         periodic = jnp.asarray(config.periodic, field.dtype)
         free = jnp.where(params.particles.fixed[:, None], 0.0, weight)  # supports carry the fixed ones
         field = field - (periodic * jnp.sum(free, axis=0) / config.n_cells)[:, None, None, None]
-    # Internal momentum after this step's forcing, ∫φ(j + F): with Guo's scheme the populations carry
-    # the full impulse F after collision. Using the half-shifted ρu here instead would lag half of F by
-    # a step and leave the two-step (added-mass) mode of light particles undamped.
+    # Internal momentum after this step's forcing, ∫φ(ρu* + F_ibm): with Guo's scheme the populations
+    # carry the full impulse F after collision. Using the half-shifted ρu here instead would lag half of F
+    # by a step and leave the two-step (added-mass) mode of light particles undamped. u* carries half of
+    # a fluid body force F_b = ρ g_b (none in the Derksen scenes); its other half, ½ g_b Δ(∫φρ) in the difference
+    # between steps, is left out.
     p_int, l_int = _internal(rho, u + field / rho, p, params, config)
     u = u + field / (2.0 * rho)
     force, torque = marker_reaction(marker_force, arm, params.markers.owner, pc.n_particles)

@@ -23,8 +23,10 @@ from .solid_fraction import solid_fraction_stencil
 class Coupling(eqx.Module):
     """Fluid–particle memory carried between steps, and the last hydrodynamic loads (N, 3) each.
 
-    internal_momentum          P_p = ∫_{V_p} ρu dV at the previous step
-    internal_angular_momentum  L_p = ∫_{V_p} (x − x_p) × ρu dV at the previous step
+    internal_momentum          P_p = ∫ φ_p (ρu* + F) dV at the previous step, after its forcing (u* the
+                               velocity with the body force's half shift, F the immersed-boundary
+                               force: the momentum the populations carry after the collision)
+    internal_angular_momentum  L_p = ∫ φ_p (x − x_p) × (ρu* + F) dV, likewise
     force, torque              hydrodynamic force and torque applied in the last step (output; after the
                                virtual-mass filter when `ParticleConfig.virtual_mass` > 0, which reads them)
     """
