@@ -474,15 +474,86 @@ def test_pair_list_with_a_big_body_matches_brute_force():
     assert got == expect and any(j == n - 1 for _, j in got) and not bool(pairs.overflow)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="cylinder-cylinder contacts between cylinders of different "
-                   "sizes are not implemented (one body-frame marker template for all cylinders); the paper's "
-                   "cylinder-bed cases need them (`jaxbed.scenarios.derksen.unsupported`)")
-def test_unequal_cylinders_collide():
-    """A long cylinder (d = 8, ℓ = 32) falling on a short one (d = ℓ = 6): the contact should stop it."""
+def _bisect_to_gap(gap_of, direction, target, far=40.0, iterations=30):
+    """The position t·direction at which gap_of(position) (increasing in t) crosses `target`."""
+    lo, hi = 0.0, far
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if gap_of(mid * direction) < target else (lo, mid)
+    return hi * direction
+
+
+def test_large_cylinder_rims_give_the_gap_of_its_full_template():
+    """A long cylinder (r = 4, h = 16: 2522 markers) against a short one (r = h = 3: 469) at 40 random
+    relative poses with gaps in [−0.2, 0.3]: the long one's two rims alone (84 markers) give the gap of its
+    full template within 0.02 cells (a fifth of δ₀ = 0.1) and never below it — its faces are found by the
+    short body's markers inside it."""
+    from jaxbed.contacts import geometry as geo
+    from jaxbed.particles import quaternion as quat
+
+    full = jnp.asarray(geo.cylinder_contact_markers(4.0, 16.0))
+    rims = jnp.asarray(geo.cylinder_rim_markers(4.0, 16.0))
+    short = jnp.asarray(geo.cylinder_contact_markers(3.0, 3.0))
+    assert rims.shape == (84, 3) and full.shape[0] == 2522
+    np.testing.assert_allclose(np.abs(np.asarray(rims[:, 2])), 16.0)
+    np.testing.assert_allclose(np.hypot(rims[:, 0], rims[:, 1]), 4.0)
+    gap = jax.jit(lambda q1, x2, q2, m1: geo.cylinder_cylinder(jnp.zeros(3, F64), q1, 4.0, 16.0, x2, q2, 3.0, 3.0,
+                                                               m1, short, 0.6)[0])
+    rng = np.random.default_rng(0)
+    excess = []
+    for _ in range(40):
+        q1, q2 = (quat.normalize(jnp.asarray(rng.normal(size=4))) for _ in range(2))
+        d = rng.normal(size=3)
+        x2 = _bisect_to_gap(lambda x: float(gap(q1, jnp.asarray(x), q2, full)), d / np.linalg.norm(d),
+                            rng.uniform(-0.2, 0.3))
+        excess.append(float(gap(q1, jnp.asarray(x2), q2, rims)) - float(gap(q1, jnp.asarray(x2), q2, full)))
+    assert min(excess) > -1e-12 and max(excess) < 0.02
+
+
+def test_templates_of_unequal_cylinders():
+    """Equal cylinders keep one full template; a bed of short cylinders with one long cylinder gets the bed's
+    full template and the long one's rims, padded (weight 0) to one length; two long ones are refused."""
+    from jaxbed.contacts.setup import cylinder_templates
+
+    equal = ParticleProperties.create([CYLINDER] * 3, 6.0, 6.0, 2.0, dtype=F64)
+    markers, weights, shapes = cylinder_templates(equal, 0.6)
+    assert markers.shape == (1, 469, 3) and weights.min() == 1.0 and shapes == ((3.0, 3.0),)
+    bed = ParticleProperties.create([CYLINDER] * 4 + [SPHERE], [6.0] * 3 + [8.0, 5.0], [6.0] * 3 + [32.0, 0.0], 2.0,
+                                    dtype=F64)
+    markers, weights, shapes = cylinder_templates(bed, 0.6)
+    assert shapes == ((3.0, 3.0), (4.0, 16.0)) and markers.shape == (2, 469, 3)
+    assert weights[0].sum() == 469 and weights[1].sum() == 84 and not weights[1, 84:].any()
+    np.testing.assert_array_equal(markers[1, 84:], np.broadcast_to(markers[1, 0], (469 - 84, 3)))
+    two_long = ParticleProperties.create([CYLINDER] * 5, [6.0] * 3 + [8.0] * 2, [6.0] * 3 + [32.0] * 2, 2.0, dtype=F64)
+    with pytest.raises(ValueError, match="more than one cylinder larger"):
+        cylinder_templates(two_long, 0.6)
+
+
+def test_unequal_cylinders_collide_conserving_momentum():
+    """A long cylinder (d = 8, ℓ = 32) falling on a short tilted one (d = ℓ = 6) moving up, its rim meeting
+    the long one's cap off the axis, without friction or lubrication: they part, linear momentum is kept
+    to round-off, and the kinetic energy (translation and rotation) after the impact is 85–100 % of the
+    energy before (the linear spring is elastic; the marker-based normal turns during the contact)."""
+    from jaxbed.particles import quaternion as quat
+
+    tilt = quat.from_axis_angle(jnp.asarray([1.0, 0.0, 0.0], F64), jnp.asarray(0.3, F64))
     props = ParticleProperties.create([CYLINDER, CYLINDER], [8.0, 6.0], [32.0, 6.0], 2.0, dtype=F64)
-    ps = ParticleState.create([[24.0, 16.0, 15.0], [24.0, 16.0, 3.05]], velocity=[[0, 0, -0.01], [0, 0, 0]], dtype=F64)
+    ps = ParticleState.create([[24.0, 16.0, 30.0], [26.5, 16.0, 8.0]],
+                              quaternion=jnp.stack([quat.identity((), F64), tilt]),
+                              velocity=[[0, 0, -0.01], [0, 0, 0.01]], dtype=F64)
     cp = ContactParams.create(stiffness=1.2, friction=0.0, dtype=F64)
-    config, params, state = dry_simulation((48, 32, 40), props, ps, cp, precision="float64", lubrication=False,
+    config, params, state = dry_simulation((48, 32, 48), props, ps, cp, precision="float64", lubrication=False,
                                            friction=False)
-    state = rollout(state, params, config, 400)
-    assert float(state.particles.velocity[0, 2]) > 0  # bounced off the short cylinder
+    assert config.contacts.cylinder_shapes == ((3.0, 3.0), (4.0, 16.0))
+    final, _ = _run(config, params, state, 13, 20)  # contact from step ≈ 105 to ≈ 160
+    p = final.particles
+    m = np.asarray(props.mass)
+    momentum = np.sum(m[:, None] * np.asarray(p.velocity), axis=0)
+    np.testing.assert_allclose(momentum, [0.0, 0.0, (m[1] - m[0]) * 0.01], atol=1e-12 * m.sum())
+    assert float(p.velocity[1, 2]) < float(p.velocity[0, 2]) < 0  # the short one (below) pushed down faster: parting
+    energy = 0.0
+    for k, (r, ell) in enumerate(((4.0, 32.0), (3.0, 6.0))):
+        inertia = m[k] * np.array([(3 * r * r + ell * ell) / 12] * 2 + [r * r / 2])
+        w_body = np.asarray(quat.to_matrix(p.quaternion[k])).T @ np.asarray(p.omega[k])
+        energy += 0.5 * m[k] * float(np.sum(np.asarray(p.velocity[k]) ** 2)) + 0.5 * float(np.sum(inertia * w_body**2))
+    assert 0.85 < energy / (0.5 * np.sum(m) * 1e-4) < 1.0

@@ -92,20 +92,6 @@ def test_lateral_and_cylinder_bed_counts():
     assert d_c == pytest.approx((2 / 3) ** (1 / 3) * 16, rel=1e-9)
 
 
-def test_cylinder_bed_cases_say_they_cannot_run_before_the_bed_is_built(tmp_path):
-    """The cylinder-bed cases need contacts between unequal cylinders (not implemented): `jaxbed show`
-    warns, and building the scene fails at once, naming the field, instead of after the bed is prepared."""
-    from jaxbed.scenarios.derksen import derksen_scene
-
-    for name in ("cylinder_bed_vertical", "cylinder_bed_horizontal", "cylinder_bed_shaken"):
-        preview = preview_scene(name)
-        assert any("cannot run yet" in w for w in preview.warnings)
-        with pytest.raises(SceneError, match=r"derksen\.bed_shape = 'cylinder'.*not implemented"):
-            derksen_scene(preview.spec.case, cache_dir=tmp_path)
-        assert not any(tmp_path.iterdir())  # no bed was prepared
-    assert not any("cannot run yet" in w for w in preview_scene("base_case").warnings)
-
-
 def test_horizontal_series_keeps_the_cylinder_and_gravity():
     base = preview_scene("horizontal_gamma2").skeleton
     for g in (3, 4, 6):

@@ -39,6 +39,8 @@ class ContactConfig:
     smooth_contact  compile the smoothed spring onset (`ContactParams.contact_width` > 0)
     support_width   λ over which a cylinder's contact point is spread over its near-deepest surface
                     (`geometry.cylinder_cylinder`, `geometry.cylinder_plane`); 0: the deepest point alone
+    cylinder_shapes ((radius, half-length), …) of the K cylinder marker templates in
+                    `ContactParams.cylinder_markers` (`setup.cylinder_templates`); () or one: a single template
     """
 
     grid: NeighbourGrid
@@ -50,6 +52,7 @@ class ContactConfig:
     cylinder_pairs: bool = False
     smooth_contact: bool = False
     support_width: float = 0.0
+    cylinder_shapes: tuple = ()
 
     def closed(self, gap, cp: ContactParams):
         """Where a contact is closed (springs and friction act): δ < δ₀, or δ < δ₀ + 8w when smoothed."""
@@ -109,6 +112,17 @@ def initial_contacts(particles: ParticleState, props: ParticleProperties, config
     return ContactState(pairs, spring, wall, jnp.zeros((), jnp.int32))
 
 
+def _template(r, h, markers, config: ContactConfig):
+    """(body-frame markers (M, 3), weights (M,) or None) of the cylinder of radius r, half-length h: the
+    template of the nearest shape in `config.cylinder_shapes`; `markers` = (points (K, M, 3), weights)."""
+    points, weights = markers
+    if len(config.cylinder_shapes) <= 1:
+        return points[0], None
+    shapes = jnp.asarray(config.cylinder_shapes, points.dtype)
+    k = jnp.argmin(jnp.abs(shapes[:, 0] - r) + jnp.abs(shapes[:, 1] - h))
+    return points[k], weights[k]
+
+
 def _pair_geometry(xa, qa, ka, ra, ha, xb, qb, kb, rb, hb, markers, config: ContactConfig):
     """(gap, normal a→b, point) of one pair; xb is the minimum image of b seen from a."""
     gap, normal, point = geometry.sphere_sphere(xa, ra, xb, rb)
@@ -125,8 +139,10 @@ def _pair_geometry(xa, qa, ka, ra, ha, xb, qb, kb, rb, hb, markers, config: Cont
     normal = sel(mixed, sel(swap, -n_sc, n_sc), normal)
     point = sel(mixed, p_sc, point)
     if config.cylinder_pairs:
-        g_cc, n_cc, p_cc = geometry.cylinder_cylinder(xa, qa, ra, ha, xb, qb, rb, hb, markers, markers,
-                                                    config.support_width)
+        m_a, w_a = _template(ra, ha, markers, config)
+        m_b, w_b = _template(rb, hb, markers, config)
+        g_cc, n_cc, p_cc = geometry.cylinder_cylinder(xa, qa, ra, ha, xb, qb, rb, hb, m_a, m_b,
+                                                    config.support_width, w_a, w_b)
         both = a_cyl & b_cyl
         gap, normal, point = sel(both, g_cc, gap), sel(both, n_cc, normal), sel(both, p_cc, point)
     return gap, normal, point
@@ -182,10 +198,10 @@ def contact_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams
     """(force (N, 3), torque (N, 3), new ContactState) of all contacts at the current pose.
 
     `nu`: the lubrication viscosity (default `cp.viscosity`). With `config.cylinder_pairs` the
-    body-frame surface points of the (equal) cylinders come from `cp.cylinder_markers`.
+    body-frame surface points of the cylinders come from `cp.cylinder_markers` (one template per shape).
     """
     nu = cp.viscosity if nu is None else nu
-    markers = cp.cylinder_markers
+    markers = (cp.cylinder_markers, cp.cylinder_marker_weights)
     n = props.n
     pairs = state.pairs
     valid = pairs.valid

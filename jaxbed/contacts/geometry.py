@@ -195,7 +195,19 @@ def cylinder_contact_markers(radius: float, half_length: float, spacing: float =
     return cylinder_markers(2.0 * radius, 2.0 * half_length, spacing, retraction=0.0).points
 
 
-def cylinder_cylinder(x1, q1, r1, h1, x2, q2, r2, h2, markers1, markers2, width: float = 0.0):
+def cylinder_rim_markers(radius: float, half_length: float, spacing: float = 0.6) -> np.ndarray:
+    """The two rims (edge circles) of `cylinder_contact_markers`, (M_rim, 3): the template of a cylinder
+    much larger than the one it touches (`jaxbed.contacts.setup`). Against a smaller cylinder's full
+    template the larger body's faces are found by the smaller one's markers inside it; only its edges
+    need markers of their own."""
+    pts = cylinder_contact_markers(radius, half_length, spacing)
+    rho = np.hypot(pts[:, 0], pts[:, 1])
+    rim = (np.abs(np.abs(pts[:, 2]) - half_length) < 1e-9 * half_length) & (np.abs(rho - radius) < 1e-9 * radius)
+    return pts[rim]
+
+
+def cylinder_cylinder(x1, q1, r1, h1, x2, q2, r2, h2, markers1, markers2, width: float = 0.0, weights1=None,
+                      weights2=None):
     """Two finite cylinders by surface markers: body-frame points markers_i (M_i, 3) of cylinder i.
 
     Each body's markers are tested against the other's exact signed distance s; the deepest one gives
@@ -221,6 +233,9 @@ def cylinder_cylinder(x1, q1, r1, h1, x2, q2, r2, h2, markers1, markers2, width:
     spacing²/(4r) (0.045 for spacing 0.6, r = 2); the argmin normal is then tilted by up to ≈ ρ_c/r rad
     and its point off by up to ≈ spacing (the weighted ones average this over the patch).
     Flat-on-flat contacts (cap on cap) have the exact gap.
+
+    `weights1`, `weights2` (M_i,): 1 for a marker, 0 for padding (templates of different cylinders padded
+    to one length with copies of a marker, which leave the deepest marker unchanged); None: all markers.
     """
     m1 = jnp.asarray(markers1, x1.dtype)
     m2 = jnp.asarray(markers2, x2.dtype)
@@ -238,8 +253,12 @@ def cylinder_cylinder(x1, q1, r1, h1, x2, q2, r2, h2, markers1, markers2, width:
     if width > 0:
         a1 = jnp.maximum(0.0, 1.0 - (s12 - gap) / width)
         a2 = jnp.maximum(0.0, 1.0 - (s21 - gap) / width)
-        point = (a1 @ p12 + a2 @ p21) / (jnp.sum(a1) + jnp.sum(a2))  # the deepest has w = 1
         e1 = jnp.exp(-(s12 - gap) / (NORMAL_SOFTNESS * width))
         e2 = jnp.exp(-(s21 - gap) / (NORMAL_SOFTNESS * width))
+        if weights1 is not None:
+            a1, e1 = a1 * weights1, e1 * weights1
+        if weights2 is not None:
+            a2, e2 = a2 * weights2, e2 * weights2
+        point = (a1 @ p12 + a2 @ p21) / (jnp.sum(a1) + jnp.sum(a2))  # the deepest has w = 1
         return gap, _unit_or(e2 @ n21 - e1 @ n12, normal), point
     return gap, normal, jnp.where(on1, p12[i], p21[j])

@@ -44,8 +44,9 @@ class ContactParams(eqx.Module):
     friction_width        0: hard Coulomb switch; > 0: smoothed saturation of that relative width
     contact_width         0: the spring starts with a kink at δ = δ₀; > 0: smoothed onset over that gap
                           width [Δx] (see `spring_force`)
-    cylinder_markers      (M, 3) body-frame surface points of the cylinders (cylinder–cylinder pairs
-                          only), or None
+    cylinder_markers      (K, M, 3) body-frame surface points of the K cylinder shapes (cylinder–cylinder
+                          pairs only; `ContactConfig.cylinder_shapes` names them), or None
+    cylinder_marker_weights (K, M) 1 for a marker, 0 for the padding of a shorter template, or None
     """
 
     stiffness: Array
@@ -60,6 +61,7 @@ class ContactParams(eqx.Module):
     friction_width: Array
     contact_width: Array
     cylinder_markers: Array | None = None
+    cylinder_marker_weights: Array | None = None
 
     @staticmethod
     def create(stiffness, friction=0.25, wall_friction=None, tangential_stiffness=None, n_groups: int = 1,
@@ -89,7 +91,7 @@ class ContactParams(eqx.Module):
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
                              f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width),
-                             None if cylinder_markers is None else f(cylinder_markers))
+                             None if cylinder_markers is None else f(cylinder_markers).reshape(-1, *jnp.shape(cylinder_markers)[-2:]))
 
 
 def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text"):

@@ -13,17 +13,37 @@ from ..params import Params
 from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState
 from ..state import State
 from .assemble import ContactConfig, initial_contacts
-from .geometry import cylinder_contact_markers
+from .geometry import cylinder_contact_markers, cylinder_rim_markers
 from .laws import SMOOTH_REACH, ContactParams
 
 
-def _cylinder_markers(props: ParticleProperties, spacing: float):
+def cylinder_templates(props: ParticleProperties, spacing: float):
+    """Contact marker templates of the cylinder shapes: (markers (K, M, 3), weights (K, M), shapes ((r, h), …)).
+
+    One template per distinct (diameter, length). The most numerous shape (a bed's) and any shape with no
+    more markers than it get their full surface (`geometry.cylinder_contact_markers`); a larger one — the
+    alien cylinder over a bed of short cylinders — gets its two rims only (`geometry.cylinder_rim_markers`):
+    its faces are found by the smaller body's markers inside it, so the pair costs what two bed cylinders
+    cost. Two such large bodies could touch face to face unseen: more than one is an error. Templates are
+    padded to one length M with copies of their first marker, weight 0.
+    """
     cyl = np.asarray(props.kind) == CYLINDER
-    d, ell = np.asarray(props.diameter)[cyl], np.asarray(props.length)[cyl]
-    if np.ptp(d) > 1e-9 * d.max() or np.ptp(ell) > 1e-9 * ell.max():
-        raise ValueError("cylinder–cylinder contacts need equal cylinders (one marker template); got diameters "
-                         f"{sorted(set(d.tolist()))} and lengths {sorted(set(ell.tolist()))}")
-    return cylinder_contact_markers(0.5 * float(d[0]), 0.5 * float(ell[0]), spacing)
+    d, ell = np.asarray(props.diameter, np.float64)[cyl], np.asarray(props.length, np.float64)[cyl]
+    shapes, counts = np.unique(np.round(np.stack([d, ell], axis=1), 9), axis=0, return_counts=True)
+    full = [cylinder_contact_markers(0.5 * s[0], 0.5 * s[1], spacing) for s in shapes]
+    cap = len(full[int(np.argmax(counts))])
+    large = [k for k in range(len(shapes)) if len(full[k]) > cap]
+    if sum(int(counts[k]) for k in large) > 1:
+        raise ValueError("cylinder–cylinder contacts: more than one cylinder larger than the most numerous shape "
+                         f"(d, l) = {tuple(shapes[int(np.argmax(counts))])}: "
+                         f"{ {tuple(shapes[k]): int(counts[k]) for k in large} }; contacts between two large "
+                         "cylinders are not implemented")
+    templates = [cylinder_rim_markers(0.5 * s[0], 0.5 * s[1], spacing) if k in large else full[k]
+                 for k, s in enumerate(shapes)]
+    m = max(len(t) for t in templates)
+    markers = np.stack([np.concatenate([t, np.repeat(t[:1], m - len(t), axis=0)]) for t in templates])
+    weights = np.stack([np.arange(m) < len(t) for t in templates]).astype(np.float64)
+    return markers, weights, tuple((0.5 * float(s[0]), 0.5 * float(s[1])) for s in shapes)
 
 
 def add_contacts(config: Config, params: Params, state: State, contact_params: ContactParams, *, skin: float = 1.0,
@@ -53,8 +73,10 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
                               smooth_contact=float(contact_params.contact_width) > 0,
                               support_width=marker_spacing if support_width is None else support_width)
     if cc.cylinder_pairs and contact_params.cylinder_markers is None:
-        markers = _cylinder_markers(props, marker_spacing)
-        contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype))
+        markers, weights, shapes = cylinder_templates(props, marker_spacing)
+        cc = dataclasses.replace(cc, cylinder_shapes=shapes)
+        contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype),
+                                             cylinder_marker_weights=np.asarray(weights, config.dtype))
     config = dataclasses.replace(config, contacts=cc)
     params = dataclasses.replace(params, contacts=contact_params)
     state = dataclasses.replace(state, contacts=initial_contacts(state.particles, props, cc))

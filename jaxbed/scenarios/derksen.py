@@ -149,18 +149,6 @@ def _check(c: DerksenCase):
                                               f"above the domain height {c.domain_db[2]:g} d_b")
 
 
-def unsupported(c: DerksenCase) -> str | None:
-    """Why a valid case cannot run yet, or None. A bed of cylinders under the alien cylinder needs
-    cylinder–cylinder contacts between cylinders of two sizes, and the contact model has one body-frame
-    marker template for all cylinders (`jaxbed.contacts.setup`): the paper's cylinder-bed cases."""
-    if c.bed_shape == "cylinder":
-        return (f"bed_shape = 'cylinder': the alien (d_a = {1 / c.size_ratio:g} d_b, l_a = {c.aspect / c.size_ratio:g} "
-                "d_b) against bed cylinders of another size needs cylinder-cylinder contacts between unequal "
-                "cylinders, which are not implemented (one contact marker template for all cylinders); this case "
-                "cannot run yet")
-    return None
-
-
 def lattice_figures(c: DerksenCase) -> dict:
     """Lattice-unit figures of a case: sizes (cells), ν, τ, g, node counts; SI d_a, dx, dt.
 
@@ -238,8 +226,6 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     """
     from ..bed import prepare_bed
 
-    if (reason := unsupported(c)) is not None:
-        _fail("bed_shape", c.bed_shape, reason)  # before the bed is built (minutes to hours)
     fig = lattice_figures(c)
     height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
     bed = prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,

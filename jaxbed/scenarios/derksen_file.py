@@ -219,13 +219,10 @@ class DerksenPreview:
     @property
     def warnings(self) -> tuple:
         """The skeleton scene's warnings, the stability map's with the bed particle free (as in the built
-        scene), τ close to ½ at a reduced resolution with a suggested fix, and why a case cannot run yet."""
+        scene), plus τ close to ½ at a reduced resolution with a suggested fix."""
         from ..stability_limits import check
-        from .derksen import unsupported
 
         c, out = self.spec.case, list(self.skeleton.warnings)
-        if (reason := unsupported(c)) is not None:
-            out.append(reason)
         out += [w for w in check(self.skeleton, free=self.skeleton.particles) if w not in out]
         tau = self.skeleton.tau
         if tau < TAU_WARN and c.viscous_steps is not None:
