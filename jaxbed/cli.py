@@ -235,12 +235,13 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .bed import BedPreparationError
     from .scene import SceneError
 
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except SceneError as err:
+    except (SceneError, BedPreparationError) as err:
         return _error(str(err))
     except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
         return _error(str(err))

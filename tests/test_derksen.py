@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from jaxbed.cli import main
 from jaxbed.metrics import outcome, rest_index, tilt_angle_deg
 from jaxbed.scenarios.derksen import DerksenCase, bed_particle_count, lattice_figures
 from jaxbed.scene import SceneError
@@ -106,3 +107,17 @@ def test_dry_derksen_run_writes_its_outcome(tmp_path):
     assert report.ok, report.message
     res = report.results
     assert np.isfinite(res["penetration_depth"]) and res["impact_reynolds"] > 0
+
+
+def test_a_bed_that_cannot_be_prepared_is_an_error_line(tmp_path, monkeypatch, capsys):
+    """`jaxbed run` reports a failed bed preparation (here a jammed growth) as one error line with the
+    advice of the message, not a traceback."""
+    import jaxbed.bed
+
+    def jammed(*args, **kwargs):
+        raise jaxbed.bed.BedPreparationError("prepare_bed: grow_packing did not reach phi = 0.6 (test)")
+
+    monkeypatch.setattr(jaxbed.bed, "prepare_bed", jammed)
+    code = main(["run", "derksen_mini", "--set", f"run.bed_cache={tmp_path}", "--out", str(tmp_path / "r.h5")])
+    assert code != 0 and "grow_packing did not reach phi = 0.6 (test)" in capsys.readouterr().err
+    assert not (tmp_path / "r.h5").exists()

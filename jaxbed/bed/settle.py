@@ -49,9 +49,14 @@ from .packing import (
 )
 from .store import load_bed, save_bed
 
-__all__ = ["PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry"]
+__all__ = ["BedPreparationError", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry"]
 
 _CACHE_VERSION = "settle-1"
+
+
+class BedPreparationError(RuntimeError):
+    """A bed could not be prepared (the growth jammed, or the settling blew up); the message says what to
+    change. `jaxbed run` reports it as an error line, without a traceback."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -227,7 +232,7 @@ def _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, pr
         vmax = float(vmax)
         history.append(vmax)
         if not bool(finite):
-            raise RuntimeError(f"{name}: non-finite particle positions or velocities by step {steps}")
+            raise BedPreparationError(f"{name}: non-finite particle positions or velocities by step {steps}")
         if progress:
             print(f"{name}: step {steps:7d}  max |u| = {vmax:.3e} (tol {speed_tol:.1e})"
                   f"{'  shaking' if shaking else ''}  {time.perf_counter() - t0:.1f} s", flush=True)
@@ -377,10 +382,10 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     d_sphere = (cylinder_bed_sphere_diameter(d_b) if cylinder else d_b) + 0.4 * contact_range
     packing = grow_packing(n, d_sphere, lateral=(lx, ly), target_phi=phi, seed=seed)
     if not packing.converged:
-        raise RuntimeError(f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} "
+        raise BedPreparationError(f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} "
                            f"in a {lx:g}×{ly:g} box after {packing.iterations} steps (max overlap "
-                           f"{packing.max_overlap:.1e} d); thin boxes jam early: try a lower phi, another seed or a "
-                           "smaller lateral size")
+                           f"{packing.max_overlap:.1e} d); thin boxes jam early: try another seed (run.seed), a lower "
+                                  "phi or a smaller lateral size")
     pos = np.array(packing.positions)
     nz = packing.box[2] + 2.0 * d_b if height_db is None else height_db * d_b
     nz = int(math.ceil(nz - 1e-9))
