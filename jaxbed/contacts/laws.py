@@ -89,9 +89,11 @@ class ContactParams(eqx.Module):
             raise ValueError(f"ContactParams.friction_width = {friction_width}; must lie in [0, 1]")
         kt = stiffness if tangential_stiffness is None else tangential_stiffness
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
+        # one (M, 3) template for equal cylinders, or (K, M, 3) with `ContactConfig.cylinder_shapes`
+        markers = None if cylinder_markers is None else f(cylinder_markers).reshape(-1, *jnp.shape(cylinder_markers)[-2:])
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
                              f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width),
-                             None if cylinder_markers is None else f(cylinder_markers).reshape(-1, *jnp.shape(cylinder_markers)[-2:]))
+                             markers)
 
 
 def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text"):
