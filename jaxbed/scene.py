@@ -378,6 +378,11 @@ def _orientation(t: Table) -> tuple[float, float, float, float]:
     return q if abs(norm - 1.0) <= 1e-14 else tuple(c / norm for c in q)
 
 
+WALL_OVERLAP = 0.05
+"""The largest overlap of a particle with a wall, in particle diameters, that a scene accepts: a contact
+compressed under a bed's weight (a settled cylinder bed's bottom layer overlaps the floor by ≈ 0.03 d)."""
+
+
 def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleSpec:
     t = Table(data, f"particle[{i}]", PARTICLE_KEYS)
     shape = t.choice("shape", ("sphere", "cylinder"))
@@ -410,10 +415,13 @@ def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleS
             continue
         half = 0.5 * diameter if shape == "sphere" else (
             0.5 * length * abs(axis[k]) + 0.5 * diameter * math.sqrt(max(0.0, 1.0 - axis[k] ** 2)))
-        tol = 1e-9 * length_k
+        # a particle resting on a wall overlaps it by its contact spring's compression (a settled bed's bottom
+        # layer: up to a few tenths of a cell); more than WALL_OVERLAP of its diameter is a placement error
+        tol = max(1e-9 * length_k, WALL_OVERLAP * diameter)
         if x - half < -tol or x + half > length_k + tol:
             fail(t.field("position"), list(p.position), f"the particle spans {name} = [{x - half:g}, {x + half:g}] m "
-                                                        f"and sticks out of the {boundaries[name]} walls at 0 and {length_k:g} m")
+                                                        f"and sticks out of the {boundaries[name]} walls at 0 and {length_k:g} m "
+                                                        f"by more than {WALL_OVERLAP:g} of its diameter")
     return p
 
 
