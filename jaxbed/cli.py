@@ -210,7 +210,8 @@ def parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=cmd_scenes)
 
     pl = sub.add_parser("plot", help="plot run files (Derksen panels for runs with an alien and a bed), or a "
-                        "sweep of depth and final angle over several runs (--sweep), or several runs' histories overlaid (--compare)")
+                        "sweep of depth and final angle over several runs (--sweep), or several runs' histories "
+                        "overlaid (--compare)")
     pl.add_argument("runs", nargs="+", metavar="run.h5")
     pl.add_argument("--out", help="folder for the figures (default: next to the (first) run file)")
     pl.add_argument("--sweep", metavar="PARAMETER", help="plot s and Psi_inf of all the run files against "

@@ -49,7 +49,8 @@ from .packing import (
 )
 from .store import load_bed, save_bed
 
-__all__ = ["BedPreparationError", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry"]
+__all__ = ["BedPreparationError", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed",
+           "settle_dry"]
 
 _CACHE_VERSION = "settle-1"
 
@@ -382,10 +383,10 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     d_sphere = (cylinder_bed_sphere_diameter(d_b) if cylinder else d_b) + 0.4 * contact_range
     packing = grow_packing(n, d_sphere, lateral=(lx, ly), target_phi=phi, seed=seed)
     if not packing.converged:
-        raise BedPreparationError(f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} "
-                           f"in a {lx:g}×{ly:g} box after {packing.iterations} steps (max overlap "
-                           f"{packing.max_overlap:.1e} d); thin boxes jam early: try another seed (run.seed), a lower "
-                                  "phi or a smaller lateral size")
+        raise BedPreparationError(
+            f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} in a "
+            f"{lx:g}×{ly:g} box after {packing.iterations} steps (max overlap {packing.max_overlap:.1e} d); thin "
+            "boxes jam early: try another seed (run.seed), a lower phi or a smaller lateral size")
     pos = np.array(packing.positions)
     nz = packing.box[2] + 2.0 * d_b if height_db is None else height_db * d_b
     nz = int(math.ceil(nz - 1e-9))
