@@ -66,8 +66,9 @@ class ContactParams(eqx.Module):
     @staticmethod
     def create(stiffness, friction=0.25, wall_friction=None, tangential_stiffness=None, n_groups: int = 1,
                contact_range=0.1, lubrication_range=1.0, lubrication_min_gap=None, viscosity=0.0, damping=0.0,
-               friction_width=0.0, contact_width=0.0, cylinder_markers=None, dtype=jnp.float32):
-        """Scalars broadcast: `friction` to (G, G), `wall_friction` (default: friction of group 0) to (G,)."""
+               friction_width=0.0, contact_width=0.0, dtype=jnp.float32):
+        """Scalars broadcast: `friction` to (G, G), `wall_friction` (default: friction of group 0) to (G,).
+        The cylinder marker templates are added by `add_contacts`, with the shapes they belong to."""
         mu = jnp.broadcast_to(jnp.asarray(friction, dtype), (n_groups, n_groups))
         if float(jnp.max(jnp.abs(mu - mu.T))) > 0:
             raise ValueError(f"ContactParams.friction = {mu.tolist()} must be symmetric")
@@ -89,11 +90,8 @@ class ContactParams(eqx.Module):
             raise ValueError(f"ContactParams.friction_width = {friction_width}; must lie in [0, 1]")
         kt = stiffness if tangential_stiffness is None else tangential_stiffness
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-        # one (M, 3) template for equal cylinders, or (K, M, 3) with `ContactConfig.cylinder_shapes`
-        markers = None if cylinder_markers is None else f(cylinder_markers).reshape(-1, *jnp.shape(cylinder_markers)[-2:])
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
-                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width),
-                             markers)
+                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width))
 
 
 def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text"):

@@ -72,7 +72,7 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
                               smooth_friction=float(contact_params.friction_width) > 0,
                               smooth_contact=float(contact_params.contact_width) > 0,
                               support_width=marker_spacing if support_width is None else support_width)
-    if cc.cylinder_pairs and contact_params.cylinder_markers is None:
+    if cc.cylinder_pairs:  # templates and the shapes that index them are built together, here only
         markers, weights, shapes = cylinder_templates(props, marker_spacing)
         cc = dataclasses.replace(cc, cylinder_shapes=shapes)
         contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype),
