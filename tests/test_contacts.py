@@ -135,6 +135,34 @@ def test_lubrication_deceleration_follows_the_analytic_law():
     assert gap[window][-1] < 0.15  # it really went through the lubrication range down to contact
 
 
+
+def test_lubrication_coefficient_of_sphere_cylinder_pairs_uses_the_cylinder_diameter():
+    """Spheres (d = 4) approaching the end face and the side of a fixed cylinder (d_c = 8, ℓ = 6) at
+    δ = 0.5 feel kⁿ(1/δ − 1/δ_d)|Δuⁿ| with the paper's kⁿ = (3/8)πρν d_c² (DESIGN §2), a sphere of d = 8
+    the harmonic sphere–sphere value 6πρν (a₁a₂/(a₁ + a₂))²; two cylinders take the larger diameter."""
+    from jaxbed.contacts.laws import lubrication_radius
+
+    nu, v, gap = 0.05, 0.01, 0.5
+    props = ParticleProperties.create([CYLINDER, SPHERE, SPHERE, SPHERE, SPHERE], [8.0, 4.0, 4.0, 8.0, 4.0],
+                                      [6.0, 0.0, 0.0, 0.0, 0.0], density=2.0, fixed=[True, False, False, True, False],
+                                      dtype=F64)
+    ps = ParticleState.create([[16.0, 16.0, 10.0], [16.0, 16.0, 13.0 + 2.0 + gap], [16.0 + 4.0 + 2.0 + gap, 16.0, 10.0],
+                               [30.0, 16.0, 24.0], [30.0 - 4.0 - 2.0 - gap, 16.0, 24.0]],
+                              velocity=[[0, 0, 0], [0, 0, -v], [-v, 0, 0], [0, 0, 0], [v, 0, 0]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=0.0, viscosity=nu, dtype=F64)
+    config, params, state = dry_simulation((40, 32, 32), props, ps, cp, precision="float64", friction=False)
+    f, _, _ = contact_loads(state.particles, params.particles, params.contacts, state.contacts, config.contacts)
+    f = np.asarray(f)
+    law = (1.0 / gap - 1.0) * v
+    paper = 3.0 / 8.0 * math.pi * nu * 8.0**2 * law
+    np.testing.assert_allclose(f[1], [0.0, 0.0, paper], rtol=1e-10, atol=1e-14)  # end face
+    np.testing.assert_allclose(f[2], [paper, 0.0, 0.0], rtol=1e-10, atol=1e-14)  # curved side
+    np.testing.assert_allclose(f[4], [-6.0 * math.pi * nu * (2.0 * 4.0 / 6.0) ** 2 * law, 0.0, 0.0], rtol=1e-10)
+    np.testing.assert_allclose(f[0] + f[1] + f[2], 0.0, atol=1e-14)  # third law
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, True, True)), 2.0)  # the larger cylinder, d/4
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, False, True)), 2.0)
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 6.0, False, False)), 2.0)
+
 # ---- friction ----------------------------------------------------------------------------------------
 
 

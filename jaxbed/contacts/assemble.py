@@ -20,8 +20,8 @@ from jax import Array
 
 from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState, angular_momentum
 from . import geometry
-from .laws import (SMOOTH_REACH, ContactParams, lubrication_coefficient, lubrication_force, spring_force,
-                   tangential_spring)
+from .laws import (SMOOTH_REACH, ContactParams, lubrication_coefficient, lubrication_force, lubrication_radius,
+                   spring_force, tangential_spring)
 from .neighbours import NeighbourGrid, PairList, build_pairs, minimum_image, needs_rebuild, remap
 
 
@@ -163,7 +163,8 @@ def _pair_loads(a, b, xb, spring, p: ParticleState, props: ParticleProperties, c
                                                                                        point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
-        k_lub = lubrication_coefficient(r[a], r[b], nu)
+        cyl_a, cyl_b = (props.kind[a] == CYLINDER, props.kind[b] == CYLINDER) if config.has_cylinders else (False,) * 2
+        k_lub = lubrication_coefficient(lubrication_radius(r[a], r[b], cyl_a, cyl_b), nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
         mu = cp.friction[props.group[a], props.group[b]]
@@ -184,7 +185,7 @@ def _wall_loads(x, q, v, w, kind, r, h, group, spring, wall, cp: ContactParams, 
     du = -_surface_velocity(v, w, x, point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
-        k_lub = lubrication_coefficient(r, None, nu)
+        k_lub = lubrication_coefficient(r, nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
         spring, friction = tangential_spring(spring, normal, du, config.closed(gap, cp), fn_mag,

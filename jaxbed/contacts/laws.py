@@ -6,8 +6,9 @@ contact point and Δuⁿ = Δu·n (negative when approaching). Every law returns
 body 2 receives the opposite force at the same point (Newton's third law is built into the assembly).
 
   lubrication  F₁ = kⁿ (1/δ_e − 1/δ_d) Δuⁿ n        for δ < δ_d, δ_e = max(δ, δ_min)
-               kⁿ = 6πρν a*², a* = a₁a₂/(a₁ + a₂) (a wall: a* = a₁); equal spheres of diameter d give
-               the paper's (3/8)πρν d²; cylinders enter with their radius.
+               kⁿ = 6πρν a*², a* = a₁a₂/(a₁ + a₂) for two spheres (a wall: a* = a₁); equal spheres of
+               diameter d give the paper's (3/8)πρν d²; a pair with a cylinder takes the paper's
+               (3/8)πρν d_c² with the cylinder's diameter (`lubrication_radius`).
   spring       F₁ = −k (δ₀ − δ) n                    for δ < δ₀
                (`contact_width` w > 0: −k w softplus((δ₀ − δ)/w) n, smooth at the onset of contact,
                the hard law as w → 0)
@@ -114,9 +115,24 @@ def _norm(v):
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
 
 
-def lubrication_coefficient(a1, a2, viscosity):
-    """kⁿ = 6πρν a*², a* = a₁a₂/(a₁ + a₂); a₂ = None for a wall (a* = a₁). ρ = 1."""
-    a_star = a1 if a2 is None else a1 * a2 / (a1 + a2)
+def lubrication_radius(a1, a2, cylinder1=False, cylinder2=False):
+    """a* of kⁿ = 6πρν a*² for a pair of bodies of radii a₁, a₂.
+
+    Two spheres: a* = a₁a₂/(a₁ + a₂), Reynolds' sphere–sphere value (equal spheres of diameter d:
+    a* = d/4, the paper's kⁿ = (3/8)πρν d²). A pair with a cylinder: the paper's rule, kⁿ = (3/8)πρν d_c²
+    with d_c the cylinder's diameter (the larger one of two cylinders), a* = d_c/4. For the paper's
+    d_c = 2d_s this equals the Reynolds coefficient of the sphere against a flat end face, 6πρν a_s², and
+    is ≈ 1.5× that against the curved side, 6πρν a_s·a_s a_c/(a_s + a_c) (Derksen 2015, Eq. 1).
+    """
+    harmonic = a1 * a2 / (a1 + a2)
+    if cylinder1 is False and cylinder2 is False:
+        return harmonic
+    cylinder = jnp.maximum(jnp.where(cylinder1, a1, 0.0), jnp.where(cylinder2, a2, 0.0))
+    return jnp.where(cylinder > 0.0, 0.5 * cylinder, harmonic)
+
+
+def lubrication_coefficient(a_star, viscosity):
+    """kⁿ = 6πρν a*² [ρ₀Δx³/Δt] (ρ = 1): a* from `lubrication_radius`, or a* = a₁ against a wall."""
     return 6.0 * math.pi * viscosity * a_star * a_star
 
 
