@@ -617,23 +617,36 @@ def image_contact_angle(length: float, diameter: float, period: float) -> float 
     return max(0.0, math.degrees(math.asin(period / reach) - math.atan2(diameter, length)))
 
 
-def _periodic_image_warnings(particles, size, boundaries) -> list[str]:
+def _periodic_image_warnings(particles, size, boundaries, reach: float) -> list[str]:
     """A free cylinder that can reach its own image across a periodic axis (contacts with one's own image
-    are not modelled, and the solid fraction sees only the part within half a period of the centre)."""
+    are not modelled, and the solid fraction sees only the part within half a period of the centre), or
+    touch one neighbour through two of its periodic images at once (the contact model sees the nearer
+    one only). Both happen past a lean angle from `image_contact_angle`: the second with the period less
+    the neighbour's widest extent w and twice the interaction range δ_d (`reach`, m), ℓ sin Ψ + d cos Ψ
+    + w + 2δ_d ≥ L."""
     out = []
+    widths = [p.diameter if p.shape != "cylinder" else math.hypot(p.length, p.diameter) for p in particles]
+    plane_of = {"x": "y–z", "y": "x–z", "z": "x–y"}
     for axis, period in zip("xyz", size):
         if boundaries[axis] != "periodic":
             continue
+        own = pair = None
         for i, p in enumerate(particles):
             if p.shape != "cylinder" or p.fixed:
                 continue
             angle = image_contact_angle(p.length, p.diameter, period)
-            if angle is not None:
-                plane = {"x": "y–z", "y": "x–z", "z": "x–y"}[axis]
-                out.append(f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m spans "
-                           f"the periodic {axis} extent {period:g} m, touching its own image (not modelled), once its "
-                           f"axis leans more than {angle:.1f}° out of the {plane} plane")
-                break  # one line per axis
+            if own is None and angle is not None:
+                own = (f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m spans "
+                       f"the periodic {axis} extent {period:g} m, touching its own image (not modelled), once its "
+                       f"axis leans more than {angle:.1f}° out of the {plane_of[axis]} plane")
+            w = max((widths[j] for j in range(len(particles)) if j != i), default=0.0)
+            angle = image_contact_angle(p.length, p.diameter, period - w - 2.0 * reach) if w > 0 else None
+            if pair is None and angle is not None:
+                pair = (f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m can touch "
+                        f"a neighbour {w:g} m wide through two of its periodic {axis} images at once (the contact "
+                        f"model sees the nearer one only), once its axis leans more than {angle:.1f}° out of the "
+                        f"{plane_of[axis]} plane")
+        out += [line for line in (own, pair) if line is not None]  # one line of each kind per axis
     return out
 
 
@@ -686,7 +699,9 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
             warnings.append("fluid.initial.kind = 'shear_wave' is periodic in z but domain.boundaries.z is not")
     if particles and (dmin := min(p.diameter for p in particles)) / numerics.dx < 4:
         warnings.append(f"smallest particle diameter {dmin:g} m is only {dmin / numerics.dx:.3g} cells (< 4)")
-    warnings += _periodic_image_warnings(particles, size, boundaries)
+    reach = ((contact.lubrication_range if contact.lubrication else contact.spring_range) * numerics.dx
+             if contact.enabled else 0.0)  # δ_d (m), how far apart two bodies interact
+    warnings += _periodic_image_warnings(particles, size, boundaries, reach)
     scene = Scene(
         name=name, description=description, scenario=scenario, domain_size=size, boundaries=boundaries,
         wall_velocity=walls, fluid=fluid, numerics=numerics, particles=particles, contact=contact, run=run,

@@ -337,4 +337,28 @@ def test_a_cylinder_that_can_reach_its_own_periodic_image_is_warned_about():
     from jaxbed.scene import preview_scene
 
     assert sum("own image" in w for w in preview_scene("lateral_8").warnings) == 2
-    assert not any("own image" in w for w in preview_scene("base_case").warnings)
+    assert not any("image" in w for w in preview_scene("base_case").warnings)
+
+
+def test_a_cylinder_that_can_touch_a_neighbour_through_two_periodic_images_is_warned_about():
+    """ℓ sin Ψ + d cos Ψ + w + 2δ_d ≥ L: a cylinder ℓ = 6 cm, d = 2 cm (widest extent √40 = 6.32 cm) in
+    8 cm periods with δ_d = one 2 mm cell: 1 cm spheres never (8 − 1 − 0.4 = 6.6 > 6.32); 2 cm spheres
+    past Ψ = asin(5.6/√40) − atan(2/6) = 43.9° (lying along x, Ψ = 90°, it can); without contacts δ_d = 0."""
+    def scene(d_sphere, contact=True):
+        data = {"domain": {"size": [0.08, 0.08, 0.16]}, "fluid": {"viscosity": 1e-6},
+                "numerics": {"dx": 0.002, "tau": 0.6}, "run": {"duration": 0.01},
+                "particle": [{"shape": "cylinder", "diameter": 0.02, "length": 0.06, "density": 2000.0,
+                              "position": [0.04, 0.04, 0.08], "orientation": "horizontal"},
+                             {"shape": "sphere", "diameter": d_sphere, "density": 1100.0,
+                              "position": [0.04, 0.04, 0.02]}]}
+        if contact:
+            data["contact"] = {"friction": 0.25}
+        return [w for w in load_scene(data).warnings if "two of its periodic" in w]
+
+    assert scene(0.01) == []
+    lines = scene(0.02)
+    expected = math.degrees(math.asin(5.6 / math.sqrt(40.0)) - math.atan(2.0 / 6.0))
+    assert len(lines) == 2 and "x images" in lines[0] and "y images" in lines[1]
+    assert f"{expected:.1f}°" in lines[0] and "0.02 m wide" in lines[0]
+    bare = math.degrees(math.asin(6.0 / math.sqrt(40.0)) - math.atan(2.0 / 6.0))
+    assert all(f"{bare:.1f}°" in w for w in scene(0.02, contact=False))  # without contacts δ_d = 0
