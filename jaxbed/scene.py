@@ -626,6 +626,8 @@ def _periodic_image_warnings(particles, size, boundaries, reach: float) -> list[
     + w + 2δ_d ≥ L."""
     out = []
     widths = [p.diameter if p.shape != "cylinder" else math.hypot(p.length, p.diameter) for p in particles]
+    order = sorted(range(len(widths)), key=widths.__getitem__)[-2:]  # the two widest bodies
+    widest_other = lambda i: next((widths[j] for j in reversed(order) if j != i), 0.0)  # noqa: E731
     plane_of = {"x": "y–z", "y": "x–z", "z": "x–y"}
     for axis, period in zip("xyz", size):
         if boundaries[axis] != "periodic":
@@ -639,7 +641,7 @@ def _periodic_image_warnings(particles, size, boundaries, reach: float) -> list[
                 own = (f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m spans "
                        f"the periodic {axis} extent {period:g} m, touching its own image (not modelled), once its "
                        f"axis leans more than {angle:.1f}° out of the {plane_of[axis]} plane")
-            w = max((widths[j] for j in range(len(particles)) if j != i), default=0.0)
+            w = widest_other(i)
             angle = image_contact_angle(p.length, p.diameter, period - w - 2.0 * reach) if w > 0 else None
             if pair is None and angle is not None:
                 pair = (f"particle[{i}]: a cylinder of length {p.length:g} m and diameter {p.diameter:g} m can touch "
