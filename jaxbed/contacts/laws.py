@@ -119,10 +119,10 @@ def lubrication_radius(a1, a2, cylinder1=False, cylinder2=False):
     """a* of kⁿ = 6πρν a*² for a pair of bodies of radii a₁, a₂.
 
     Two spheres: a* = a₁a₂/(a₁ + a₂), Reynolds' sphere–sphere value (equal spheres of diameter d:
-    a* = d/4, the paper's kⁿ = (3/8)πρν d²). A pair with a cylinder: the paper's rule, kⁿ = (3/8)πρν d_c²
-    with d_c the cylinder's diameter (the larger one of two cylinders), a* = d_c/4. For the paper's
-    d_c = 2d_s this equals the Reynolds coefficient of the sphere against a flat end face, 6πρν a_s², and
-    is ≈ 1.5× that against the curved side, 6πρν a_s·a_s a_c/(a_s + a_c) (Derksen 2015, Eq. 1).
+    a* = d/4, the paper's kⁿ = (3/8)πρν d²). A pair with a cylinder: the paper's rule (Derksen 2015, Eq. 1),
+    kⁿ = (3/8)πρν d_c² with d_c the cylinder's diameter (the larger one of two cylinders), a* = d_c/4. For
+    the paper's d_c = 2d_s this equals the Reynolds coefficient of the sphere against a flat end face,
+    6πρν a_s², and is ≈ 1.5× the estimate against the curved side, 6πρν a_s·a_s a_c/(a_s + a_c).
     """
     harmonic = a1 * a2 / (a1 + a2)
     if cylinder1 is False and cylinder2 is False:
