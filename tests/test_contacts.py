@@ -135,7 +135,6 @@ def test_lubrication_deceleration_follows_the_analytic_law():
     assert gap[window][-1] < 0.15  # it really went through the lubrication range down to contact
 
 
-
 def test_lubrication_coefficient_of_sphere_cylinder_pairs_uses_the_cylinder_diameter():
     """Spheres (d = 4) approaching the end face and the side of a fixed cylinder (d_c = 8, ℓ = 6) at
     δ = 0.5 feel kⁿ(1/δ − 1/δ_d)|Δuⁿ| with the paper's kⁿ = (3/8)πρν d_c² (DESIGN §2), a sphere of d = 8
@@ -159,9 +158,11 @@ def test_lubrication_coefficient_of_sphere_cylinder_pairs_uses_the_cylinder_diam
     np.testing.assert_allclose(f[2], [paper, 0.0, 0.0], rtol=1e-10, atol=1e-14)  # curved side
     np.testing.assert_allclose(f[4], [-6.0 * math.pi * nu * (2.0 * 4.0 / 6.0) ** 2 * law, 0.0, 0.0], rtol=1e-10)
     np.testing.assert_allclose(f[0] + f[1] + f[2], 0.0, atol=1e-14)  # third law
-    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, True, True)), 2.0)  # the larger cylinder, d/4
-    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, False, True)), 2.0)
-    np.testing.assert_allclose(float(lubrication_radius(3.0, 6.0, False, False)), 2.0)
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, (True, True))), 2.0)  # the larger cylinder, d/4
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 4.0, (False, True))), 2.0)
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 6.0, (False, False))), 2.0)
+    np.testing.assert_allclose(float(lubrication_radius(3.0, 6.0)), 2.0)
+
 
 # ---- friction ----------------------------------------------------------------------------------------
 

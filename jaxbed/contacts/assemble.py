@@ -163,8 +163,8 @@ def _pair_loads(a, b, xb, spring, p: ParticleState, props: ParticleProperties, c
                                                                                        point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
-        cyl_a, cyl_b = (props.kind[a] == CYLINDER, props.kind[b] == CYLINDER) if config.has_cylinders else (False,) * 2
-        k_lub = lubrication_coefficient(lubrication_radius(r[a], r[b], cyl_a, cyl_b), nu)
+        cylinders = (props.kind[a] == CYLINDER, props.kind[b] == CYLINDER) if config.has_cylinders else None
+        k_lub = lubrication_coefficient(lubrication_radius(r[a], r[b], cylinders), nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
         mu = cp.friction[props.group[a], props.group[b]]

@@ -115,8 +115,9 @@ def _norm(v):
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
 
 
-def lubrication_radius(a1, a2, cylinder1=False, cylinder2=False):
-    """a* of kⁿ = 6πρν a*² for a pair of bodies of radii a₁, a₂.
+def lubrication_radius(a1, a2, cylinders=None):
+    """a* of kⁿ = 6πρν a*² for a pair of bodies of radii a₁, a₂; `cylinders` = (is 1 a cylinder, is 2 a
+    cylinder), or None when both are spheres (no cylinder code is traced).
 
     Two spheres: a* = a₁a₂/(a₁ + a₂), Reynolds' sphere–sphere value (equal spheres of diameter d:
     a* = d/4, the paper's kⁿ = (3/8)πρν d²). A pair with a cylinder: the paper's rule (Derksen 2015, Eq. 1),
@@ -125,9 +126,9 @@ def lubrication_radius(a1, a2, cylinder1=False, cylinder2=False):
     6πρν a_s², and is ≈ 1.5× the estimate against the curved side, 6πρν a_s·a_s a_c/(a_s + a_c).
     """
     harmonic = a1 * a2 / (a1 + a2)
-    if cylinder1 is False and cylinder2 is False:
+    if cylinders is None:
         return harmonic
-    cylinder = jnp.maximum(jnp.where(cylinder1, a1, 0.0), jnp.where(cylinder2, a2, 0.0))
+    cylinder = jnp.maximum(jnp.where(cylinders[0], a1, 0.0), jnp.where(cylinders[1], a2, 0.0))
     return jnp.where(cylinder > 0.0, 0.5 * cylinder, harmonic)
 
 
