@@ -176,6 +176,9 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
         if "reverse" in modes:
             cases[f"reverse-mode gradient ({k} stored States)"] = grad_with(ReverseMode(stored_states=k))
             cases["reverse-mode gradient (every step checkpointed)"] = grad_with(ReverseMode())
+            if not dry:  # the baseline of the collision's hand-written adjoint (fluid.adjoint): JAX's own
+                cases[f"reverse-mode gradient ({k} stored States, autodiff collision)"] = grad_with(
+                    ReverseMode(stored_states=k, hand_adjoint=False))
         built = {name: _compiled(fn, th, tg) for name, fn in cases.items()}
         # every case timed in turn within each repeat, so a drift of the machine's speed hits them alike;
         # the ratio to the forward run is the median of the per-repeat ratios
@@ -191,7 +194,8 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
             rows.append(row)
             print(f"cost {row['scene']} {name}: {row['median_s']:.3f} s ({row['time_ratio']:.2f}x, "
                   f"{row['time_ratio_per_parameter']:.2f}x per parameter of {len(names)}), temp "
-                  f"{(temp or 0) / 2**20:.1f} MiB, State {state_bytes / 2**20:.2f} MiB", flush=True)
+                  f"{(temp or 0) / 2**20:.1f} MiB = {(temp or 0) / state_bytes:.1f} States of {state_bytes / 2**20:.2f} MiB",
+                  flush=True)
     return rows
 
 

@@ -11,6 +11,8 @@ parameters: the gradient of the loss ½|r|² is Jᵀr and the Gauss–Newton cur
                   (`CheckpointedChunks`; None: one State per step, `CheckpointedStep`;
                   `checkpoint=False`: a plain scan storing every intermediate, for short horizons
                   and for checking the checkpointed ones). For many parameters and few residuals.
+                  The checkpointed policies run the regularized collision with its hand-written
+                  adjoint (`fluid.adjoint`; `hand_adjoint=False`: JAX's own differentiation).
 """
 
 from __future__ import annotations
@@ -56,10 +58,12 @@ class ForwardMode(GradientMode):
 
 @dataclass(frozen=True)
 class ReverseMode(GradientMode):
-    """Reverse mode through a checkpointed rollout; `stored_states` the number of chunk-boundary States."""
+    """Reverse mode through a checkpointed rollout; `stored_states` the number of chunk-boundary States,
+    `hand_adjoint` whether the collision uses its hand-written adjoint (`rollout.CheckpointedStep`)."""
 
     stored_states: int | None = None
     checkpoint: bool = True
+    hand_adjoint: bool = True
 
     def __post_init__(self):
         if self.stored_states is not None and int(self.stored_states) < 1:
@@ -69,8 +73,8 @@ class ReverseMode(GradientMode):
         if not self.checkpoint:
             return PlainScan()
         if self.stored_states is None:
-            return CheckpointedStep()
-        return CheckpointedChunks.for_states(n_steps, self.stored_states)
+            return CheckpointedStep(self.hand_adjoint)
+        return CheckpointedChunks.for_states(n_steps, self.stored_states, self.hand_adjoint)
 
     def residuals_and_jacobian(self, fn, theta):
         return _residuals_and(jax.jacrev, fn, theta)

@@ -33,6 +33,11 @@ class CollisionOperator(abc.ABC):
     def __call__(self, f, drho, u, force, omega, lattice: VelocitySet):
         """Post-collision populations, a tuple of Q arrays (nx, ny, nz)."""
 
+    def for_reverse_mode(self) -> "CollisionOperator":
+        """The same operator with a memory-lean hand-written reverse-mode adjoint where one exists
+        (`fluid.adjoint`); itself otherwise. Used by the checkpointed rollout policies."""
+        return self
+
 
 def _common(u, force):
     usq = dot3(u, u)
@@ -116,48 +121,66 @@ class Regularized(CollisionOperator):
     name: str = "regularized"
 
     def __call__(self, f, drho, u, force, omega, lattice):
-        usq, uf = _common(u, force)
-        c = lattice.c
-        rho = 1.0 + drho
-        # Π^neq_ab = Σ_q c_a c_b f̃_q − (δρ c_s² δ_ab + ρ u_a u_b): the second moment of f^eq is
-        # exact on D3Q19/D3Q27, so no per-direction equilibrium is needed for it (6 components).
-        pairs = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)]
-        pi = {}
-        for a, b in pairs:
-            acc = 0.0
-            for q in range(lattice.q):
-                cc = int(c[q, a] * c[q, b])
-                if cc:
-                    acc = acc + (f[q] if cc > 0 else -f[q])
-            pi[(a, b)] = acc - rho * u[a] * u[b] - (CS2 * drho if a == b else 0.0)
         # Materialise Π^neq once: left to itself XLA fuses the six sums over f into each of the Q
         # output fusions and evaluates them Q times (2.8× slower at 64³ on the CPU, benchmarks/RESULTS.md).
-        stacked = jax.lax.optimization_barrier(jnp.stack([pi[ab] for ab in pairs]))
-        pi = {ab: stacked[i] for i, ab in enumerate(pairs)}
-        trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
-        relax = 1.0 - omega
-        # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π is even in c_q: computed once per ±c pair.
-        projected = {}
-        out = []
+        pi = jax.lax.optimization_barrier(nonequilibrium_stress(f, drho, u, lattice))
+        return regularized_post(pi, drho, u, force, omega, lattice)
+
+    def for_reverse_mode(self) -> CollisionOperator:
+        from .adjoint import RegularizedAdjoint
+
+        return RegularizedAdjoint()
+
+
+STRESS_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+"""The six independent components (a, b) of a symmetric 3 × 3 tensor, in the order of stacked arrays."""
+
+
+def nonequilibrium_stress(f, drho, u, lattice: VelocitySet):
+    """Π^neq_ab = Σ_q c_a c_b f̃_q − (δρ c_s² δ_ab + ρ u_a u_b), stacked (6, nx, ny, nz) in `STRESS_PAIRS`
+    order: the second moment of f^eq is exact on D3Q19/D3Q27, so no per-direction equilibrium is needed."""
+    c = lattice.c
+    rho = 1.0 + drho
+    out = []
+    for a, b in STRESS_PAIRS:
+        acc = 0.0
         for q in range(lattice.q):
-            key = min(q, int(lattice.opposite[q]))
-            if key not in projected:
-                qpi = -CS2 * trace
-                for a, b in pairs:
-                    cc = int(c[q, a] * c[q, b])
-                    if cc:
-                        term = pi[(a, b)] * (1 if a == b else 2)
-                        qpi = qpi + (term if cc > 0 else -term)
-                projected[key] = relax * (float(lattice.w[q]) / (2.0 * CS2 * CS2)) * qpi
-            post = equilibrium_q(lattice, q, drho, u, usq) + projected[key]
-            if force is not None:
-                # f̃ − f^eq(u) carries the first moment j − ρu = −F/2 (u is half-shifted); BGK relaxes
-                # it by (1 − ω), the projection above drops it: restore it so that the momentum
-                # gained per step is F for every ω, not (3 − ω) F/2.
-                first = (1.0 - omega) * (float(lattice.w[q]) / (2.0 * CS2)) * c_dot(lattice, q, force)
-                post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf) - first
-            out.append(post)
-        return tuple(out)
+            cc = int(c[q, a] * c[q, b])
+            if cc:
+                acc = acc + (f[q] if cc > 0 else -f[q])
+        out.append(acc - rho * u[a] * u[b] - (CS2 * drho if a == b else 0.0))
+    return jnp.stack(out)
+
+
+def regularized_post(pi_stacked, drho, u, force, omega, lattice: VelocitySet):
+    """Post-collision populations of `Regularized` from Π^neq (6, ...) (`nonequilibrium_stress`) and the fields."""
+    usq, uf = _common(u, force)
+    c = lattice.c
+    pi = {ab: pi_stacked[i] for i, ab in enumerate(STRESS_PAIRS)}
+    trace = pi[(0, 0)] + pi[(1, 1)] + pi[(2, 2)]
+    relax = 1.0 - omega
+    # Q_q : Π = Σ_ab c_a c_b Π_ab − c_s² tr Π is even in c_q: computed once per ±c pair.
+    projected = {}
+    out = []
+    for q in range(lattice.q):
+        key = min(q, int(lattice.opposite[q]))
+        if key not in projected:
+            qpi = -CS2 * trace
+            for a, b in STRESS_PAIRS:
+                cc = int(c[q, a] * c[q, b])
+                if cc:
+                    term = pi[(a, b)] * (1 if a == b else 2)
+                    qpi = qpi + (term if cc > 0 else -term)
+            projected[key] = relax * (float(lattice.w[q]) / (2.0 * CS2 * CS2)) * qpi
+        post = equilibrium_q(lattice, q, drho, u, usq) + projected[key]
+        if force is not None:
+            # f̃ − f^eq(u) carries the first moment j − ρu = −F/2 (u is half-shifted); BGK relaxes
+            # it by (1 − ω), the projection above drops it: restore it so that the momentum
+            # gained per step is F for every ω, not (3 − ω) F/2.
+            first = (1.0 - omega) * (float(lattice.w[q]) / (2.0 * CS2)) * c_dot(lattice, q, force)
+            post = post + (1.0 - 0.5 * omega) * guo_source_q(lattice, q, u, force, uf) - first
+        out.append(post)
+    return tuple(out)
 
 
 COLLISIONS = {"bgk": BGK, "trt": TRT, "regularized": Regularized}
