@@ -59,15 +59,20 @@ def _dot(x, y):
     return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
+def _post_and_stress(lattice, f, drho, u, force, omega):
+    """(post-collision populations, Π^neq) as `Regularized` computes them (Π^neq materialised once)."""
+    pi = jax.lax.optimization_barrier(nonequilibrium_stress(f, drho, u, lattice))
+    return regularized_post(pi, drho, u, force, omega, lattice), pi
+
+
 @partial(jax.custom_vjp, nondiff_argnums=(0,))
 def _collide(lattice, f, drho, u, force, omega):
-    pi = jax.lax.optimization_barrier(nonequilibrium_stress(f, drho, u, lattice))
-    return regularized_post(pi, drho, u, force, omega, lattice)
+    return _post_and_stress(lattice, f, drho, u, force, omega)[0]
 
 
 def _collide_fwd(lattice, f, drho, u, force, omega):
-    pi = jax.lax.optimization_barrier(nonequilibrium_stress(f, drho, u, lattice))
-    return regularized_post(pi, drho, u, force, omega, lattice), (pi, drho, u, force, omega)
+    post, pi = _post_and_stress(lattice, f, drho, u, force, omega)
+    return post, (pi, drho, u, force, omega)
 
 
 def _collide_bwd(lattice, residuals, g):
@@ -77,7 +82,8 @@ def _collide_bwd(lattice, residuals, g):
     a0, av, b_pairs = _weighted_moments(g, lattice)
     b = _sym(b_pairs)
     relax = 1.0 - omega
-    k_pairs = {ab: (relax / (2.0 * CS2 * CS2)) * (v - (CS2 * a0 if ab[0] == ab[1] else 0.0)) for ab, v in b_pairs.items()}
+    k_pairs = {ab: (relax / (2.0 * CS2 * CS2)) * (v - (CS2 * a0 if ab[0] == ab[1] else 0.0))
+               for ab, v in b_pairs.items()}
     k = _sym(k_pairs)
     bu, ku = _matvec(b, uu), _matvec(k, uu)
     usq, ua = _dot(uu, uu), _dot(uu, av)
@@ -85,13 +91,13 @@ def _collide_bwd(lattice, residuals, g):
 
     c = lattice.c
     f_bar = []
-    for q in range(lattice.q):
-        acc = 0.0
+    for q in range(lattice.q):  # f̄_q = c_q · K · c_q: zero for the rest population
+        acc = jnp.zeros_like(g[q])
         for a, bb in STRESS_PAIRS:
             cc = int(c[q, a] * c[q, bb]) * (1 if a == bb else 2)
             if cc:
                 acc = acc + cc * k_pairs[(a, bb)]
-        f_bar.append(acc + jnp.zeros_like(g[q]))
+        f_bar.append(acc)
     drho_bar = (a0 + ua / CS2 + _dot(uu, bu) / (2.0 * CS2 * CS2) - usq * a0 / (2.0 * CS2)
                 - _dot(uu, ku) - CS2 * trace_k)
     u_bar = [rho * (av[a] / CS2 + bu[a] / (CS2 * CS2) - uu[a] * a0 / CS2) - 2.0 * rho * ku[a] for a in range(3)]
