@@ -14,7 +14,7 @@ from jaxbed.fluid import NoSlip, Periodic, Regularized
 from jaxbed.fluid.adjoint import RegularizedAdjoint
 from jaxbed.lattice import D3Q19, D3Q27
 from jaxbed.params import Params
-from jaxbed.rollout import CheckpointedStep, advance
+from jaxbed.rollout import CheckpointedStep, PlainScan, advance
 from jaxbed.state import initial_state
 
 jax.config.update("jax_enable_x64", True)
@@ -90,8 +90,6 @@ def test_forward_mode_through_checkpointed_steps_needs_the_autodiff_collision():
     def kinetic(omega, policy):
         params = Params(omega=omega, body_force=jnp.asarray([1e-5, 0.0, 0.0]), gravity=jnp.zeros(3))
         return sum(jnp.sum(fq * fq) for fq in advance(state, params, config, 3, policy).f)
-
-    from jaxbed.rollout import PlainScan
 
     om = (jnp.float64(1.6),)
     with pytest.raises(TypeError, match="custom_vjp"):

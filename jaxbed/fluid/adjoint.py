@@ -34,6 +34,7 @@ import jax.numpy as jnp
 
 from ..lattice import CS2, VelocitySet
 from .collision import STRESS_PAIRS, Regularized, nonequilibrium_stress, regularized_post
+from .forcing import dot3
 
 
 def _weighted_moments(g, lattice: VelocitySet):
@@ -53,10 +54,6 @@ def _sym(pairs):
 
 def _matvec(m, v):
     return [sum(m[a][b] * v[b] for b in range(3)) for a in range(3)]
-
-
-def _dot(x, y):
-    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
 def _post_and_stress(lattice, f, drho, u, force, omega):
@@ -86,7 +83,7 @@ def _collide_bwd(lattice, residuals, g):
                for ab, v in b_pairs.items()}
     k = _sym(k_pairs)
     bu, ku = _matvec(b, uu), _matvec(k, uu)
-    usq, ua = _dot(uu, uu), _dot(uu, av)
+    usq, ua = dot3(uu, uu), dot3(uu, av)
     trace_k = k[0][0] + k[1][1] + k[2][2]
 
     c = lattice.c
@@ -98,8 +95,8 @@ def _collide_bwd(lattice, residuals, g):
             if cc:
                 acc = acc + cc * k_pairs[(a, bb)]
         f_bar.append(acc)
-    drho_bar = (a0 + ua / CS2 + _dot(uu, bu) / (2.0 * CS2 * CS2) - usq * a0 / (2.0 * CS2)
-                - _dot(uu, ku) - CS2 * trace_k)
+    drho_bar = (a0 + ua / CS2 + dot3(uu, bu) / (2.0 * CS2 * CS2) - usq * a0 / (2.0 * CS2)
+                - dot3(uu, ku) - CS2 * trace_k)
     u_bar = [rho * (av[a] / CS2 + bu[a] / (CS2 * CS2) - uu[a] * a0 / CS2) - 2.0 * rho * ku[a] for a in range(3)]
     # ω̄ from the projection: −(B − c_s² A₀ I) : Π^neq/(2c_s⁴), summed over all 9 entries of the symmetric pair
     pi_d = {ab: pi[i] for i, ab in enumerate(STRESS_PAIRS)}
@@ -111,11 +108,11 @@ def _collide_bwd(lattice, residuals, g):
         ff = [force[a] for a in range(3)]
         half = 1.0 - 0.5 * omega
         bf = _matvec(b, ff)
-        fa, uf = _dot(ff, av), _dot(uu, ff)
+        fa, uf = dot3(ff, av), dot3(uu, ff)
         u_bar = [u_bar[a] + half * (bf[a] / (CS2 * CS2) - ff[a] * a0 / CS2) for a in range(3)]
         force_bar = jnp.stack([half * ((av[a] - uu[a] * a0) / CS2 + bu[a] / (CS2 * CS2)) - relax * av[a] / (2.0 * CS2)
                                for a in range(3)])
-        omega_density = omega_density - 0.5 * ((fa - uf * a0) / CS2 + _dot(uu, bf) / (CS2 * CS2)) + fa / (2.0 * CS2)
+        omega_density = omega_density - 0.5 * ((fa - uf * a0) / CS2 + dot3(uu, bf) / (CS2 * CS2)) + fa / (2.0 * CS2)
     omega_bar = jnp.sum(omega_density).astype(jnp.result_type(omega)).reshape(jnp.shape(omega))
     return tuple(f_bar), drho_bar, jnp.stack(u_bar), force_bar, omega_bar
 
