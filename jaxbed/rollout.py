@@ -76,31 +76,65 @@ class CheckpointedStep(GradientPolicy):
 
 @dataclass(frozen=True)
 class CheckpointedChunks(GradientPolicy):
-    """Nested checkpointing for long reverse-mode horizons: an outer scan over chunks of `chunk`
-    steps, each chunk rematerialised in the backward pass, each step inside it checkpointed too.
+    """Nested checkpointing for long reverse-mode horizons (Griewank & Walther, *Evaluating Derivatives*,
+    2nd ed. 2008, ch. 12): an outer scan over blocks of steps, each block rematerialised in the backward
+    pass, each step inside it checkpointed too.
 
-    Reverse mode then stores ⌈n/chunk⌉ States at the chunk boundaries plus `chunk` States while one
-    chunk is replayed, instead of one per step, and the linearization of the one step being
-    differentiated (≈ 14 States in the coupled twin, ≈ 4 for the fluid alone, benchmarks/RESULTS.md):
-    `chunk` ≈ √n minimises the sum; a smaller number of stored boundary States (larger `chunk`) costs
-    no extra time (every step is recomputed once either way) but more memory during the replay.
-    `for_states(n, k)` picks `chunk` for k boundary States. `hand_adjoint` as in `CheckpointedStep`.
+    `chunk` is the number of steps per chunk, or a tuple of group sizes, innermost first: `(c,)` (or `c`) =
+    chunks of c steps; `(c, g)` = chunks of c steps, checkpointed in groups of g chunks (blocks of c·g
+    steps); and so on. Reverse mode then holds at most `live_states(n)` = ⌈n/B⌉ + Σ c checkpoint States at
+    once (B the outermost block's length: the outer boundaries, plus one block's boundaries at every level
+    below while it is replayed), and the linearization of the one step being differentiated (≈ 14 States
+    in the coupled twin, ≈ 4 for the fluid alone, benchmarks/RESULTS.md). Each level replays the horizon
+    once more (about one forward run of time per level); the States held fall from ≈ 2√n with one level to
+    ≈ 3∛n with two and ≈ (L + 1)·n^(1/(L+1)) with L. `for_states(n, k)` picks the fewest levels that hold
+    at most k States. `hand_adjoint` as in `CheckpointedStep`.
     """
 
-    chunk: int
+    chunk: int | tuple[int, ...]
     hand_adjoint: bool = True
 
+    MAX_LEVELS = 4
+
     def __post_init__(self):
-        if int(self.chunk) < 1:
-            raise ValueError(f"CheckpointedChunks.chunk = {self.chunk}; must be >= 1")
+        if isinstance(self.chunk, list):
+            object.__setattr__(self, "chunk", tuple(self.chunk))
+        if not self.levels or any(c < 1 for c in self.levels):
+            raise ValueError(f"CheckpointedChunks.chunk = {self.chunk}; every size must be >= 1")
+
+    @property
+    def levels(self) -> tuple[int, ...]:
+        """The group sizes, innermost first."""
+        return tuple(int(c) for c in self.chunk) if isinstance(self.chunk, tuple) else (int(self.chunk),)
+
+    def live_states(self, n_steps: int) -> int:
+        """The most checkpoint States reverse mode holds at once over `n_steps` steps (the one step's
+        linearization not counted)."""
+        return _live(int(n_steps), _block_lengths(self.levels))
 
     @staticmethod
     def for_states(n_steps: int, stored_states: int, hand_adjoint: bool = True) -> "CheckpointedChunks":
-        """The policy that keeps about `stored_states` chunk-boundary States over `n_steps` steps; a chunk
-        that divides `n_steps` (up to twice as long) is preferred, which avoids compiling a remainder scan."""
-        chunk = max(1, math.ceil(n_steps / max(1, int(stored_states))))
-        exact = next((c for c in range(chunk, 2 * chunk + 1) if n_steps % c == 0), None)
-        return CheckpointedChunks(exact or chunk, hand_adjoint)
+        """The policy holding at most `stored_states` checkpoint States at once over `n_steps` steps: the
+        fewest levels that fit (each costs one more replay of the horizon); among those, sizes that divide
+        the horizon (a remainder compiles the step once more), then the fewest States. ValueError naming
+        the smallest number that fits if no layout of up to `MAX_LEVELS` levels does."""
+        n, k = int(n_steps), int(stored_states)
+        for depth in range(1, CheckpointedChunks.MAX_LEVELS + 1):
+            fitting = [lay for lay in _layouts(n, depth) if lay[1] <= k]
+            if fitting:
+                sizes = min(fitting)[2]
+                return CheckpointedChunks(sizes[0] if len(sizes) == 1 else sizes, hand_adjoint)
+        fewest = min(CheckpointedChunks.fewest_states(n, d) for d in range(1, CheckpointedChunks.MAX_LEVELS + 1))
+        raise ValueError(f"stored_states = {k} is too few for {n} steps: nested checkpointing of up to "
+                         f"{CheckpointedChunks.MAX_LEVELS} levels holds at least {fewest} States; give "
+                         f"stored_states >= {fewest}, or none for one State per step")
+
+    @staticmethod
+    def fewest_states(n_steps: int, depth: int, exact: bool = False) -> int | None:
+        """The fewest checkpoint States a layout of `depth` levels holds over `n_steps` steps (`exact`: among
+        sizes that divide `n_steps`; None if there are none)."""
+        lives = [live for remainder, live, _ in _layouts(int(n_steps), int(depth)) if not (exact and remainder)]
+        return min(lives, default=None)
 
     def wrap(self, body):
         return jax.checkpoint(body)
@@ -109,15 +143,62 @@ class CheckpointedChunks(GradientPolicy):
         return _reverse_mode_config(config, self.hand_adjoint)
 
     def scan(self, body, state, n_steps):
-        inner = jax.checkpoint(body)
-        n_chunks, rest = divmod(int(n_steps), int(self.chunk))
+        return _nested_scan(jax.checkpoint(body), state, int(n_steps), _block_lengths(self.levels))
 
+
+def _block_lengths(sizes) -> tuple[int, ...]:
+    """Steps per block at each level, innermost first: c_1, c_1 c_2, …"""
+    return tuple(math.prod(sizes[: i + 1]) for i in range(len(sizes)))
+
+
+def _live(n: int, blocks: tuple[int, ...]) -> int:
+    """Checkpoint States `_nested_scan` holds at once over n steps: the q = n // B boundaries of its outer
+    scan, plus the most held while one block, or the remainder after the q blocks, is reversed."""
+    if not blocks:
+        return n                                        # every step checkpointed: one State per step
+    q, r = divmod(n, blocks[-1])
+    return q + max(_live(blocks[-1], blocks[:-1]) if q else 0, _live(r, blocks[:-1]) if r else 0)
+
+
+def _nested_scan(inner, state, n: int, blocks: tuple[int, ...]):
+    """n steps of the checkpointed step `inner`: n // B checkpointed blocks of B = blocks[-1] steps, each
+    the same nesting one level down, then the remainder one level down."""
+    if not blocks:
+        return lax.scan(inner, state, None, length=n)[0] if n else state
+    q, r = divmod(n, blocks[-1])
+    if q:
         @jax.checkpoint
-        def one_chunk(s, _):
-            return lax.scan(inner, s, None, length=self.chunk)[0], None
+        def one_block(s, _):
+            return _nested_scan(inner, s, blocks[-1], blocks[:-1]), None
 
-        state = lax.scan(one_chunk, state, None, length=n_chunks)[0]
-        return lax.scan(inner, state, None, length=rest)[0] if rest else state
+        state = lax.scan(one_block, state, None, length=q)[0]
+    return _nested_scan(inner, state, r, blocks[:-1]) if r else state
+
+
+def _layouts(n: int, depth: int) -> list:
+    """(leaves a remainder, States held, sizes) of every candidate layout of `depth` levels over n steps."""
+    return [(n % math.prod(s) != 0, _live(n, _block_lengths(s)), s) for s in _candidate_sizes(n, depth)]
+
+
+def _candidate_sizes(n: int, depth: int):
+    """Group sizes of `depth` levels, innermost first: every factorisation of n into depth + 1 factors
+    (the last one the number of outer blocks) with sizes >= 2, near-uniform sizes ≈ n^(1/(depth+1)) that
+    need not divide n, and, with one level, a single chunk of all n steps."""
+    divisors = [d for d in range(1, n + 1) if n % d == 0]
+
+    def factorisations(m, parts):
+        if parts == 1:
+            yield (m,)
+            return
+        for d in (d for d in divisors if d <= m and m % d == 0):
+            for rest in factorisations(m // d, parts - 1):
+                yield (d,) + rest
+
+    base = max(2, math.floor(n ** (1.0 / (depth + 1))))
+    uniform = [tuple(c + 1 if i < extra else c for i in range(depth)) for c in (base, base + 1) for extra in range(depth)]
+    candidates = [f[:-1] for f in factorisations(n, depth + 1)] + uniform
+    valid = {s for s in candidates if min(s) >= 2 and math.prod(s) <= n} | ({(n,)} if depth == 1 else set())
+    return sorted(valid)
 
 
 def advance(state: State, params: Params, config: Config, n_steps: int, policy: GradientPolicy = PlainScan()):

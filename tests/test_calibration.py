@@ -123,14 +123,14 @@ def test_target_needs_alien_and_bed_groups_and_a_measurement():
 def test_depth_gradient_through_a_coupled_sliding_rollout():
     """d(depth)/dμ_ab and d(depth)/dμ_bb at μ = 0.05 over 60 coupled steps (fluid 16·16·14, 17 bodies, the cylinder
     sliding along its axis on the bed): forward and reverse mode agree to 1e-8, both match central
-    finite differences to 1e-4; the checkpointed reverse Jacobian (4 stored States) equals the plain one."""
+    finite differences to 1e-4; the checkpointed reverse Jacobian (16 stored States) equals the plain one."""
     sim = _wet(mu=MU_SLIDE)
     target = make_target(sim, GROUPS, 60, depth=0.0, depth_sigma=1.0, angle=0.0, angle_sigma=1.0)
     parameters = (FitParameter("mu_ab", MU_SLIDE, 0.0, 1.0), FitParameter("mu_bb", MU_SLIDE, 0.0, 1.0))
     theta = theta_of(parameters, [MU_SLIDE, MU_SLIDE])
     r_f, j_f = evaluate(theta, target, parameters, ForwardMode())
     r_r, j_r = evaluate(theta, target, parameters, ReverseMode(checkpoint=False))
-    _, j_c = evaluate(theta, target, parameters, ReverseMode(stored_states=4))
+    _, j_c = evaluate(theta, target, parameters, ReverseMode(stored_states=16))
     j_f, j_r, j_c = (np.asarray(j) for j in (j_f, j_r, j_c))
     np.testing.assert_allclose(np.asarray(r_r), np.asarray(r_f), rtol=1e-12)
     np.testing.assert_allclose(j_r, j_f, rtol=1e-8, atol=1e-8 * np.abs(j_f).max())
@@ -173,6 +173,8 @@ def test_fit_refuses_a_target_whose_pair_list_overflows():
     target = make_target(tight, GROUPS, 20, depth=0.0, depth_sigma=1.0, name="tight")
     with pytest.raises(RuntimeError, match="overflowed.*reallocate"):
         fit([target], parameters, iterations=1, progress=False)
+    with pytest.raises(ValueError, match=r"target 'tight' \(20 steps\): stored_states = 3 is too few.*>= 8"):
+        fit([target], parameters, iterations=1, progress=False, mode=ReverseMode(stored_states=3))
     from jaxbed.calibration import evaluate_observables
 
     roomy = make_target(_dry(), GROUPS, 20, depth=0.0, depth_sigma=1.0)
@@ -293,22 +295,22 @@ def _reverse_temp_states(mode, n_steps=60):
 @pytest.mark.slow
 @pytest.mark.ci
 def test_reverse_mode_memory_is_its_stored_states_plus_one_step():
-    """With 4 chunk boundaries of 15 steps over 60 coupled steps, the backward pass holds the 4 boundary States,
-    the 15 of the chunk it replays and the linearization of one step. That last part was ≈ 61 States until the
-    IBM transfers' and the solid fractions' scan bodies were checkpointed (their per-iteration residuals were
-    stored: 80 States in all, measured); it is ≈ 16 now, bounded here by 20."""
-    chunked = ReverseMode(stored_states=4)
-    assert chunked.scan_policy(60).chunk == 15
+    """`stored_states = 12` over 60 coupled steps: two levels of chunks (3 steps, grouped by 4), holding at once
+    5 outer boundaries, 4 group and 3 chunk boundaries, and the linearization of one step. That last part was
+    ≈ 61 States until the IBM transfers' and the solid fractions' scan bodies were checkpointed (80 States in
+    all with 4 + 15, measured); ≈ 16 since (12 + 15.7 = 27.7 measured here), bounded by 20."""
+    chunked = ReverseMode(stored_states=12)
+    assert chunked.scan_policy(60).levels == (3, 4) and chunked.scan_policy(60).live_states(60) == 12
     held = _reverse_temp_states(chunked)
-    assert held <= 4 + 15 + 20, f"reverse mode holds {held:.1f} States; expected <= 4 + 15 + 20"
+    assert held <= 12 + 20, f"reverse mode holds {held:.1f} States; expected <= 12 + 20"
 
 
 @pytest.mark.slow
 def test_every_stored_state_costs_one_state():
-    """Checkpointing every one of the 60 steps (60 stored States) instead of 4 chunks of 15 (4 + 15 held)
-    costs 60 − 19 = 41 States more, within 3: nothing else grows with the number of stored States."""
-    extra = _reverse_temp_states(ReverseMode()) - _reverse_temp_states(ReverseMode(stored_states=4))
-    assert abs(extra - (60 - 19)) <= 3, f"60 stored States cost {extra:.1f} States more than 4 + 15; expected 41 ± 3"
+    """Checkpointing every one of the 60 steps (60 stored States) instead of 16 (10 chunks of 6) costs 60 − 16 =
+    44 States more, within 3: nothing else grows with the number of stored States."""
+    extra = _reverse_temp_states(ReverseMode()) - _reverse_temp_states(ReverseMode(stored_states=16))
+    assert abs(extra - (60 - 16)) <= 3, f"60 stored States cost {extra:.1f} States more than 16; expected 44 ± 3"
 
 
 @pytest.mark.slow

@@ -14,7 +14,7 @@ from jaxbed.fluid import NoSlip, Periodic, Regularized
 from jaxbed.fluid.adjoint import RegularizedAdjoint
 from jaxbed.lattice import D3Q19, D3Q27
 from jaxbed.params import Params
-from jaxbed.rollout import CheckpointedStep, PlainScan, advance
+from jaxbed.rollout import CheckpointedChunks, CheckpointedStep, PlainScan, advance
 from jaxbed.state import initial_state
 
 jax.config.update("jax_enable_x64", True)
@@ -53,9 +53,10 @@ def test_hand_adjoint_equals_autodiff_of_the_regularized_collision(lattice, with
 SHAPE = (16, 16, 24)
 
 
-def _fluid_backward_states(policy, n_steps=4):
+def _fluid_backward_states(policy, n_steps=4, stored=None):
     """Compiled temporaries of the reverse-mode gradient of Σ f² after `n_steps` checkpointed steps of a sheared,
-    forced channel (regularized collision), minus the n stored States: the backward pass of one step."""
+    forced channel (regularized collision), minus the `stored` States (default one per step): the backward pass
+    of one step."""
     config = Config(SHAPE, precision="float64", boundaries=(Periodic(), Periodic(), NoSlip()), body_force=True)
     z = jnp.arange(SHAPE[2], dtype=jnp.float64)
     u = jnp.zeros((3,) + SHAPE).at[0].set(0.02 * jnp.sin(jnp.pi * (z + 0.5) / SHAPE[2]))
@@ -68,7 +69,8 @@ def _fluid_backward_states(policy, n_steps=4):
 
     compiled = jax.jit(jax.grad(loss)).lower(jnp.float64(1.0 / 0.52), state).compile()
     grad = float(compiled(jnp.float64(1.0 / 0.52), state))
-    return compiled.memory_analysis().temp_size_in_bytes / state_bytes - n_steps, grad
+    held = compiled.memory_analysis().temp_size_in_bytes / state_bytes
+    return held - (n_steps if stored is None else stored), grad
 
 
 def test_hand_adjoint_shrinks_the_backward_pass_of_a_step():
@@ -79,6 +81,19 @@ def test_hand_adjoint_shrinks_the_backward_pass_of_a_step():
     plain, grad_plain = _fluid_backward_states(CheckpointedStep(hand_adjoint=False))
     assert lean <= 6.0 < 10.0 < plain, (lean, plain)
     assert grad_lean == pytest.approx(grad_plain, rel=1e-12)
+
+
+def test_nested_chunks_hold_their_live_states_plus_one_step():
+    """24 fluid steps with every step checkpointed (24 States), one level of chunks (4: 6 + 4 States), two levels
+    (2 grouped by 3: 4 + 3 + 2) and two levels with a remainder (5 grouped by 2: 2 + 2 + 5, the last 4 steps
+    one level down): beyond `live_states`, each holds the same one step's backward pass, within 1 State of the
+    first, and gives the same gradient (rel 1e-12)."""
+    policies = (CheckpointedStep(), CheckpointedChunks(4), CheckpointedChunks((2, 3)), CheckpointedChunks((5, 2)))
+    assert [p.live_states(24) for p in policies[1:]] == [10, 9, 9]
+    beyond, grads = zip(*(_fluid_backward_states(p, 24, 24 if i == 0 else p.live_states(24))
+                          for i, p in enumerate(policies)))
+    assert all(abs(b - beyond[0]) <= 1.0 for b in beyond) and beyond[0] <= 6.0, beyond
+    assert all(g == pytest.approx(grads[0], rel=1e-12) for g in grads), grads
 
 
 def test_forward_mode_through_checkpointed_steps_needs_the_autodiff_collision():

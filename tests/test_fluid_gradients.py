@@ -66,6 +66,27 @@ def test_checkpointed_gradient_equals_plain():
     config, state = _setup(Regularized(), (Periodic(), Periodic(), FreeSlip()))
     x0 = (jnp.float64(1.0 / 0.7), jnp.float64(1e-5))
     plain = jax.grad(partial(_loss, config=config, state=state, policy=PlainScan()), argnums=(0, 1))(*x0)
-    for policy in (CheckpointedStep(), CheckpointedChunks(7), CheckpointedChunks.for_states(50, 4)):
+    for policy in (CheckpointedStep(), CheckpointedChunks(7), CheckpointedChunks.for_states(50, 12),
+                   CheckpointedChunks((2, 3))):
         ckpt = jax.grad(partial(_loss, config=config, state=state, policy=policy), argnums=(0, 1))(*x0)
         np.testing.assert_allclose(np.array(ckpt), np.array(plain), rtol=1e-12, err_msg=str(policy))
+
+
+def test_for_states_holds_at_most_the_stored_states_with_the_fewest_levels():
+    """`for_states(n, k)` never holds more than k States, uses a deeper nesting only when the shallower ones
+    cannot fit (each level replays the horizon once more), prefers sizes that divide n, and names the fewest
+    States that fit when k is too few. The counts are those of the nesting, worked by hand for n = 200:
+    one level at best 10 + 20 = 30 exactly (28 with a remainder), two levels 8 + 5 + 5 = 18."""
+    assert CheckpointedChunks(20).live_states(200) == 30 and CheckpointedChunks((5, 5)).live_states(200) == 18
+    assert CheckpointedChunks((3, 3)).live_states(200) == 22 + 3 + 3  # 22 blocks of 9, then 2 steps
+    assert CheckpointedChunks.for_states(200, 30).levels in ((10,), (20,))
+    assert CheckpointedChunks.for_states(200, 18).levels == (5, 5)
+    for n, k in ((200, 14), (200, 29), (60, 12), (3000, 50), (7, 5), (1, 2), (199, 20)):
+        policy = CheckpointedChunks.for_states(n, k)
+        depth = len(policy.levels)
+        assert policy.live_states(n) <= k, (n, k, policy)
+        assert depth == 1 or CheckpointedChunks.fewest_states(n, depth - 1) > k, (n, k, policy)
+    with pytest.raises(ValueError, match=r"stored_states = 4 is too few for 50 steps.*>= 10"):
+        CheckpointedChunks.for_states(50, 4)
+    with pytest.raises(ValueError, match="chunk"):
+        CheckpointedChunks((3, 0))

@@ -21,14 +21,14 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
   cost   wall time (median of 3 after compilation; the cases timed in turn within each repeat, the ratio
          to the forward run the median of the per-repeat ratios) and compiled temporary memory (XLA
          `memory_analysis`) of a forward run, one forward-mode gradient (`--cost-params`, default μ_bb alone) and one
-         reverse-mode gradient (checkpointed, √n stored States; and every step checkpointed), dry over
+         reverse-mode gradient (checkpointed chunks holding the fewest States of one level, ≈ 2√n, and of
+         two levels, ≈ 3∛n; every step checkpointed), dry over
          `--steps` and wet (the same scene with the fluid) over `--cost-steps`.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import platform
 import time
 
@@ -154,6 +154,7 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
 
     from ..calibration import ForwardMode, ReverseMode, theta_of
     from ..calibration.fitting import target_residuals
+    from ..rollout import CheckpointedChunks
 
     rows = []
     for dry, steps in [(d, n) for d, n in ((True, steps_dry), (False, steps_wet)) if ("dry" if d else "wet") in scenes]:
@@ -169,16 +170,21 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
             return lambda t, target: mode.residuals_and_jacobian(
                 lambda u: target_residuals(u, target, params, mode), t)[1]
 
-        k = max(1, round(math.sqrt(steps)))
+        # the fewest States one level of chunks can hold (≈ 2√n), and two levels (≈ 3∛n), with sizes that divide
+        # the horizon (a remainder would compile the step once more)
+        k1, k2 = (CheckpointedChunks.fewest_states(steps, depth, exact=True) or steps for depth in (1, 2))
         cases = {"forward run": forward}
         if "forward" in modes:
             cases["forward-mode gradient"] = grad_with(ForwardMode())
         if "reverse" in modes:
-            cases[f"reverse-mode gradient ({k} stored States)"] = grad_with(ReverseMode(stored_states=k))
+            for k in sorted({k1, k2}, reverse=True):
+                depth = len(ReverseMode(stored_states=k).scan_policy(steps).levels)
+                cases[f"reverse-mode gradient ({k} stored States, {depth} level{'s' * (depth > 1)})"] = grad_with(
+                    ReverseMode(stored_states=k))
             cases["reverse-mode gradient (every step checkpointed)"] = grad_with(ReverseMode())
             if not dry:  # the baseline of the collision's hand-written adjoint (fluid.adjoint): JAX's own
-                cases[f"reverse-mode gradient ({k} stored States, autodiff collision)"] = grad_with(
-                    ReverseMode(stored_states=k, hand_adjoint=False))
+                cases[f"reverse-mode gradient ({k1} stored States, 1 level, autodiff collision)"] = grad_with(
+                    ReverseMode(stored_states=k1, hand_adjoint=False))
         built = {name: _compiled(fn, th, tg) for name, fn in cases.items()}
         # every case timed in turn within each repeat, so a drift of the machine's speed hits them alike;
         # the ratio to the forward run is the median of the per-repeat ratios

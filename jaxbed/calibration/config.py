@@ -13,7 +13,7 @@ tolerance = 0.0                               # stop once the loss is below it
 
 [gradient]
 mode = "forward"                              # forward | reverse
-stored_states = 16                            # reverse mode: chunk-boundary States kept (omit: one per step)
+stored_states = 30                            # reverse mode: most checkpoint States held at once (omit: one per step)
 batch = false                                 # vmap realizations that share a Config
 
 [output]                                      # paths relative to the calibration file

@@ -138,7 +138,7 @@ class FitResult:
         return "\n".join(lines)
 
 
-def _check(targets, parameters):
+def _check(targets, parameters, mode):
     if not targets:
         raise ValueError("fit: give at least one target")
     if not parameters:
@@ -146,6 +146,11 @@ def _check(targets, parameters):
     names = [p.name for p in parameters]
     if len(set(names)) != len(names):
         raise ValueError(f"fit: parameters {names} repeat a name")
+    for t in targets:  # a stored-States budget too small for a horizon fails here, before anything is traced
+        try:
+            mode.scan_policy(t.n_steps)
+        except ValueError as err:
+            raise ValueError(f"fit: gradient mode {mode}, target {t.name!r} ({t.n_steps} steps): {err}") from None
     for p in parameters:
         if p.name != "lubrication_range":
             continue
@@ -170,7 +175,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     callback   called with each history row (a dict)
     """
     targets, parameters = tuple(targets), tuple(parameters)
-    _check(targets, parameters)
+    _check(targets, parameters, mode)
     dtype = targets[0].config.dtype
     theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     check_capacity(theta, targets, parameters, " at the start values")

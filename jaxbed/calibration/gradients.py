@@ -7,10 +7,12 @@ parameters: the gradient of the loss ½|r|² is Jᵀr and the Gauss–Newton cur
                   the memory of about P + 1 forward runs and no stored history. The default for a
                   handful of parameters.
     ReverseMode   R reverse-mode passes (`jax.jacrev`) through a checkpointed rollout: every step
-                  rematerialised, and `stored_states` States kept at chunk boundaries
-                  (`CheckpointedChunks`; None: one State per step, `CheckpointedStep`;
-                  `checkpoint=False`: a plain scan storing every intermediate, for short horizons
-                  and for checking the checkpointed ones). For many parameters and few residuals.
+                  rematerialised, and at most `stored_states` States held at once at the boundaries
+                  of nested chunks (`CheckpointedChunks.for_states`: the fewest levels that fit;
+                  None: one State per step, `CheckpointedStep`; `checkpoint=False`: a plain scan
+                  storing every intermediate, for short horizons and for checking the checkpointed
+                  ones). Memory ≈ (stored_states + one step's linearization) States. For many
+                  parameters and few residuals.
                   The checkpointed policies run the regularized collision with its hand-written
                   adjoint (`fluid.adjoint`; `hand_adjoint=False`: JAX's own differentiation).
 """
@@ -58,8 +60,9 @@ class ForwardMode(GradientMode):
 
 @dataclass(frozen=True)
 class ReverseMode(GradientMode):
-    """Reverse mode through a checkpointed rollout; `stored_states` the number of chunk-boundary States,
-    `hand_adjoint` whether the collision uses its hand-written adjoint (`rollout.CheckpointedStep`)."""
+    """Reverse mode through a checkpointed rollout; `stored_states` the most checkpoint States held at once
+    (`rollout.CheckpointedChunks.for_states`; too few for the horizon is a ValueError naming the fewest that
+    fit), `hand_adjoint` whether the collision uses its hand-written adjoint (`rollout.CheckpointedStep`)."""
 
     stored_states: int | None = None
     checkpoint: bool = True
