@@ -10,7 +10,7 @@ import abc
 import dataclasses
 import math
 from dataclasses import dataclass
-from functools import partial
+from functools import lru_cache, partial
 from typing import Callable
 
 import jax
@@ -82,8 +82,8 @@ class CheckpointedChunks(GradientPolicy):
 
     `chunk` is the number of steps per chunk, or a tuple of group sizes, innermost first: `(c,)` (or `c`) =
     chunks of c steps; `(c, g)` = chunks of c steps, checkpointed in groups of g chunks (blocks of c·g
-    steps); and so on. Reverse mode then holds at most `live_states(n)` = ⌈n/B⌉ + Σ c checkpoint States at
-    once (B the outermost block's length: the outer boundaries, plus one block's boundaries at every level
+    steps); and so on. Reverse mode then holds at most `live_states(n)` = ⌊n/B⌋ + Σ c checkpoint States at
+    once for n >= B (B the outermost block's length: the outer boundaries, plus one block's boundaries at every level
     below while it is replayed), and the linearization of the one step being differentiated (≈ 14 States
     in the coupled twin, ≈ 4 for the fluid alone, benchmarks/RESULTS.md). Each level replays the horizon
     once more (about one forward run of time per level); the States held fall from ≈ 2√n with one level to
@@ -124,7 +124,8 @@ class CheckpointedChunks(GradientPolicy):
             if fitting:
                 sizes = min(fitting)[2]
                 return CheckpointedChunks(sizes[0] if len(sizes) == 1 else sizes, hand_adjoint)
-        fewest = min(CheckpointedChunks.fewest_states(n, d) for d in range(1, CheckpointedChunks.MAX_LEVELS + 1))
+        fewest = min(f for d in range(1, CheckpointedChunks.MAX_LEVELS + 1)
+                     if (f := CheckpointedChunks.fewest_states(n, d)) is not None)
         raise ValueError(f"stored_states = {k} is too few for {n} steps: nested checkpointing of up to "
                          f"{CheckpointedChunks.MAX_LEVELS} levels holds at least {fewest} States; give "
                          f"stored_states >= {fewest}, or none for one State per step")
@@ -175,6 +176,7 @@ def _nested_scan(inner, state, n: int, blocks: tuple[int, ...]):
     return _nested_scan(inner, state, r, blocks[:-1]) if r else state
 
 
+@lru_cache(maxsize=64)
 def _layouts(n: int, depth: int) -> list:
     """(leaves a remainder, States held, sizes) of every candidate layout of `depth` levels over n steps."""
     return [(n % math.prod(s) != 0, _live(n, _block_lengths(s)), s) for s in _candidate_sizes(n, depth)]
@@ -184,7 +186,8 @@ def _candidate_sizes(n: int, depth: int):
     """Group sizes of `depth` levels, innermost first: every factorisation of n into depth + 1 factors
     (the last one the number of outer blocks) with sizes >= 2, near-uniform sizes ≈ n^(1/(depth+1)) that
     need not divide n, and, with one level, a single chunk of all n steps."""
-    divisors = [d for d in range(1, n + 1) if n % d == 0]
+    small = [d for d in range(1, math.isqrt(n) + 1) if n % d == 0]
+    divisors = sorted(set(small + [n // d for d in small]))
 
     def factorisations(m, parts):
         if parts == 1:

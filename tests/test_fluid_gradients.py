@@ -88,5 +88,10 @@ def test_for_states_holds_at_most_the_stored_states_with_the_fewest_levels():
         assert depth == 1 or CheckpointedChunks.fewest_states(n, depth - 1) > k, (n, k, policy)
     with pytest.raises(ValueError, match=r"stored_states = 4 is too few for 50 steps.*>= 10"):
         CheckpointedChunks.for_states(50, 4)
+    with pytest.raises(ValueError, match=r"too few for 10 steps.*>= 6"):  # some depths have no layout at all
+        CheckpointedChunks.for_states(10, 5)
+    from jaxbed.calibration import ReverseMode  # a budget of one State per step needs no chunks
+
+    assert ReverseMode(stored_states=60).scan_policy(60) == CheckpointedStep()
     with pytest.raises(ValueError, match="chunk"):
         CheckpointedChunks((3, 0))

@@ -170,21 +170,25 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
             return lambda t, target: mode.residuals_and_jacobian(
                 lambda u: target_residuals(u, target, params, mode), t)[1]
 
-        # the fewest States one level of chunks can hold (≈ 2√n), and two levels (≈ 3∛n), with sizes that divide
-        # the horizon (a remainder would compile the step once more)
-        k1, k2 = (CheckpointedChunks.fewest_states(steps, depth, exact=True) or steps for depth in (1, 2))
+        # the fewest States one level of chunks can hold (≈ 2√n) and two levels (≈ 3∛n), with sizes that divide
+        # the horizon (a remainder would compile the step once more); a level that cannot is left out
+        layouts = {}
+        for depth in (1, 2):
+            k = CheckpointedChunks.fewest_states(steps, depth, exact=True)
+            policy = ReverseMode(stored_states=k).scan_policy(steps) if k and k < steps else None
+            if isinstance(policy, CheckpointedChunks) and len(policy.levels) == depth:
+                layouts[depth] = policy.live_states(steps)
         cases = {"forward run": forward}
         if "forward" in modes:
             cases["forward-mode gradient"] = grad_with(ForwardMode())
         if "reverse" in modes:
-            for k in sorted({k1, k2}, reverse=True):
-                depth = len(ReverseMode(stored_states=k).scan_policy(steps).levels)
+            for depth, k in layouts.items():
                 cases[f"reverse-mode gradient ({k} stored States, {depth} level{'s' * (depth > 1)})"] = grad_with(
                     ReverseMode(stored_states=k))
             cases["reverse-mode gradient (every step checkpointed)"] = grad_with(ReverseMode())
-            if not dry:  # the baseline of the collision's hand-written adjoint (fluid.adjoint): JAX's own
-                cases[f"reverse-mode gradient ({k1} stored States, 1 level, autodiff collision)"] = grad_with(
-                    ReverseMode(stored_states=k1, hand_adjoint=False))
+            if not dry and 1 in layouts:  # the baseline of the collision's hand-written adjoint: JAX's own
+                cases[f"reverse-mode gradient ({layouts[1]} stored States, 1 level, autodiff collision)"] = grad_with(
+                    ReverseMode(stored_states=layouts[1], hand_adjoint=False))
         built = {name: _compiled(fn, th, tg) for name, fn in cases.items()}
         # every case timed in turn within each repeat, so a drift of the machine's speed hits them alike;
         # the ratio to the forward run is the median of the per-repeat ratios

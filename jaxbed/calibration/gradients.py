@@ -75,7 +75,7 @@ class ReverseMode(GradientMode):
     def scan_policy(self, n_steps):
         if not self.checkpoint:
             return PlainScan()
-        if self.stored_states is None:
+        if self.stored_states is None or int(self.stored_states) >= n_steps:  # one State per step fits
             return CheckpointedStep(self.hand_adjoint)
         return CheckpointedChunks.for_states(n_steps, self.stored_states, self.hand_adjoint)
 
