@@ -214,6 +214,10 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("upper = 1.0", "upper = 0.3"))
     assert main(["calibrate", str(cfg)]) == 2
     assert "strictly inside" in capsys.readouterr().err
+    reverse = '[gradient]\nmode = "reverse"\nstored_states = 3\n[output]'
+    cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("[output]", reverse))
+    assert main(["calibrate", str(cfg)]) == 2
+    assert "gradient.stored_states = 3 is too few for 300 steps" in capsys.readouterr().err
 
 
 def test_shipped_twin_files_parse_and_the_wet_one_spans_the_dry_twins_physical_time():

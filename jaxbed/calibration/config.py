@@ -197,6 +197,10 @@ def build_targets(cal: Calibration, progress: bool = False) -> list:
     targets = []
     for i, t in enumerate(cal.targets):
         scene = _scene(t, cal.base)
+        try:  # a stored-States budget too small for this horizon fails before the twin run and the fit
+            cal.mode.scan_policy(scene.n_steps)
+        except ValueError as err:
+            raise SceneError(f"calibration gradient.{err} (target {i}, scene {scene.name!r})") from None
         sim = build(scene)
         groups = particle_groups(scene)
         name = t.get("name", f"{scene.name}[{i}]")
