@@ -9,8 +9,10 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass
 from functools import lru_cache, partial
+from itertools import accumulate
 from typing import Callable
 
 import jax
@@ -82,13 +84,13 @@ class CheckpointedChunks(GradientPolicy):
 
     `chunk` is the number of steps per chunk, or a tuple of group sizes, innermost first: `(c,)` (or `c`) =
     chunks of c steps; `(c, g)` = chunks of c steps, checkpointed in groups of g chunks (blocks of c·g
-    steps); and so on. Reverse mode then holds at most `live_states(n)` = ⌊n/B⌋ + Σ c checkpoint States at
-    once for n >= B (B the outermost block's length: the outer boundaries, plus one block's boundaries at every level
-    below while it is replayed), and the linearization of the one step being differentiated (≈ 14 States
-    in the coupled twin, ≈ 4 for the fluid alone, benchmarks/RESULTS.md). Each level replays the horizon
-    once more (about one forward run of time per level); the States held fall from ≈ 2√n with one level to
-    ≈ 3∛n with two and ≈ (L + 1)·n^(1/(L+1)) with L. `for_states(n, k)` picks the fewest levels that hold
-    at most k States. `hand_adjoint` as in `CheckpointedStep`.
+    steps); and so on. Reverse mode then holds at most `live_states(n)` = ⌊n/B⌋ + Σ c checkpoint States
+    at once for n >= B (B the outermost block's length: the outer boundaries, plus one block's boundaries
+    at every level below while it is replayed), and the linearization of the one step being differentiated
+    (≈ 14 States in the coupled twin, ≈ 4 for the fluid alone, benchmarks/RESULTS.md). Each level replays
+    the horizon once more (about one forward run of time per level); the States held fall from ≈ 2√n with
+    one level to ≈ 3∛n with two and ≈ (L + 1)·n^(1/(L+1)) with L. `for_states(n, k)` picks the fewest
+    levels that hold at most k States. `hand_adjoint` as in `CheckpointedStep`.
     """
 
     chunk: int | tuple[int, ...]
@@ -149,7 +151,7 @@ class CheckpointedChunks(GradientPolicy):
 
 def _block_lengths(sizes) -> tuple[int, ...]:
     """Steps per block at each level, innermost first: c_1, c_1 c_2, …"""
-    return tuple(math.prod(sizes[: i + 1]) for i in range(len(sizes)))
+    return tuple(accumulate(sizes, operator.mul))
 
 
 def _live(n: int, blocks: tuple[int, ...]) -> int:
@@ -198,7 +200,8 @@ def _candidate_sizes(n: int, depth: int):
                 yield (d,) + rest
 
     base = max(2, math.floor(n ** (1.0 / (depth + 1))))
-    uniform = [tuple(c + 1 if i < extra else c for i in range(depth)) for c in (base, base + 1) for extra in range(depth)]
+    uniform = [tuple(c + 1 if i < extra else c for i in range(depth))
+               for c in (base, base + 1) for extra in range(depth)]
     candidates = [f[:-1] for f in factorisations(n, depth + 1)] + uniform
     valid = {s for s in candidates if min(s) >= 2 and math.prod(s) <= n} | ({(n,)} if depth == 1 else set())
     return sorted(valid)

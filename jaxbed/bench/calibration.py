@@ -175,9 +175,8 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
         layouts = {}
         for depth in (1, 2):
             k = CheckpointedChunks.fewest_states(steps, depth, exact=True)
-            policy = ReverseMode(stored_states=k).scan_policy(steps) if k and k < steps else None
-            if isinstance(policy, CheckpointedChunks) and len(policy.levels) == depth:
-                layouts[depth] = policy.live_states(steps)
+            if k is not None and k < steps and len(CheckpointedChunks.for_states(steps, k).levels) == depth:
+                layouts[depth] = k
         cases = {"forward run": forward}
         if "forward" in modes:
             cases["forward-mode gradient"] = grad_with(ForwardMode())
