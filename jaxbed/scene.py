@@ -103,8 +103,9 @@ class Scene:
 
     def contact_stiffness(self) -> float:
         """Normal spring stiffness in lattice units, contact.stiffness_factor times either contact.stiffness
-        (N/m) converted or the weight rule of DESIGN §1 (0.6 δ₀ compression under the net weight of one
-        particle of the most numerous group; `contacts.paper_stiffness`)."""
+        (N/m) converted or the weight rule of DESIGN §1: 0.6 δ₀ compression under the net weight of one
+        particle of the most numerous group, from that particle's own shape and volume (a sphere's
+        (π/6) d³, a cylinder's (π/4) d² ℓ; `contacts.paper_stiffness`, the bed preparation's rule)."""
         from .contacts.laws import paper_stiffness
 
         c, units = self.contact, self.units
@@ -119,8 +120,9 @@ class Scene:
             raise SceneError(f"contact.stiffness = 'weight_rule' needs a net weight of a {ref.group!r} particle, "
                              f"but gravity = {list(self.fluid.gravity)} m/s^2 and density ratio = "
                              f"{density_ratio:g}; give contact.stiffness in N/m")
+        length = None if ref.shape == "sphere" else units.length_to_lattice(ref.length)
         return c.stiffness_factor * paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g,
-                                                    c.spring_range, c.stiffness_rule_prefactor)
+                                                    c.spring_range, c.stiffness_rule_prefactor, length=length)
 
     @property
     def population_bytes(self) -> int:

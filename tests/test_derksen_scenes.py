@@ -81,12 +81,13 @@ def test_base_case_figures():
 
 
 def test_lateral_and_cylinder_bed_counts():
-    """Bed particles scale with the lateral area (4850 at 16·16 d_b); the loose cylinder bed holds the
-    volume of φ = 0.55 in the same 16 d_b depth (each cylinder has the volume of a d_b sphere)."""
+    """Bed particles scale with the lateral area (4850 at 16·16 d_b); the cylinder bed holds as many
+    particles as the sphere bed (the paper, §4: "the number of cylinders is the same as the number of
+    spheres"), each with the volume of a d_b sphere."""
     for n in (8, 24):
         assert abs(preview_scene(f"lateral_{n}").n_bed - 4850 * (n / 16) ** 2) <= 1
     cyl = preview_scene("cylinder_bed_vertical")
-    assert abs(cyl.n_bed - 4850 * 0.55 / 0.62) <= 2
+    assert cyl.n_bed == 4850
     assert cyl.skeleton.particles[0].shape == "cylinder"
     d_c = cyl.skeleton.particles[0].diameter / cyl.skeleton.units.dx
     assert d_c == pytest.approx((2 / 3) ** (1 / 3) * 16, rel=1e-9)

@@ -325,9 +325,11 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
 
     lateral_db: (L_x, L_y) in d_b (rounded to whole lattice cells, periodic); height_db: domain
     height n_z in d_b (default: the grown packing's height plus 2 d_b). density_ratio ρ_b/ρ,
-    gravity g (along −z), mu: μ between particles and with the walls; the stiffness is
-    `paper_stiffness(d_b, density_ratio, g, rule=stiffness_rule)` × stiffness_factor (the run's own factor,
-    so that the bed starts at the overlaps of the run's springs), the contact range δ₀ = 0.1.
+    gravity g (along −z), mu: μ between particles and with the walls; the stiffness is the weight rule of
+    the bed particle's own volume, `paper_stiffness(d_b, density_ratio, g, rule=stiffness_rule)` for spheres,
+    `paper_stiffness(d_c, ..., length=d_c)` for cylinders (the rule `Scene.contact_stiffness` applies to the
+    run), × stiffness_factor (the run's own factor, so that the bed starts at the overlaps of the run's
+    springs), the contact range δ₀ = 0.1.
 
     Spheres: grown (`grow_packing`, target `phi`) at diameter d_b + 0.4 δ₀ — the resting gap under one
     weight — so that the springs start near equilibrium; placed on the floor z = 0; those with centres
@@ -359,7 +361,10 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     contact_range = 0.1
     if not stiffness_factor > 0:
         raise ValueError(f"prepare_bed: stiffness_factor must be > 0, got {stiffness_factor!r}")
-    k = paper_stiffness(d_b, density_ratio, gravity, contact_range, rule=stiffness_rule) * stiffness_factor
+    cylinder = shape == "cylinder"
+    d_c = equal_volume_cylinder_diameter(d_b)
+    k = paper_stiffness(d_c if cylinder else d_b, density_ratio, gravity, contact_range, rule=stiffness_rule,
+                        length=d_c if cylinder else None) * stiffness_factor
     if damping is None:
         damping = 2.0 * damping_ratio * contact_frequency(d_b, density_ratio, k)
     key = dict(version=_CACHE_VERSION, n=int(n), d_b=float(d_b), lateral_db=[float(v) for v in lateral_db],
@@ -378,8 +383,6 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
             return _from_file(path)
 
     lx, ly = (float(round(v * d_b)) for v in lateral_db)
-    cylinder = shape == "cylinder"
-    d_c = equal_volume_cylinder_diameter(d_b)
     d_sphere = (cylinder_bed_sphere_diameter(d_b) if cylinder else d_b) + 0.4 * contact_range
     packing = grow_packing(n, d_sphere, lateral=(lx, ly), target_phi=phi, seed=seed)
     if not packing.converged:

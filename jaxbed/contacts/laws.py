@@ -95,18 +95,30 @@ class ContactParams(eqx.Module):
                              f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width))
 
 
-def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text"):
-    """Spring stiffness k that compresses a contact by 0.6 δ₀ under one bed particle's net weight W.
+def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text", length=None):
+    """Spring stiffness k that compresses a contact by 0.6 δ₀ under one bed particle's net weight W,
+    k = W/(0.6 δ₀) [ρ₀Δx³/Δt²], for a sphere of diameter d_b or (`length` ℓ given) a cylinder of diameter
+    d_b and length ℓ (lattice units).
 
-    rule "text":    W = (π/6) d_b³ (ρ_b/ρ − 1) g   (the paper's wording; k ≈ 1.20 at its base case)
-    rule "formula": W = (2/3) d_b³ (ρ_b/ρ − 1) g   (the paper's printed formula; k ≈ 1.53)
-    Lattice units; DESIGN.md §1 keeps both as a documented choice.
+    rule "text":    W = V (ρ_b/ρ − 1) g, the net weight of the particle's volume V (the paper's wording):
+                    V = (π/6) d_b³ for a sphere (k ≈ 1.20 at the paper's base case), (π/4) d_b² ℓ for a
+                    cylinder
+    rule "formula": W = (2/3) d_e³ (ρ_b/ρ − 1) g, the paper's printed formula with d_e the volume-equivalent
+                    diameter, d_e³ = 6V/π (d_e = d_b for a sphere: k ≈ 1.53; (3/2) d_b² ℓ for a cylinder)
+    A short cylinder d_c = ℓ_c = (2/3)^⅓ d_b has the volume of a d_b sphere and so the same k under
+    either rule. DESIGN.md §1 keeps both rules as a documented choice.
     """
-    prefactor = {"text": math.pi / 6.0, "formula": 2.0 / 3.0}
-    if rule not in prefactor:
-        raise ValueError(f"stiffness rule = {rule!r}; valid: {sorted(prefactor)}")
-    weight = prefactor[rule] * d_b**3 * (density_ratio - 1.0) * abs(gravity)
+    if rule not in WEIGHT_RULES:
+        raise ValueError(f"stiffness rule = {rule!r}; valid: {sorted(WEIGHT_RULES)}")
+    if length is None:  # sphere: V = (π/6) d³, d_e = d
+        size = (math.pi / 6.0 if rule == "text" else 2.0 / 3.0) * d_b**3
+    else:  # cylinder: V = (π/4) d² ℓ, (2/3) d_e³ = (4/π) V = d² ℓ
+        size = (math.pi / 4.0 if rule == "text" else 1.0) * d_b**2 * length
+    weight = size * (density_ratio - 1.0) * abs(gravity)
     return weight / (0.6 * contact_range)
+
+
+WEIGHT_RULES = ("text", "formula")
 
 
 def _norm(v):

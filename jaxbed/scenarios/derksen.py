@@ -33,9 +33,11 @@ class DerksenCase:
     aspect           ℓ_a/d_a
     size_ratio       d_b/d_a
     mu_bb, mu_ab     friction bed–bed (and bed–wall), alien–bed (and alien–wall)
-    gap_db           release gap h/d_b between the cylinder's lowest point and z_bs
+    gap_db           release gap h/d_b between the cylinder's lowest point and the surface z_bs of the sphere
+                     bed; over a cylinder bed the same release height as over the sphere bed (`release_surface`)
     domain_db        (L_x, L_y, L_z) in d_b
-    bed_depth_db     bed height in d_b (the paper's 4850 spheres give z_bs ≈ 16.1 d_b)
+    bed_depth_db     depth of the sphere bed in d_b, which sets the particle count (`bed_particle_count`; the
+                     paper's 4850 spheres give z_bs ≈ 16.1 d_b); a cylinder bed has as many particles
     orientation      "vertical" | "horizontal" (axis along x)
     offset_db        release point shifted along x from the domain centre, in d_b
     bed_shape        "sphere" | "cylinder"; shaken: shake the bed before the release
@@ -147,6 +149,10 @@ def _check(c: DerksenCase):
     if top >= c.domain_db[2]:
         _fail("domain_db", list(c.domain_db), f"bed ({c.bed_depth_db:g} d_b) + gap + cylinder reach {top:g} d_b, "
                                               f"above the domain height {c.domain_db[2]:g} d_b")
+    if c.bed_shape == "cylinder" and (loose := cylinder_bed_depth_db(c)) >= c.bed_depth_db + c.gap_db:
+        _fail("gap_db", c.gap_db, f"the cylinder is released {c.gap_db:g} d_b above the sphere bed's surface "
+                                  f"({c.bed_depth_db:g} d_b), but the loose cylinder bed of as many particles stands "
+                                  f"≈ {loose:.3g} d_b high (φ = {CYLINDER_BED_PHI:g}): it would start inside the bed")
 
 
 def lattice_figures(c: DerksenCase) -> dict:
@@ -170,20 +176,37 @@ def lattice_figures(c: DerksenCase) -> dict:
 
 
 SPHERE_BED_PHI = 0.62
-CYLINDER_BED_PHI = 0.55
+CYLINDER_BED_PHI = 0.55  # the paper's loose cylinder bed, settled through liquid (shaken: 0.59)
 
 
-def bed_particle_count(c: DerksenCase, phi: float | None = None) -> int:
-    """Particles of a bed of depth `bed_depth_db` at packing fraction φ: φ L_x L_y h/(π/6) (4850 at the base).
+def bed_particle_count(c: DerksenCase, phi: float = SPHERE_BED_PHI) -> int:
+    """Particles of a sphere bed of depth h = `bed_depth_db` d_b at packing fraction φ (default the paper's
+    0.62): n = φ L_x L_y h/((π/6) d_b³), 4850 at 16·16 d_b and 16 d_b deep (the paper's count).
 
-    Every bed particle has the volume of a d_b sphere (the short cylinders have d_c = ℓ_c = (2/3)^⅓ d_b).
-    φ defaults to the paper's 0.62 for a sphere bed and its loose 0.55 for a cylinder bed (4302 cylinders
-    at 16·16 d_b, 16 d_b deep; shaking compacts the same bed to φ ≈ 0.59, so it ends lower).
+    A cylinder bed holds the same number of particles (the paper: "the number of cylinders is the same
+    as the number of spheres"), each with the volume of a d_b sphere (d_c = ℓ_c = (2/3)^⅓ d_b); being
+    looser (φ ≈ 0.55) it stands higher, ≈ h · 0.62/0.55 (`cylinder_bed_depth_db`).
     """
-    if phi is None:
-        phi = CYLINDER_BED_PHI if c.bed_shape == "cylinder" else SPHERE_BED_PHI
     lx, ly, _ = c.domain_db
     return int(round(phi * lx * ly * c.bed_depth_db / (math.pi / 6.0)))
+
+
+def cylinder_bed_depth_db(c: DerksenCase) -> float:
+    """Estimated depth (d_b) of the loose cylinder bed of `bed_particle_count` particles: the sphere bed's
+    depth × φ_sphere/φ_cylinder = h · 0.62/0.55 (≈ 18.0 d_b for the 16 d_b base; the paper's Fig. 1 shows
+    the cylinder bed's surface higher)."""
+    return c.bed_depth_db * SPHERE_BED_PHI / CYLINDER_BED_PHI
+
+
+def release_surface(c: DerksenCase, z_bs: float) -> float:
+    """The height (lattice units) the release gap h is measured from: the bed's own surface z_bs over a
+    sphere bed; over a cylinder bed the surface of the sphere bed of the same box and particle count,
+    estimated at its depth `bed_depth_db` d_b (the count of `bed_particle_count` at φ = 0.62 fills
+    exactly that depth). So the cylinder starts at the same location in the domain as over the sphere
+    bed and, the cylinder bed standing higher, falls less far and impacts slower (the paper, §5.5:
+    Re_i = 400 against 480 for the horizontal γ = 4 cylinder).
+    """
+    return c.bed_depth_db * c.cells_per_db if c.bed_shape == "cylinder" else z_bs
 
 
 def base_duration(c: DerksenCase) -> float:
@@ -219,7 +242,8 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
 
     The bed (n particles of `bed_particle_count`) is grown, settled (dry, or wet: `bed_settling`) and cached by
     `jaxbed.bed.prepare_bed` at the case's lattice resolution and gravity; the alien cylinder is
-    released at rest with its lowest point `gap_db` d_b above z_bs, centred laterally (shifted by
+    released at rest with its lowest point `gap_db` d_b above the sphere bed's surface (`release_surface`:
+    the bed's z_bs, or over a cylinder bed the sphere bed's estimated one), centred laterally (shifted by
     `offset_db` along x). Groups "bed" and "alien"; the walls take μ_bb (bed) and μ_ab (alien).
     A cylinder bed is prepared in a box as high as its grown (loose) sphere packing needs, which can
     exceed the domain; it settles well below `bed_depth_db` + the release height.
@@ -242,6 +266,13 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
         if bed_kind == "cylinder":
             p.update(length=bed.length * dx, orientation=[float(v) for v in q])
         particles.append(p)
+    if bed_kind == "cylinder":  # released over the sphere bed's surface: the taller bed must stay below
+        lowest = release_surface(c, bed.z_bs) + c.gap_db * fig["d_b"]
+        reach = bed.positions[:, 2].max() + 0.5 * math.hypot(bed.diameter, bed.length)  # circumscribed sphere
+        if reach >= lowest:
+            _fail("gap_db", c.gap_db, f"the cylinder bed reaches {reach / fig['d_b']:.3g} d_b, above the alien's "
+                                      f"lowest point {lowest / fig['d_b']:.3g} d_b (released {c.gap_db:g} d_b above "
+                                      f"the sphere bed's surface, {c.bed_depth_db:g} d_b); raise gap_db")
     return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
 
 
@@ -255,14 +286,15 @@ def stiffness_factor(c: DerksenCase) -> float:
 def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: float | None = None,
                records: int = 300) -> dict:
     """The generic scene dict of a case around given bed particle tables (SI) and bed surface z_bs
-    (lattice units): the alien cylinder at `gap_db` above z_bs, the domain, fluid, numerics, contacts
-    and run. `derksen_scene` passes the prepared bed; a preview passes one representative particle."""
+    (lattice units): the alien cylinder's lowest point `gap_db` d_b above `release_surface(c, z_bs)`, the
+    domain, fluid, numerics, contacts and run. `derksen_scene` passes the prepared bed; a preview passes
+    one representative particle."""
     fig = lattice_figures(c)
     d_b, d_a, ell = fig["d_b"], fig["d_a"], fig["length_a"]
     nx, ny, nz = fig["shape"]
     dx, dt = fig["dx"], fig["dt"]
     half = 0.5 * ell if c.orientation == "vertical" else 0.5 * d_a
-    centre = [(0.5 * nx + c.offset_db * d_b) % nx, 0.5 * ny, z_bs + c.gap_db * d_b + half]
+    centre = [(0.5 * nx + c.offset_db * d_b) % nx, 0.5 * ny, release_surface(c, z_bs) + c.gap_db * d_b + half]
     particles = list(bed_particles)
     particles.append({"shape": "cylinder", "diameter": d_a * dx, "length": ell * dx,
                       "density": c.gamma * WATER_DENSITY, "position": [v * dx for v in centre],
