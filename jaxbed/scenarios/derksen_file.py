@@ -37,6 +37,7 @@ of a sphere of the cylinder's volume (Mach 0.45), which the cylinder never reach
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 from dataclasses import dataclass
@@ -55,7 +56,11 @@ PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", 
 DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
 PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
 PAPER_VISCOUS_STEPS = 25600.0
-TAU_WARN = 0.51  # below it at a reduced resolution, the preview suggests the viscous_steps of equal Mach
+TAU_WARN = 0.51  # below it the preview suggests the viscous_steps of the paper's Mach number
+# the light bed (ρ_b/ρ ≤ 1.1) at a reduced resolution and τ ≤ 0.515 (6 cells per d_b, the paper's Ar) ran away
+# without the virtual mass (benchmarks/RESULTS.md, reduced-scale reproduction at the paper's Archimedes number)
+LIGHT_BED_TAU, LIGHT_BED_DENSITY = 0.515, 1.1
+CONTACT_OMEGA_ACCURATE = 0.3  # ω_c Δt above which the leapfrog springs are inaccurate (`jaxbed.bed.settle`)
 DERKSEN_RUN_KEYS = ("duration", "steps", "records", "fields", "seed", "bed_cache") + PASSED_RUN_KEYS
 _DEFAULTS = DerksenCase()
 
@@ -219,19 +224,65 @@ class DerksenPreview:
     @property
     def warnings(self) -> tuple:
         """The skeleton scene's warnings, the stability map's with the bed particle free (as in the built
-        scene), plus τ close to ½ at a reduced resolution with a suggested fix."""
+        scene), plus those of a reduced resolution, each with the setting that fixes it: τ close to ½, a light
+        bed at small τ − ½ without the virtual mass, a contact spring that lets a load overlap more of d_b
+        than at the paper's 16 cells per d_b, and springs resolved by too few time steps."""
         from ..stability_limits import check
 
-        c, out = self.spec.case, list(self.skeleton.warnings)
-        out += [w for w in check(self.skeleton, free=self.skeleton.particles) if w not in out]
-        tau = self.skeleton.tau
-        if tau < TAU_WARN and c.viscous_steps is not None:
+        c, s, out = self.spec.case, self.skeleton, list(self.skeleton.warnings)
+        out += [w for w in check(s, free=s.particles) if w not in out]
+        tau = s.tau
+        if tau < TAU_WARN:
             keep = PAPER_VISCOUS_STEPS * c.cells_per_db / PAPER_CELLS_PER_DB
             tau_keep = 0.5 + 3.0 * c.cells_per_db**2 / keep
-            out.append(f"tau = {tau:.5g} is close to 0.5 (numerics.viscous_steps = {c.viscous_steps:g} at "
-                       f"{c.cells_per_db:g} cells per d_b): the fluid may be unstable; numerics.viscous_steps = "
-                       f"{keep:g} keeps the Mach number of the paper's resolution at tau = {tau_keep:.4g}")
+            given = (f"numerics.viscous_steps = {c.viscous_steps:g}" if c.viscous_steps is not None else
+                     f"numerics.tau = {c.tau:g}")
+            out.append(f"tau = {tau:.5g} is close to 0.5 (tau - 1/2 = {tau - 0.5:.3g}; {given} at {c.cells_per_db:g} "
+                       f"cells per d_b): the fluid may be unstable; numerics.viscous_steps = {keep:g} keeps the "
+                       f"Mach number of the paper's resolution at tau = {tau_keep:.4g}")
+        if (c.cells_per_db < PAPER_CELLS_PER_DB and tau <= LIGHT_BED_TAU and c.bed_density <= LIGHT_BED_DENSITY
+                and s.numerics.virtual_mass < 1.0):
+            out.append(f"light bed (rho_b/rho = {c.bed_density:g}) at tau = {tau:.5g} and {c.cells_per_db:g} cells per "
+                       f"d_b without the virtual mass: at 6 cells per d_b, tau = 0.51-0.515 and the paper's Ar the bed "
+                       f"spheres under the approaching cylinder ran away (benchmarks/RESULTS.md); set "
+                       f"numerics.virtual_mass = 1")
+        out += self._contact_warnings(out)
         return tuple(out)
+
+    def _contact_warnings(self, found: list) -> list:
+        """The weight-rule springs at this resolution: the overlap one bed-particle weight W_b causes, in
+        units of d_b, against the paper's 0.6 δ₀ = 0.06 Δx at 16 cells per d_b (= 0.00375 d_b); and the
+        bed–bed contact frequency ω_c = √(k/m*), m* = m_b/2, against the leapfrog's accuracy ω_c Δt ≲ 0.3."""
+        from ..stability_limits import steps_per_contact
+        from .derksen import stiffness_factor
+
+        c, s, out = self.spec.case, self.skeleton, []
+        delta0 = s.contact.spring_range  # δ₀ in cells
+        overlap = 0.6 * delta0 / (stiffness_factor(c) * c.cells_per_db)  # per W_b, in d_b
+        paper = 0.6 * delta0 / PAPER_CELLS_PER_DB
+        if overlap > paper * (1.0 + 1e-9):
+            fig = self.spec.figures
+            v_alien = 0.25 * math.pi * fig["d_a"] ** 2 * fig["length_a"]
+            v_bed = math.pi / 6.0 * fig["d_b"] ** 3
+            loads = (c.gamma - 1.0) * v_alien / ((c.bed_density - 1.0) * v_bed)
+            out.append(f"contact stiffness: one bed-particle weight compresses a contact by {overlap:.3g} d_b "
+                       f"({overlap / paper:.3g}x the paper's {paper:.3g} d_b at 16 cells per d_b; numerics."
+                       f"stiffness_scaling = {c.stiffness_scaling!r}, stiffness_factor = {c.stiffness_factor:g}), and "
+                       f"the alien cylinder weighs {loads:.3g} of them: at 6 cells per d_b the lattice-units rule "
+                       f"let it press the bed spheres under it 0.4 d_b into each other and the run failed "
+                       f"(benchmarks/RESULTS.md); set numerics.stiffness_scaling = 'paper_resolution' (k x "
+                       f"16/cells_per_db, the paper's overlap in units of d_b) or raise numerics.stiffness_factor")
+        if s.contact.enabled and not any("time steps per contact" in w for w in found):
+            m_bed = c.bed_density * math.pi / 6.0 * c.cells_per_db**3
+            steps = steps_per_contact(m_bed, s.contact_stiffness())
+            if steps < math.pi / CONTACT_OMEGA_ACCURATE:
+                out.append(f"contact stiffness k = {s.contact_stiffness():.4g} (lattice units) gives a bed-bed contact "
+                           f"frequency omega_c = {math.pi / steps:.3g} per time step ({steps:.3g} steps per contact; the "
+                           f"springs are integrated accurately for omega_c <~ {CONTACT_OMEGA_ACCURATE:g}): omega_c^2 "
+                           f"grows with the lattice gravity g = Ar nu^2/((gamma - 1) d_a^3) and with "
+                           f"numerics.stiffness_factor (and 'paper_resolution' scaling, x 16/cells_per_db); raise "
+                           f"numerics.viscous_steps (lower nu) or lower numerics.stiffness_factor")
+        return out
 
     def cost(self):
         s = self.skeleton
