@@ -94,7 +94,8 @@ def _with_contacts(scene: Scene, config, params, state):
         return config, params, state
     c = scene.contact
     return add_contacts(config, params, state, contact_params(scene, params.particles, config.dtype), skin=c.skin,
-                        lubrication=c.lubrication, friction=_any_friction(scene))
+                        lubrication=c.lubrication, friction=_any_friction(scene), mode=c.mode, pairing=c.pairing,
+                        lateral_range=c.lateral_range, markers_per_pair=c.markers_per_pair or None)
 
 
 def _any_friction(scene: Scene) -> bool:

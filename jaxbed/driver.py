@@ -202,7 +202,7 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
                     if not overflowed(state):
                         break
                     config, previous = reallocate(previous, params, config,
-                                                  pairs_needed=int(state.contacts.pairs.count))
+                                                  pairs_needed=int(state.contacts.pairs.count), overflowed_state=state)
                 else:
                     raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list still overflows "
                                                 "after 8 enlargements", int(previous.step))

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .scene_schema import (
+    CONTACT_MODES,
+    CONTACT_PAIRINGS,
     ContactSpec,
     FluidInitial,
     FluidSpec,
@@ -57,7 +59,7 @@ PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientat
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
                 "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width",
-                "stiffness_factor")
+                "stiffness_factor", "mode", "pairing", "lateral_range", "markers_per_pair")
 RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift")
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -123,6 +125,21 @@ class Scene:
         length = None if ref.shape == "sphere" else units.length_to_lattice(ref.length)
         return c.stiffness_factor * paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g,
                                                     c.spring_range, c.stiffness_rule_prefactor, length=length)
+
+    def contact_mode_line(self, d_cells: float, n_free: int | None = None) -> str:
+        """The contact mode and, for marker pairs, an estimate of the marker pairs evaluated per step: K ≈
+        1.25 n_s π R r_c markers of each body near a touching equal sphere of radius R (n_s = 1/0.6² per cell²,
+        r_c = √(δ_d² + λ²)), K² per body pair, ≈ 3 body pairs per free particle in a bed (`n_free`, default: the
+        scene's free particles)."""
+        c = self.contact
+        if c.mode != "marker_pair":
+            return "analytic (one contact per body pair)"
+        r_c = math.hypot(c.lubrication_range if c.lubrication else c.spring_range, c.lateral_range)
+        k = c.markers_per_pair or math.ceil(1.25 * math.pi * 0.5 * d_cells * r_c / 0.36)
+        free = sum(not p.fixed for p in self.particles) if n_free is None else n_free
+        return (f"marker_pair (pairing {c.pairing}, lateral range {c.lateral_range:g} cells, K = {k} markers per "
+                f"body per pair{'' if c.markers_per_pair else ' (estimated)'}; ≈ {3 * free * k * k:.3g} marker "
+                "pairs per step)")
 
     @property
     def population_bytes(self) -> int:
@@ -192,6 +209,7 @@ class Scene:
                 lines.append(f"  contacts   mu {c.friction:g}{pairs}; lubrication {'on' if c.lubrication else 'off'} "
                              f"(range {c.lubrication_range:g} cells); spring range {c.spring_range:g} cells, "
                              f"stiffness {stiff}")
+                lines.append("  contacts   mode " + self.contact_mode_line(dmin / n.dx))
             else:
                 lines.append("  contacts   off (no [contact] table)")
         else:
@@ -457,7 +475,9 @@ def _contact(top: dict, groups: set[str]) -> ContactSpec:
                        t.number("skin", 1.0, gt=0, unit="cells"), t.number("damping", 0.0, ge=0, unit="1/s"),
                        t.number("friction_width", 0.0, ge=0, le=1, unit=""),
                        t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"),
-                       t.number("stiffness_factor", 1.0, gt=0, unit=""))
+                       t.number("stiffness_factor", 1.0, gt=0, unit=""),
+                       t.choice("mode", CONTACT_MODES, "analytic"), t.choice("pairing", CONTACT_PAIRINGS, "all"),
+                       t.number("lateral_range", 1.0, gt=0, unit="cells"), t.integer("markers_per_pair", 0, ge=0))
 
 
 def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:

@@ -107,6 +107,12 @@ class ParticleSpec:
         return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
 
 
+CONTACT_MODES = ("analytic", "marker_pair")
+"""Values of contact.mode (`jaxbed.contacts.assemble.MODES`)."""
+CONTACT_PAIRINGS = ("all", "nearest")
+"""Values of contact.pairing (`jaxbed.contacts.marker_pairs.PAIRINGS`)."""
+
+
 @dataclass(frozen=True)
 class ContactSpec:
     """Contact model: `enabled` (default: whether the scene has a [contact] table), Coulomb friction μ
@@ -114,7 +120,10 @@ class ContactSpec:
     lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
     "text" (π/6 d³) or "formula" (2/3 d³), a factor on either k (default 1); spring range δ₀ and
     lubrication range δ_d (cells), the neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
-    (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard)."""
+    (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard).
+    `mode`: "analytic" (one contact per body pair at the exact closest points) or "marker_pair" (the paper's
+    Eqs. 1–3 between surface markers, `jaxbed.contacts.marker_pairs`), with its `pairing` ("all" | "nearest"),
+    lateral range λ (cells) and markers kept per body pair (0: derived from the templates)."""
 
     friction: float
     friction_pairs: dict[str, float]
@@ -129,6 +138,10 @@ class ContactSpec:
     friction_width: float = 0.0
     contact_width: float = 0.0
     stiffness_factor: float = 1.0
+    mode: str = "analytic"
+    pairing: str = "all"
+    lateral_range: float = 1.0
+    markers_per_pair: int = 0
 
     def friction_between(self, group_a: str, group_b: str) -> float:
         """μ for a pair of groups (order does not matter)."""

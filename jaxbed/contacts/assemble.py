@@ -6,10 +6,16 @@ written for one pair and vmapped; the sums over pairs are segment sums with the 
 to the second body at the same contact point, so total force and total torque about any origin
 vanish to round-off (Newton's third law). `update_neighbours` rebuilds the pair list after the
 bodies moved more than skin/2 and carries the springs over by key.
+
+Two models of a body pair (`ContactConfig.mode`):
+    "analytic"     one contact per pair at the exact closest points (`geometry`), the laws of `laws`;
+    "marker_pair"  the paper's own formulation, Eqs. 1–3 between the surface markers of the two
+                   bodies, each pair weighted by its lateral distance (`marker_pairs`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -18,11 +24,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ..particles import quaternion as quat
 from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState, angular_momentum
 from . import geometry
+from . import marker_pairs as mp
 from .laws import (SMOOTH_REACH, ContactParams, lubrication_coefficient, lubrication_force, lubrication_radius,
-                   spring_force, tangential_spring)
+                   spring_force, tangential_spring, wall_lubrication_radius)
 from .neighbours import NeighbourGrid, PairList, build_pairs, minimum_image, needs_rebuild, remap
+
+MODES = ("analytic", "marker_pair")
 
 
 @dataclass(frozen=True)
@@ -41,6 +51,8 @@ class ContactConfig:
                     (`geometry.cylinder_cylinder`, `geometry.cylinder_plane`); 0: the deepest point alone
     cylinder_shapes ((radius, half-length), …) of the K cylinder marker templates in
                     `ContactParams.cylinder_markers` (`setup.cylinder_templates`); () or one: a single template
+    mode            "analytic" | "marker_pair" (module docstring)
+    markers         `marker_pairs.MarkerPairConfig` of the marker-pair mode, else None
     """
 
     grid: NeighbourGrid
@@ -53,6 +65,8 @@ class ContactConfig:
     smooth_contact: bool = False
     support_width: float = 0.0
     cylinder_shapes: tuple = ()
+    mode: str = "analytic"
+    markers: mp.MarkerPairConfig | None = None
 
     def closed(self, gap, cp: ContactParams):
         """Where a contact is closed (springs and friction act): δ < δ₀, or δ < δ₀ + 8w when smoothed."""
@@ -63,8 +77,12 @@ class ContactConfig:
     @staticmethod
     def create(props: ParticleProperties, lengths, periodic, walls=None, skin: float = 1.0, reach: float = 1.0,
                lubrication: bool = True, friction: bool = True, capacity=None, cell_capacity=None,
-               smooth_friction: bool = False, smooth_contact: bool = False, support_width: float = 0.0):
-        """Derive the static flags and the grid from the bodies; walls default to the non-periodic axes."""
+               smooth_friction: bool = False, smooth_contact: bool = False, support_width: float = 0.0,
+               mode: str = "analytic", markers: mp.MarkerPairConfig | None = None):
+        """Derive the static flags and the grid from the bodies; walls default to the non-periodic axes.
+        `markers` (marker-pair mode): its `big` is filled in here from the grid's big bodies."""
+        if mode not in MODES:
+            raise ValueError(f"contact.mode = {mode!r}; valid: {list(MODES)}")
         kinds = np.asarray(props.kind)
         n_cyl = int(np.sum(kinds == CYLINDER))
         if walls is None:
@@ -78,23 +96,32 @@ class ContactConfig:
         grid = NeighbourGrid.create(lengths, periodic, float(radius[small].max()), len(kinds), skin, reach,
                                     capacity, cell_capacity, min_radius=float(radius.min()), big=tuple(big.tolist()),
                                     n_free=int(np.sum(~np.asarray(props.fixed, bool))))
+        if mode == "marker_pair":
+            if len(big) > 1:
+                raise ValueError(f"contact.mode = 'marker_pair': {len(big)} bodies more than twice the smallest "
+                                 "bounding radius; at most one is supported (pairs of two such bodies are not)")
+            markers = dataclasses.replace(markers or mp.MarkerPairConfig(), big=grid.big)
+        else:
+            markers = None
         return ContactConfig(grid, tuple(walls), lubrication, friction, smooth_friction, n_cyl > 0, n_cyl > 1,
-                             smooth_contact, float(support_width) if n_cyl > 0 else 0.0)
+                             smooth_contact, float(support_width) if n_cyl > 0 else 0.0, (), mode, markers)
 
 
 class ContactState(eqx.Module):
     """Contact memory carried between steps.
 
     pairs        current `PairList`
-    spring       (P, 3) tangential springs of the listed pairs, or None without friction
+    spring       (P, 3) tangential springs of the listed pairs, or None without friction (or in marker mode)
     wall_spring  (N, W, 3) tangential springs against each wall, or None
     rebuilds     int32 count of pair-list rebuilds so far
+    markers      `marker_pairs.MarkerPairState` of the marker-pair mode, else None
     """
 
     pairs: PairList
     spring: Array | None
     wall_spring: Array | None
     rebuilds: Array
+    markers: mp.MarkerPairState | None = None
 
 
 def bounding_radius(props: ParticleProperties):
@@ -107,6 +134,10 @@ def initial_contacts(particles: ParticleState, props: ParticleProperties, config
     """Pair list built at the current positions and zero springs."""
     pairs = build_pairs(particles.position, bounding_radius(props), config.grid, props.fixed)
     dtype = particles.position.dtype
+    if config.mode == "marker_pair":
+        markers = mp.initial_marker_state(config.grid.capacity, props.n, len(config.walls), config.markers,
+                                          config.friction, dtype)
+        return ContactState(pairs, None, None, jnp.zeros((), jnp.int32), markers)
     spring = jnp.zeros((config.grid.capacity, 3), dtype) if config.friction else None
     wall = jnp.zeros((props.n, len(config.walls), 3), dtype) if (config.friction and config.walls) else None
     return ContactState(pairs, spring, wall, jnp.zeros((), jnp.int32))
@@ -185,7 +216,8 @@ def _wall_loads(x, q, v, w, kind, r, h, group, spring, wall, cp: ContactParams, 
     du = -_surface_velocity(v, w, x, point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
     if config.lubrication:
-        k_lub = lubrication_coefficient(r, nu)
+        k_lub = lubrication_coefficient(wall_lubrication_radius(r, kind == CYLINDER if config.has_cylinders else None),
+                                        nu)
         force = force + lubrication_force(gap, normal, jnp.dot(du, normal), k_lub, cp)
     if config.friction:
         spring, friction = tangential_spring(spring, normal, du, config.closed(gap, cp), fn_mag,
@@ -202,6 +234,8 @@ def contact_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams
     body-frame surface points of the cylinders come from `cp.cylinder_markers` (one template per shape).
     """
     nu = cp.viscosity if nu is None else nu
+    if config.mode == "marker_pair":
+        return marker_contact_loads(p, props, cp, state, config, nu)
     markers = (cp.cylinder_markers, cp.cylinder_marker_weights)
     n = props.n
     pairs = state.pairs
@@ -245,8 +279,7 @@ def update_neighbours(p: ParticleState, props: ParticleProperties, state: Contac
     def rebuild(s: ContactState):
         new = build_pairs(p.position, bounding_radius(props), config.grid, props.fixed)
         new = eqx.tree_at(lambda pl: pl.overflow, new, new.overflow | s.pairs.overflow)
-        spring = remap(s.spring, s.pairs, new) if config.friction else None
-        return ContactState(new, spring, s.wall_spring, s.rebuilds + 1)
+        return carry_over(s, new, config)
 
     return jax.lax.cond(needs_rebuild(p.position, state.pairs, config.grid), rebuild, lambda s: s, state)
 
@@ -256,3 +289,190 @@ def damping_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams
     return -cp.damping * props.mass[:, None] * p.velocity, -cp.damping * angular_momentum(p, props)
 
 
+
+
+def carry_over(state: ContactState, new: PairList, config: ContactConfig) -> ContactState:
+    """The ContactState on a new pair list: per-pair memory (springs, marker selections) moved by key."""
+    spring = remap(state.spring, state.pairs, new) if state.spring is not None else None
+    markers = state.markers
+    if markers is not None:
+        markers = dataclasses.replace(markers, index=remap(markers.index, state.pairs, new, fill=-1),
+                                      spring=None if markers.spring is None else remap(markers.spring, state.pairs, new))
+    return ContactState(new, spring, state.wall_spring, state.rebuilds + 1, markers)
+
+
+# ------------------------------------------------------------------------------- marker-pair mode
+def _body(p: ParticleState, props: ParticleProperties, i, x=None):
+    """(x, q, v, ω, kind, r, h) of body i; `x` overrides the position (a minimum image)."""
+    return (p.position[i] if x is None else x, p.quaternion[i], p.velocity[i], p.omega[i], props.kind[i],
+            0.5 * props.diameter[i], 0.5 * props.length[i])
+
+
+def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, cp, config: ContactConfig,
+                 ka: int, kb: int):
+    """One body pair by markers: (force on a, torque on a, torque on b (about their centres), new index
+    (a's (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow). ta, tb = (points, normals, mask)
+    body-frame templates; `old_index`, `old_spring` as returned last step."""
+    mc = config.markers
+    xa, qa, va, wa, kinda, ra, ha = body_a
+    xb, qb, vb, wb, kindb, rb, hb = body_b
+    cyl = config.has_cylinders
+    ia, sa = mp._select(ta[0], ta[1], ta[2], (xa, qa), (xb, qb, kindb, rb, hb), ka, cyl)
+    ib, sb = mp._select(tb[0], tb[1], tb[2], (xb, qb), (xa, qa, kinda, ra, ha), kb, cyl)
+    rc = mc.selection_radius
+    used_a, used_b = use & (sa < rc), use & (sb < rc)  # markers that can be in range of the other body
+    rot_a, rot_b = quat.to_matrix(qa), quat.to_matrix(qb)
+    pa, pb = xa + ta[0][ia] @ rot_a.T, xb + tb[0][ib] @ rot_b.T
+    na, nb = ta[1][ia] @ rot_a.T, tb[1][ib] @ rot_b.T
+    ua, ub = _surface_velocity(va, wa, xa, pa), _surface_velocity(vb, wb, xb, pb)
+    index = (jnp.where(used_a, ia, -1), jnp.where(used_b, ib, -1))
+    spring = mp._carry(old_index, index, old_spring) if config.friction else None
+    law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
+    force, point, spring = mp.marker_pair_loads(pa, na, ua, pb, nb, ub, used_a[:, None] & used_b[None, :], spring,
+                                                k_lub, mu, cp, mc, lambda d: config.closed(d, cp),
+                                                config.smooth_friction, config.lubrication, config.friction, law)
+    total = jnp.sum(force, axis=(0, 1))
+    moment = jnp.sum(jnp.cross(point, force), axis=(0, 1))  # Σ X × F, about the origin
+    torque_a = moment - jnp.cross(xa, total)
+    torque_b = -(moment - jnp.cross(xb, total))
+    overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))
+    return total, torque_a, torque_b, index, spring, overflow
+
+
+def _pair_coefficients(props: ParticleProperties, cp: ContactParams, nu, i, j, config: ContactConfig):
+    """(kⁿ, μ) of the body pair (i, j)."""
+    r = 0.5 * props.diameter
+    cylinders = (props.kind[i] == CYLINDER, props.kind[j] == CYLINDER) if config.has_cylinders else None
+    return (lubrication_coefficient(lubrication_radius(r[i], r[j], cylinders), nu),
+            cp.friction[props.group[i], props.group[j]])
+
+
+def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, state: ContactState,
+                         config: ContactConfig, nu):
+    """`contact_loads` of the marker-pair mode: Eqs. 1–3 between the markers of every listed pair, the walls
+    as marker continua (`marker_pairs`)."""
+    mc, tm, ms = config.markers, cp.marker_templates, state.markers
+    n, dtype = props.n, p.position.dtype
+    k = mc.markers_per_pair
+    pairs = state.pairs
+    a, b = jnp.where(pairs.valid, pairs.i, 0), jnp.where(pairs.valid, pairs.j, 0)
+    xb = p.position[a] + minimum_image(p.position[b] - p.position[a], config.grid)
+    ordinary = pairs.valid
+    for bb in mc.big:
+        ordinary = ordinary & (a != bb) & (b != bb)
+    old_spring = ms.spring if config.friction else jnp.zeros((a.shape[0], 1, 1, 3), dtype)
+
+    def template(t):
+        return tm.points[t], tm.normals[t], tm.mask[t]
+
+    def ordinary_pair(ai, bi, xbi, idx, spr, use):
+        k_lub, mu = _pair_coefficients(props, cp, nu, ai, bi, config)
+        return _marker_pair(template(tm.shape_of[ai]), _body(p, props, ai), template(tm.shape_of[bi]),
+                            _body(p, props, bi, xbi), (idx[0], idx[1]), spr, use, k_lub, mu, cp, config, k, k)
+
+    f, t_a, t_b, (ia, ib), spring, over = jax.vmap(ordinary_pair)(a, b, xb, ms.index, old_spring, ordinary)
+    index = jnp.stack([ia, ib], axis=1)
+    total_force = jax.ops.segment_sum(f, a, n) - jax.ops.segment_sum(f, b, n)
+    total_torque = jax.ops.segment_sum(t_a, a, n) + jax.ops.segment_sum(t_b, b, n)
+    overflow = ms.overflow | jnp.any(over)
+
+    partner, big_index, big_spring = ms.big_partner, ms.big_index, ms.big_spring
+    if mc.big:  # the big body's pairs, with its own template (A = the big body), memory keyed by partner
+        bb = mc.big[0]
+        kb, ko = mc.big_markers
+        mine = pairs.valid & ((a == bb) | (b == bb))
+        (slots,) = jnp.nonzero(mine, size=mc.big_capacity, fill_value=a.shape[0])
+        s_ = jnp.minimum(slots, a.shape[0] - 1)
+        live = slots < a.shape[0]
+        new_partner = jnp.where(live, jnp.where(a[s_] == bb, b[s_], a[s_]), n)  # ascending (pairs sorted by key)
+        pos = jnp.clip(jnp.searchsorted(partner, new_partner), 0, partner.shape[0] - 1)
+        found = (partner[pos] == new_partner) & live
+        old_idx = tuple(jnp.where(found[:, None], ix[pos], -1) for ix in big_index)
+        old_big = (jnp.where(found[:, None, None, None], big_spring[pos], 0.0) if config.friction
+                   else jnp.zeros((slots.shape[0], 1, 1, 3), dtype))
+        other = jnp.minimum(new_partner, n - 1)
+        x_other = p.position[bb] + minimum_image(p.position[other] - p.position[bb], config.grid)
+        big_t = (tm.big_points[0], tm.big_normals[0], jnp.ones(tm.big_points[0].shape[0], dtype))
+
+        def big_pair(oi, xo, idx, spr, use):
+            k_lub, mu = _pair_coefficients(props, cp, nu, bb, oi, config)
+            return _marker_pair(big_t, _body(p, props, bb), template(tm.shape_of[oi]), _body(p, props, oi, xo),
+                                idx, spr, use, k_lub, mu, cp, config, kb, ko)
+
+        fb, tab, tob, big_index, big_spring, ob = jax.vmap(big_pair)(other, x_other, old_idx, old_big, live)
+        fb = jnp.where(live[:, None], fb, 0.0)
+        total_force = total_force.at[bb].add(jnp.sum(fb, axis=0)).at[other].add(-fb)
+        total_torque = (total_torque.at[bb].add(jnp.sum(jnp.where(live[:, None], tab, 0.0), axis=0))
+                        .at[other].add(jnp.where(live[:, None], tob, 0.0)))
+        partner = new_partner
+        overflow = overflow | jnp.any(ob) | (jnp.sum(mine) > mc.big_capacity)
+
+    wall_index, wall_spring = ms.wall_index, ms.wall_spring
+    if config.walls:
+        f_w, t_w, wall_index, wall_spring, over_w = _marker_wall_loads(p, props, cp, ms, config, nu)
+        total_force, total_torque = total_force + f_w, total_torque + t_w
+        overflow = overflow | over_w
+    markers = mp.MarkerPairState(index, spring if config.friction else None, wall_index, wall_spring, partner,
+                                 big_index, big_spring if config.friction else None, overflow)
+    return total_force, total_torque, ContactState(pairs, None, None, state.rebuilds, markers)
+
+
+def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu):
+    """Loads of every body's markers against every wall (walls as marker continua): (force (N, 3),
+    torque (N, 3), wall_index (N, W, K), wall_spring (N, W, K, 3) or None, overflow)."""
+    mc, tm = config.markers, cp.marker_templates
+    k = mc.markers_per_pair
+    n, dtype = props.n, p.position.dtype
+    r, h = 0.5 * props.diameter, 0.5 * props.length
+    cyl = (props.kind == CYLINDER) if config.has_cylinders else None
+    k_lub = lubrication_coefficient(wall_lubrication_radius(r, cyl), nu)
+    reach = cp.lubrication_range if config.lubrication else cp.contact_range
+    law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
+    olds = ms.wall_spring if config.friction else jnp.zeros(ms.wall_index.shape + (3,), dtype)
+
+    def one(points, normals, mask, density, i, wall, idx_old, spr_old):
+        axis, side, position = wall
+        sgn = 1.0 if side == 1 else -1.0
+        n_wall = jnp.zeros(3, dtype).at[axis].set(sgn)
+        x, q, v, w = p.position[i], p.quaternion[i], p.velocity[i], p.omega[i]
+        world = x + points @ quat.to_matrix(q).T
+        height = sgn * (position - world[:, axis])
+        _, sel = jax.lax.top_k(-jnp.where(mask > 0, jax.lax.stop_gradient(height), jnp.inf), k)
+        used = (mask[sel] > 0) & (jax.lax.stop_gradient(height[sel]) < reach)
+        new_idx = jnp.where(used, sel, -1)
+        spring = None
+        if config.friction:
+            hit = idx_old[None, :] == new_idx[:, None]
+            spring = jnp.where((jnp.any(hit, axis=1) & used)[:, None], spr_old[jnp.argmax(hit, axis=1)], 0.0)
+        xm = world[sel]
+        force, point, spring = mp.wall_marker_loads(xm, _surface_velocity(v, w, x, xm), used, height[sel], n_wall,
+                                                    spring, k_lub[i], cp.wall_friction[props.group[i]], density, cp,
+                                                    mc, lambda d: config.closed(d, cp), config.smooth_friction,
+                                                    config.lubrication, config.friction, law)
+        total = jnp.sum(force, axis=0)
+        torque = jnp.sum(jnp.cross(point - x, force), axis=0)
+        over = jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach
+        return total, torque, new_idx, spring, over
+
+    force = jnp.zeros((n, 3), dtype)
+    torque = jnp.zeros((n, 3), dtype)
+    idx_out, spr_out, overflow = [], [], jnp.zeros((), bool)
+    big = tuple(config.markers.big)
+    for kw, wall in enumerate(config.walls):
+        bodies = jnp.arange(n)
+        f_k, t_k, i_k, s_k, o_k = jax.vmap(
+            lambda i, t, io, so: one(tm.points[t], tm.normals[t], tm.mask[t], tm.density[t], i, wall, io, so)
+        )(bodies, tm.shape_of, ms.wall_index[:, kw], olds[:, kw])
+        for which, bb in enumerate(big):
+            ones = jnp.ones(tm.big_points[which].shape[0], dtype)
+            fb, tb, ib, sb, ob = one(tm.big_points[which], tm.big_normals[which], ones, tm.big_density[which], bb,
+                                     wall, ms.wall_index[bb, kw], olds[bb, kw])
+            f_k, t_k, i_k, o_k = f_k.at[bb].set(fb), t_k.at[bb].set(tb), i_k.at[bb].set(ib), o_k.at[bb].set(ob)
+            if config.friction:
+                s_k = s_k.at[bb].set(sb)
+        force, torque = force + f_k, torque + t_k
+        idx_out.append(i_k)
+        spr_out.append(s_k)
+        overflow = overflow | jnp.any(o_k)
+    wall_spring = jnp.stack(spr_out, axis=1) if config.friction else None
+    return force, torque, jnp.stack(idx_out, axis=1), wall_spring, overflow

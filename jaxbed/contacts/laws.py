@@ -48,6 +48,7 @@ class ContactParams(eqx.Module):
     cylinder_markers      (K, M, 3) body-frame surface points of the K cylinder shapes (cylinder–cylinder
                           pairs only; `ContactConfig.cylinder_shapes` names them), or None
     cylinder_marker_weights (K, M) 1 for a marker, 0 for the padding of a shorter template, or None
+    marker_templates      `marker_pairs.MarkerTemplates` of the marker-pair mode (added by `add_contacts`), or None
     """
 
     stiffness: Array
@@ -63,6 +64,7 @@ class ContactParams(eqx.Module):
     contact_width: Array
     cylinder_markers: Array | None = None
     cylinder_marker_weights: Array | None = None
+    marker_templates: eqx.Module | None = None
 
     @staticmethod
     def create(stiffness, friction=0.25, wall_friction=None, tangential_stiffness=None, n_groups: int = 1,
@@ -142,6 +144,18 @@ def lubrication_radius(a1, a2, cylinders=None):
         return harmonic
     cylinder = jnp.maximum(jnp.where(cylinders[0], a1, 0.0), jnp.where(cylinders[1], a2, 0.0))
     return jnp.where(cylinder > 0.0, 0.5 * cylinder, harmonic)
+
+
+def wall_lubrication_radius(r, cylinder=None):
+    """a* of kⁿ = 6πρν a*² for a body of radius r against a flat wall; `cylinder` (bool array) or None
+    when no body is a cylinder.
+
+    A sphere: a* = r, Reynolds' sphere–plane value 6πρν r². A cylinder: the paper's rule for any
+    interaction with a cylinder (Derksen 2015, Eq. 1), kⁿ = (3/8)πρν d_c², a* = d_c/4 = r/2.
+    """
+    if cylinder is None:
+        return r
+    return jnp.where(cylinder, 0.5 * r, r)
 
 
 def lubrication_coefficient(a_star, viscosity):

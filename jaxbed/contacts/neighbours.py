@@ -196,13 +196,13 @@ def keys(pairs: PairList):
     return pairs.i * pairs.reference.shape[0] + pairs.j
 
 
-def remap(values, old: PairList, new: PairList):
-    """Per-pair `values` (P_old, ...) of the old list carried to the new list's slots, zero for new pairs."""
+def remap(values, old: PairList, new: PairList, fill=0):
+    """Per-pair `values` (P_old, ...) of the old list carried to the new list's slots, `fill` for new pairs."""
     old_keys, new_keys = keys(old), keys(new)
     pos = jnp.clip(jnp.searchsorted(old_keys, new_keys), 0, old_keys.shape[0] - 1)
     found = (old_keys[pos] == new_keys) & new.valid
     shape = (-1,) + (1,) * (values.ndim - 1)
-    return jnp.where(found.reshape(shape), values[pos], 0.0)
+    return jnp.where(found.reshape(shape), values[pos], jnp.asarray(fill, values.dtype))
 
 
 def max_displacement(position, pairs: PairList, grid: NeighbourGrid):

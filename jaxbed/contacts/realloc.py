@@ -12,31 +12,44 @@ import dataclasses
 
 import jax
 
-from .assemble import ContactState, bounding_radius
-from .neighbours import build_pairs, remap
+from . import marker_pairs as mp
+from .assemble import ContactState, bounding_radius, carry_over
+from .neighbours import build_pairs
 
 
-def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0):
+def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0, overflowed_state=None):
     """(Config, State) with the neighbour capacities grown by `factor` (the pair capacity to at least
-    1.25 `pairs_needed`) and the pairs rebuilt."""
+    1.25 `pairs_needed`) and the pairs rebuilt. `overflowed_state` (default `state`) is the state that
+    overflowed: a marker-pair selection that overflowed there grows the markers kept per pair instead."""
     cc = config.contacts
-    grid = cc.grid.grown(factor)
+    old = state.contacts
+    seen = (overflowed_state or state).contacts
+    markers_over = seen.markers is not None and bool(jax.device_get(seen.markers.overflow))
+    pairs_over = bool(jax.device_get(seen.pairs.overflow)) or not markers_over
+    grid = cc.grid.grown(factor) if pairs_over else cc.grid
     if pairs_needed * 1.25 > grid.capacity:
         grid = dataclasses.replace(grid, capacity=int(pairs_needed * 1.25) + 1)
     cc = dataclasses.replace(cc, grid=grid)
-    old = state.contacts
+    if markers_over:  # a marker selection missed markers in range: more markers per pair
+        cc = dataclasses.replace(cc, markers=cc.markers.grown(factor))
+    if old.markers is not None:  # per-pair marker memory in the new capacities (slots remapped below by key)
+        old = dataclasses.replace(old, markers=mp.resized(old.markers, old.pairs.i.shape[0], params.particles.n,
+                                                          len(cc.walls), cc.markers, cc.friction,
+                                                          state.particles.position.dtype))
+    # keep the old build's springs: remapped by key via the old list (keys are capacity-independent)
     pairs = build_pairs(state.particles.position, bounding_radius(params.particles), grid, params.particles.fixed)
-    spring = None
-    if cc.friction:
-        # keep the old build's springs: remap via a copy of the old list (keys are capacity-independent)
-        spring = remap(old.spring, old.pairs, pairs)
-    contacts = ContactState(pairs, spring, old.wall_spring, old.rebuilds + 1)
+    contacts = carry_over(old, pairs, cc)
     return dataclasses.replace(config, contacts=cc), dataclasses.replace(state, contacts=contacts)
 
 
 def overflowed(state) -> bool:
-    """True if the state's pair list has overflowed since its last host rebuild (host bool)."""
-    return state.contacts is not None and bool(jax.device_get(state.contacts.pairs.overflow))
+    """True if the state's pair list, or a marker selection of the marker-pair mode, has overflowed since its
+    last host rebuild (host bool)."""
+    if state.contacts is None:
+        return False
+    markers = state.contacts.markers
+    return bool(jax.device_get(state.contacts.pairs.overflow)) or (
+        markers is not None and bool(jax.device_get(markers.overflow)))
 
 
 def run_chunk(chunk, state, params, config, max_tries: int = 6):
@@ -48,6 +61,7 @@ def run_chunk(chunk, state, params, config, max_tries: int = 6):
         new_state, output = chunk(state, params, config)
         if not overflowed(new_state):
             return config, new_state, output
-        config, state = reallocate(state, params, config, pairs_needed=int(new_state.contacts.pairs.count))
+        config, state = reallocate(state, params, config, pairs_needed=int(new_state.contacts.pairs.count),
+                                   overflowed_state=new_state)
     raise RuntimeError(f"neighbour list still overflows after {max_tries} enlargements "
                        f"(capacity {config.contacts.grid.capacity} pairs, {config.contacts.grid.cell_capacity} per cell)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -15,6 +16,7 @@ from ..state import State
 from .assemble import ContactConfig, initial_contacts
 from .geometry import cylinder_contact_markers, cylinder_rim_markers
 from .laws import SMOOTH_REACH, ContactParams
+from .marker_pairs import MarkerPairConfig, MarkerTemplates, default_capacities
 
 
 def cylinder_templates(props: ParticleProperties, spacing: float):
@@ -48,7 +50,8 @@ def cylinder_templates(props: ParticleProperties, spacing: float):
 
 def add_contacts(config: Config, params: Params, state: State, contact_params: ContactParams, *, skin: float = 1.0,
                  lubrication: bool = True, friction: bool = True, walls=None, capacity=None, cell_capacity=None,
-                 marker_spacing: float = 0.6, support_width=None):
+                 marker_spacing: float = 0.6, support_width=None, mode: str = "analytic",
+                 markers_per_pair=None, pairing: str = "all", lateral_range: float = 1.0):
     """(Config, Params, State) with contacts between the particles (and with the domain's walls).
 
     The neighbour grid reaches the lubrication range δ_d (the spring range δ₀ without lubrication; δ₀ + 8w
@@ -60,6 +63,12 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     markers `marker_spacing` apart; a cylinder's contact point (against a cylinder or a wall) is spread
     over the surface within `support_width` of the deepest point (default: the marker spacing; 0: the
     deepest point alone; `geometry.cylinder_cylinder`, `geometry.cylinder_plane`).
+
+    `mode` "marker_pair" replaces the one analytic contact per pair by the paper's Eqs. 1–3 between surface
+    markers `marker_spacing` apart (`marker_pairs`): `markers_per_pair` markers of each body kept per pair
+    (default: `marker_pairs.default_capacities`, grown by the driver on overflow),
+    `pairing` "all" or "nearest", `lateral_range` λ [Δx]. The neighbour grid then reaches r_c = √(δ_d² + λ²),
+    the farthest two markers in range can be.
     """
     if config.particles is None or params.particles is None:
         raise ValueError("add_contacts: the simulation has no particles; add them first")
@@ -67,16 +76,28 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     # a smoothed onset makes springs and friction act out to δ₀ + 8w (`ContactConfig.closed`)
     spring_reach = float(contact_params.contact_range) + SMOOTH_REACH * float(contact_params.contact_width)
     reach = max(float(contact_params.lubrication_range), spring_reach) if lubrication else spring_reach
+    markers = None
+    if mode == "marker_pair":
+        reach = math.hypot(reach, float(lateral_range))
+        markers = MarkerPairConfig(int(markers_per_pair or 1), float(lateral_range), pairing, float(marker_spacing),
+                                   selection_radius=reach)
     cc = ContactConfig.create(props, tuple(float(n) for n in config.shape), config.periodic, walls, skin,
                               reach, lubrication, friction, capacity, cell_capacity,
                               smooth_friction=float(contact_params.friction_width) > 0,
                               smooth_contact=float(contact_params.contact_width) > 0,
-                              support_width=marker_spacing if support_width is None else support_width)
+                              support_width=marker_spacing if support_width is None else support_width,
+                              mode=mode, markers=markers)
     if cc.cylinder_pairs:  # templates and the shapes that index them are built together, here only
         markers, weights, shapes = cylinder_templates(props, marker_spacing)
         cc = dataclasses.replace(cc, cylinder_shapes=shapes)
         contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype),
                                              cylinder_marker_weights=np.asarray(weights, config.dtype))
+    if cc.mode == "marker_pair":
+        k, k_big = default_capacities(props, cc.markers.big, marker_spacing, reach)
+        cc = dataclasses.replace(cc, markers=dataclasses.replace(
+            cc.markers, markers_per_pair=int(markers_per_pair or k), big_markers=k_big))
+        templates = MarkerTemplates.create(props, cc.markers.big, marker_spacing, config.dtype)
+        contact_params = dataclasses.replace(contact_params, marker_templates=templates)
     config = dataclasses.replace(config, contacts=cc)
     params = dataclasses.replace(params, contacts=contact_params)
     state = dataclasses.replace(state, contacts=initial_contacts(state.particles, props, cc))

@@ -54,6 +54,8 @@ class DerksenCase:
     stiffness_factor a further factor on that k (default 1, the paper's): stiffer springs for intruders so
                      heavy that even the d_b-relative overlaps destabilize the light bed at a reduced resolution
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
+    contact_mode     "analytic" (one contact per body pair) or "marker_pair" (the paper's Eqs. 1–3 between surface
+                     markers, `jaxbed.contacts.marker_pairs`); the bed is prepared with the analytic model either way
     """
 
     archimedes: float = 1.1e5
@@ -79,6 +81,7 @@ class DerksenCase:
     stiffness_scaling: str = "lattice"
     stiffness_factor: float = 1.0
     bed_settling: str = "dry"
+    contact_mode: str = "analytic"
 
     def __post_init__(self):
         _check(self)
@@ -92,7 +95,7 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "stiffness_factor", "bed_settling")
+                   "stiffness_scaling", "stiffness_factor", "bed_settling", "contact_mode")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
@@ -122,7 +125,8 @@ def _check(c: DerksenCase):
     if c.bed_shape not in ("sphere", "cylinder"):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
     for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
-                        ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet"))):
+                        ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet")),
+                        ("contact_mode", ("analytic", "marker_pair"))):
         if getattr(c, name) not in valid:
             _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
     if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
@@ -312,7 +316,7 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "numerics": numerics,
         "particle": particles,
         "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
-                    "stiffness_factor": stiffness_factor(c),
+                    "stiffness_factor": stiffness_factor(c), "mode": c.contact_mode,
                     "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
         "run": {"duration": duration, "record_interval": duration / records},
     }

@@ -129,7 +129,7 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling"):
+    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling", "contact_mode"):
         case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
@@ -323,6 +323,7 @@ class DerksenPreview:
             f"  markers    {self.n_markers} = {self.n_bed} x {self.bed_markers} (bed) + {self.alien_markers} "
             f"(alien); spacing {n.marker_spacing:g}, retraction {n.marker_retraction:g} cells"
             + (f"; virtual mass C_V = {n.virtual_mass:g}" if n.virtual_mass else ""),
+            f"  contacts   mode {s.contact_mode_line(fig['d_b'], self.n_particles)}",
             f"  steps      {s.n_steps} ({s.run.duration:.4g} s), {s.n_steps // s.record_every} records every "
             f"{s.record_every} steps" + (f", field snapshot every {s.field_every} steps" if s.field_every else ""),
             f"  memory     {format_bytes(mem['total'])}: populations {format_bytes(mem['populations'])}, particle "

@@ -1,0 +1,364 @@
+"""The paper's close-range model between surface marker points (Derksen 2015, §3, Eqs. 1–3), lattice units.
+
+Every body carries a contact template: points on its surface (no retraction) about `spacing` apart,
+with their outward unit normals. For two markers 1 (on body A, position X₁, normal n₁) and 2 (on body
+B, X₂, n₂) the paper's average normal is n = (n₂ − n₁)/|n₂ − n₁|; here e = −n = (n₁ − n₂)/|n₁ − n₂|
+points from A to B (the convention of `laws`: normal from body 1 to body 2, force on body 1).
+
+Reading of Fig. 2 (the text defines δ and δ_λ by the figure only):
+    δ   = (X₂ − X₁)·e          the radial distance, the marker separation along the average normal
+                               (negative once marker 1 has passed marker 2: overlap);
+    δ_λ = |(X₂ − X₁) − δ e|    the lateral distance, perpendicular to it.
+A marker pair acts with the lateral weight w = |δ_λ − λ|/λ for δ_λ < λ (w = 1 − δ_λ/λ), and
+    lubrication  F₁ = kⁿ (1/max(δ, δ_min) − 1/δ_d) w Δuⁿ e     for δ < δ_d          (Eq. 1)
+    spring       F₁ = −k (δ₀ − δ) w e                            for δ < δ₀           (Eq. 2)
+    friction     s ← P_t(s) + Δu_t Δt, F₁ = k s, k|s| ≤ μ|F₁ⁿ|   while δ < δ₀         (Eq. 3)
+with Δu = u_B(X₂) − u_A(X₁), Δuⁿ = Δu·e, one tangential spring s per marker pair, kept while the pair
+stays closed (δ < δ₀) and carried across steps and neighbour rebuilds by the markers' indices. kⁿ is
+`laws.lubrication_coefficient(laws.lubrication_radius(...))`: (3/8)πρν d² for equal spheres, the
+cylinder's diameter for pairs with a cylinder. Each pair's load acts at the midpoint ½(X₁ + X₂) on A and
+the opposite load at the same point on B, so force and angular momentum are conserved to round-off.
+
+Pairing (the text leaves it open; `pairing`):
+    "all"      every marker pair within range acts (the default): "When the distance between two marker
+               points on two different particles falls below a threshold, … the contact and lubrication
+               forces are summed up per particle". The lateral weight then works as a smoothing kernel:
+               a marker facing a surface of areal marker density n_s sees Σw ≈ n_s πλ²/3 partners.
+    "nearest"  only pairs in which one marker is the other's nearest marker on the other body.
+
+A wall is a plane carrying a continuum of markers with the body's own areal marker density n_s: a body
+marker at height δ above the plane (along the wall normal) acts as one pair with δ_λ = 0 weighted by the
+integral of the lateral weight over the plane, W = n_s πλ²/3; e is the wall normal (from the body into
+the wall) and the load acts at the marker's foot point on the plane's midway level, X₁ + ½δ e.
+
+Selection. For each listed body pair, the K markers of A nearest to B's exact surface (either side of it)
+and the K of B nearest to A's are kept (`lax.top_k`), and the K×K pairs among them evaluated. A marker farther than
+r_c = √(δ_d² + λ²) from the other body's surface cannot be in range of any marker of it, so a pair is
+complete when its K-th selected marker lies beyond r_c; `MarkerPairState.overflow` records when one
+did not (the host then grows K). Bodies far larger than the rest (`big`, the alien cylinder over a bed)
+keep their own, larger template and are evaluated in a separate pass over their own pairs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ..ibm.markers import cylinder_markers, sphere_markers
+from ..particles import quaternion as quat
+from ..particles.rigid import CYLINDER, ParticleProperties
+from ..particles.solid_fraction import _safe_sqrt
+from .laws import ContactParams, lubrication_coefficient, lubrication_force, lubrication_radius, tangential_spring
+
+PAIRINGS = ("all", "nearest")
+
+
+# ------------------------------------------------------------------------------------------ templates
+def contact_template(kind: int, diameter: float, length: float, spacing: float):
+    """(points (M, 3), outward normals (M, 3), markers per unit area n_s) of one body shape, body frame.
+
+    The IBM templates without retraction (`ibm.markers`); a cylinder's rim markers take the bisector of
+    the side and cap normals, (ê_ρ ± ê_z)/√2.
+    """
+    if kind == CYLINDER:
+        pts = cylinder_markers(diameter, length, spacing, retraction=0.0).points
+        r, h = 0.5 * diameter, 0.5 * length
+        rho = np.hypot(pts[:, 0], pts[:, 1])
+        radial = np.where(rho[:, None] > 1e-9 * r, np.stack([pts[:, 0], pts[:, 1], 0 * rho], 1) /
+                          np.maximum(rho, 1e-30)[:, None], 0.0)
+        side = np.abs(rho - r) < 1e-9 * r
+        cap = np.abs(np.abs(pts[:, 2]) - h) < 1e-9 * h
+        axial = np.stack([0 * rho, 0 * rho, np.sign(pts[:, 2])], 1)
+        normals = side[:, None] * radial + cap[:, None] * axial
+        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        area = math.pi * diameter * length + 0.5 * math.pi * diameter**2
+    else:
+        pts = sphere_markers(diameter, spacing, retraction=0.0).points
+        normals = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+        area = math.pi * diameter**2
+    return pts, normals, len(pts) / area
+
+
+class MarkerTemplates(eqx.Module):
+    """Contact templates of the bodies (traced arrays; not parameters anyone differentiates).
+
+    points, normals  (T, M, 3) body-frame markers of the T shapes of the ordinary bodies, padded to M
+    mask             (T, M) 1 for a marker, 0 for padding
+    density          (T,) markers per unit area n_s
+    shape_of         (N,) int32 template of each body (a big body points at template 0, never used)
+    big_points, big_normals  tuple over the big bodies of (M_b, 3) templates
+    big_density      (B,) n_s of the big bodies
+    """
+
+    points: Array
+    normals: Array
+    mask: Array
+    density: Array
+    shape_of: Array
+    big_points: tuple
+    big_normals: tuple
+    big_density: Array
+
+    @staticmethod
+    def create(props: ParticleProperties, big: tuple, spacing: float, dtype):
+        kind = np.asarray(props.kind)
+        d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
+        ordinary = np.setdiff1d(np.arange(len(kind)), np.asarray(big, int))
+        keys = sorted(set((int(kind[i]), round(float(d[i]), 9), round(float(ell[i]), 9)) for i in ordinary))
+        keys = keys or [(int(kind[0]), float(d[0]), float(ell[0]))]
+        made = [contact_template(k, di, li, spacing) for k, di, li in keys]
+        m = max(len(t[0]) for t in made)
+        pad = lambda a: np.concatenate([a, np.repeat(a[:1], m - len(a), axis=0)])  # noqa: E731
+        index = {key: t for t, key in enumerate(keys)}
+        shape_of = np.array([index.get((int(kind[i]), round(float(d[i]), 9), round(float(ell[i]), 9)), 0)
+                             for i in range(len(kind))], np.int32)
+        big_made = [contact_template(int(kind[b]), float(d[b]), float(ell[b]), spacing) for b in big]
+        f = lambda a: jnp.asarray(a, dtype)  # noqa: E731
+        return MarkerTemplates(f(np.stack([pad(t[0]) for t in made])), f(np.stack([pad(t[1]) for t in made])),
+                               f(np.stack([np.arange(m) < len(t[0]) for t in made])),
+                               f([t[2] for t in made]), jnp.asarray(shape_of),
+                               tuple(f(t[0]) for t in big_made), tuple(f(t[1]) for t in big_made),
+                               f([t[2] for t in big_made]) if big_made else f(np.zeros(0)))
+
+
+@dataclass(frozen=True)
+class MarkerPairConfig:
+    """Static settings of the marker-pair model.
+
+    markers_per_pair  K, markers of each body kept per pair of ordinary bodies (K×K marker pairs evaluated)
+    lateral_range     λ of the lateral weight [Δx] (paper: Δx)
+    pairing           "all" | "nearest" (module docstring)
+    spacing           marker spacing of the contact templates [Δx]
+    big               indices of the bodies with their own template (`NeighbourGrid.big`), at most one
+    big_markers       (K_big, K_other): markers kept of the big body and of its partner per pair
+    big_capacity      listed pairs the big body may have (more raise `overflow`)
+    selection_radius  r_c [Δx]: √(δ_d² + λ²) with lubrication, √(δ₀'² + λ²) without (δ₀' the spring's reach);
+                      no marker farther than r_c from a body's surface can be in range of its markers
+    """
+
+    markers_per_pair: int = 48
+    lateral_range: float = 1.0
+    pairing: str = "all"
+    spacing: float = 0.6
+    big: tuple = ()
+    big_markers: tuple = (96, 64)
+    big_capacity: int = 512
+    selection_radius: float = math.sqrt(2.0)
+
+    def __post_init__(self):
+        if self.pairing not in PAIRINGS:
+            raise ValueError(f"contact.pairing = {self.pairing!r}; valid: {list(PAIRINGS)}")
+        if not self.markers_per_pair >= 1:
+            raise ValueError(f"contact.markers_per_pair = {self.markers_per_pair}; must be >= 1")
+        if not self.lateral_range > 0:
+            raise ValueError(f"contact.lateral_range = {self.lateral_range}; must be > 0 cells")
+
+    def grown(self, factor: float = 1.5) -> MarkerPairConfig:
+        """All capacities enlarged by `factor` (after an overflow)."""
+        up = lambda v: int(math.ceil(v * factor))  # noqa: E731
+        return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair),
+                                   big_markers=tuple(up(v) for v in self.big_markers), big_capacity=up(self.big_capacity))
+
+
+def _count_near(points, centre, radius, reach):
+    return int(np.sum(np.linalg.norm(points - centre, axis=1) - radius < reach))
+
+
+def default_capacities(props: ParticleProperties, big: tuple, spacing: float, reach: float, margin: float = 1.25):
+    """(K, (K_big, K_other)): markers of a template within `reach` of a touching partner, times `margin`.
+
+    Ordinary spheres: against an equal touching sphere; with cylinders among the ordinary bodies: against a
+    plane touching a cap (flat faces meet flat faces). The big body: its markers near the largest ordinary
+    body touching its side or its cap; its partner's: against a plane. The host grows them on overflow.
+    """
+    kind = np.asarray(props.kind)
+    d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
+    ordinary = np.setdiff1d(np.arange(len(kind)), np.asarray(big, int))
+    plane, own = 0, 0
+    picks = sorted(ordinary.tolist(), key=lambda i: -d[i])[:1] + [i for i in ordinary if kind[i] == CYLINDER][:1]
+    for i in picks:
+        pts, _, _ = contact_template(int(kind[i]), float(d[i]), float(ell[i]), spacing)
+        flat = int(np.sum(pts[:, 2].max() - pts[:, 2] < reach))
+        plane = max(plane, flat)
+        own = max(own, flat if kind[i] == CYLINDER else _count_near(pts, np.array([0.0, 0.0, d[i]]), 0.5 * d[i], reach))
+    k = int(math.ceil(margin * own))
+    k_big = (k, k)
+    if big:
+        b = big[0]
+        pts, _, _ = contact_template(int(kind[b]), float(d[b]), float(ell[b]), spacing)
+        r_o = 0.5 * float(np.max(np.hypot(d[ordinary], ell[ordinary]))) if len(ordinary) else 0.5 * spacing
+        r_b = 0.5 * float(d[b])
+        h_b = 0.5 * float(ell[b]) if kind[b] == CYLINDER else r_b
+        near = max(_count_near(pts, np.array([r_b + r_o, 0.0, 0.0]), r_o, reach),
+                   _count_near(pts, np.array([0.0, 0.0, h_b + r_o]), r_o, reach))
+        k_big = (int(math.ceil(margin * near)), int(math.ceil(margin * plane)))
+    return k, k_big
+
+
+class MarkerPairState(eqx.Module):
+    """Marker-pair memory carried between steps (P listed body pairs, N bodies, W walls, C pairs of the big body).
+
+    index        (P, 2, K) int32 template indices of the markers of body i and body j kept last step (−1: none)
+    spring       (P, K, K, 3) tangential springs of those marker pairs, or None without friction
+    wall_index   (N, W, K) int32 markers kept against each wall, or None without walls
+    wall_spring  (N, W, K, 3), or None
+    big_partner  (C,) int32 partners of the big body last step, ascending, N for an empty slot; or None
+    big_index    ((C, K_big), (C, K_other)) int32 markers of the big body and of its partner kept
+    big_spring   (C, K_big, K_other, 3), or None
+    overflow     bool, a selection missed markers within range (sticky until the host grows the capacities)
+    """
+
+    index: Array
+    spring: Array | None
+    wall_index: Array | None
+    wall_spring: Array | None
+    big_partner: Array | None
+    big_index: tuple | None
+    big_spring: Array | None
+    overflow: Array
+
+
+def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig, friction: bool,
+                         dtype) -> MarkerPairState:
+    k = mc.markers_per_pair
+    index = -jnp.ones((n_pairs, 2, k), jnp.int32)
+    spring = jnp.zeros((n_pairs, k, k, 3), dtype) if friction else None
+    w_index = -jnp.ones((n_bodies, n_walls, k), jnp.int32) if n_walls else None
+    w_spring = jnp.zeros((n_bodies, n_walls, k, 3), dtype) if (friction and n_walls) else None
+    partner = big_index = big_spring = None
+    if mc.big:
+        c, (kb, ko) = mc.big_capacity, mc.big_markers
+        partner = jnp.full((c,), n_bodies, jnp.int32)
+        big_index = (-jnp.ones((c, kb), jnp.int32), -jnp.ones((c, ko), jnp.int32))
+        big_spring = jnp.zeros((c, kb, ko, 3), dtype) if friction else None
+    return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), bool))
+
+
+def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig,
+            friction: bool, dtype) -> MarkerPairState:
+    """`state` in the (larger) capacities of `mc` and a pair list of `n_pairs` slots whose first slots are the
+    old ones: kept selections and springs, −1 / 0 in new slots."""
+    new = initial_marker_state(n_pairs, n_bodies, n_walls, mc, friction, dtype)
+
+    def put(big, small):
+        if big is None or small is None:
+            return big
+        return big.at[tuple(slice(0, min(m, M)) for m, M in zip(small.shape, big.shape))].set(
+            small[tuple(slice(0, min(m, M)) for m, M in zip(small.shape, big.shape))])
+
+    big_index = None
+    if new.big_index is not None:
+        big_index = tuple(put(a, b) for a, b in zip(new.big_index, state.big_index))
+    return MarkerPairState(put(new.index, state.index), put(new.spring, state.spring),
+                           put(new.wall_index, state.wall_index), put(new.wall_spring, state.wall_spring),
+                           put(new.big_partner, state.big_partner), big_index, put(new.big_spring, state.big_spring),
+                           jnp.zeros((), bool))
+
+
+# ------------------------------------------------------------------------------------------- geometry
+def _unit(v, fallback):
+    n2 = jnp.sum(v * v, axis=-1, keepdims=True)
+    ok = n2 > 1e-24
+    return jnp.where(ok, v / jnp.sqrt(jnp.where(ok, n2, 1.0)), fallback), ok[..., 0]
+
+
+def body_distance(points, x, q, kind, r, h, has_cylinders: bool):
+    """Signed distance of world points (M, 3) to a body's exact surface (sphere or finite cylinder)."""
+    d = points - x
+    sphere = _safe_sqrt(jnp.sum(d * d, axis=-1)) - r
+    if not has_cylinders:
+        return sphere
+    p = d @ quat.to_matrix(q)  # rows: Rᵀ(X − x), body frame
+    a = _safe_sqrt(p[:, 0] ** 2 + p[:, 1] ** 2) - r
+    b = jnp.abs(p[:, 2]) - h
+    outside = _safe_sqrt(jnp.maximum(a, 0.0) ** 2 + jnp.maximum(b, 0.0) ** 2)
+    cylinder = outside + jnp.minimum(jnp.maximum(a, b), 0.0)
+    return jnp.where(kind == CYLINDER, cylinder, sphere)
+
+
+def _select(points, normals, mask, own, other, k: int, has_cylinders: bool):
+    """The k markers of a body nearest to the other body's surface, outside or inside it: (indices (k,), their
+    distance |s| (k,), ascending).
+
+    `own` = (x, q) of the body whose markers (body frame) these are; `other` = (x, q, kind, r, h).
+    """
+    x, q = own
+    world = x + points @ quat.to_matrix(q).T
+    s = body_distance(jax.lax.stop_gradient(world), *jax.tree.map(jax.lax.stop_gradient, other), has_cylinders)
+    s = jnp.where(mask > 0, jnp.abs(s), jnp.inf)
+    neg, idx = jax.lax.top_k(-s, k)
+    return idx, -neg
+
+
+def _carry(old_index, new_index, old_spring):
+    """Springs (Ka, Kb, 3) of the old selection carried to the new one by marker index (0 for new pairs);
+    indices are pairs (A's (Ka,), B's (Kb,)), −1 for an unused slot."""
+    hit_a = old_index[0][None, :] == new_index[0][:, None]  # (K new, K old)
+    hit_b = old_index[1][None, :] == new_index[1][:, None]
+    pa, pb = jnp.argmax(hit_a, axis=1), jnp.argmax(hit_b, axis=1)
+    found = (jnp.any(hit_a, axis=1) & (new_index[0] >= 0))[:, None] & (jnp.any(hit_b, axis=1) & (new_index[1] >= 0))[None]
+    return jnp.where(found[..., None], old_spring[pa[:, None], pb[None, :]], 0.0)
+
+
+def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: ContactParams, mc: MarkerPairConfig,
+                      closed, smooth_friction: bool, lubrication: bool, friction: bool, spring_law):
+    """Loads of K_a × K_b marker pairs (Eqs. 1–3): (force on A (Ka, Kb, 3), load point (Ka, Kb, 3), new spring).
+
+    xa, na, ua: world positions, outward normals and surface velocities (Ka, 3) of A's markers; likewise B's;
+    `valid` (Ka, Kb) which pairs may act; `spring` (Ka, Kb, 3) or None. `closed(δ)` says where the spring acts,
+    `spring_law(δ, e)` returns (spring force on A, |Fⁿ|) per unit weight (`laws.spring_force`).
+    """
+    dx = xb[None, :, :] - xa[:, None, :]
+    e, ok = _unit(na[:, None, :] - nb[None, :, :], _unit(dx, jnp.asarray([0.0, 0.0, 1.0], dx.dtype))[0])
+    delta = jnp.sum(dx * e, axis=-1)
+    lateral = dx - delta[..., None] * e
+    delta_lat = _safe_sqrt(jnp.sum(lateral * lateral, axis=-1))
+    weight = jnp.maximum(0.0, 1.0 - delta_lat / mc.lateral_range)
+    if mc.pairing == "nearest":
+        dist2 = jnp.sum(dx * dx, axis=-1) + jnp.where(valid, 0.0, jnp.inf)
+        nearest = (jnp.argmin(dist2, axis=1)[:, None] == jnp.arange(dx.shape[1])[None, :]) | \
+                  (jnp.argmin(dist2, axis=0)[None, :] == jnp.arange(dx.shape[0])[:, None])
+        valid = valid & nearest
+    weight = jnp.where(valid & ok & (delta_lat < mc.lateral_range), weight, 0.0)
+    du = ub[None, :, :] - ua[:, None, :]
+    f_spring, fn = spring_law(delta, e)
+    is_closed = closed(delta) & (weight > 0)
+    fn = jnp.where(is_closed, fn * weight, 0.0)
+    force = jnp.where(is_closed[..., None], f_spring * weight[..., None], 0.0)
+    if lubrication:
+        force = force + weight[..., None] * lubrication_force(delta, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+    if friction:
+        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
+        force = force + f_t
+    return force, 0.5 * (xa[:, None, :] + xb[None, :, :]), spring
+
+
+def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density, cp: ContactParams,
+                      mc: MarkerPairConfig, closed, smooth_friction: bool, lubrication: bool, friction: bool,
+                      spring_law):
+    """Loads of K body markers (positions xm (K, 3), velocities um) against a wall as a marker continuum.
+
+    `height` (K,) distance of each marker from the plane (positive in the fluid), `n_wall` (3,) from the
+    body into the wall, `density` the body's n_s: each marker acts as one pair with δ = height, δ_λ = 0 and
+    weight W = n_s πλ²/3. Returns (force on the body (K, 3), load point (K, 3), new spring (K, 3)).
+    """
+    e = jnp.broadcast_to(n_wall, xm.shape)
+    weight = jnp.where(valid, density * math.pi * mc.lateral_range**2 / 3.0, 0.0)
+    du = -um
+    f_spring, fn = spring_law(height, e)
+    is_closed = closed(height) & valid
+    fn = jnp.where(is_closed, fn * weight, 0.0)
+    force = jnp.where(is_closed[:, None], f_spring * weight[:, None], 0.0)
+    if lubrication:
+        force = force + weight[:, None] * lubrication_force(height, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+    if friction:
+        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
+        force = force + f_t
+    return force, xm + 0.5 * height[:, None] * e, spring

@@ -1,0 +1,249 @@
+"""The marker-pair contact mode (Derksen 2015, Eqs. 1–3 between surface markers): Newton's third law, static
+compression against an independent evaluation of Eq. 2, collisions in a lubricating liquid, the incline,
+friction history across neighbour rebuilds, overflow handling and gradients. Lattice units, float64."""
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbed.contacts import ContactParams, bounding_radius, build_pairs, dry_simulation, run_chunk
+from jaxbed.contacts.assemble import carry_over, contact_loads
+from jaxbed.contacts.marker_pairs import contact_template
+from jaxbed.fluid.boundary import FreeSlip, Periodic
+from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
+from jaxbed.rollout import rollout
+from jaxbed.step import step
+
+F64 = jnp.float64
+MODE = dict(mode="marker_pair")
+
+
+def _run(config, params, state, n_records, every=1):
+    save = lambda s, p, c: (s.particles.position, s.particles.velocity, s.particles.omega)  # noqa: E731
+    return jax.jit(lambda s, p: rollout(s, p, config, n_records, every, save))(state, params)
+
+
+def test_bad_mode_and_pairing_are_refused_with_the_valid_list():
+    props = ParticleProperties.create([SPHERE], 6.0, density=2.0, dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 4.0]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, dtype=F64)
+    with pytest.raises(ValueError, match="valid: \\['analytic', 'marker_pair'\\]"):
+        dry_simulation((16, 16, 16), props, ps, cp, precision="float64", mode="markers")
+    with pytest.raises(ValueError, match="valid: \\['all', 'nearest'\\]"):
+        dry_simulation((16, 16, 16), props, ps, cp, precision="float64", mode="marker_pair", pairing="closest")
+
+
+def test_newtons_third_law_for_a_dense_mixed_configuration():
+    rng = np.random.default_rng(4)
+    n = 14
+    kinds = np.where(np.arange(n) % 4 == 0, CYLINDER, SPHERE)
+    props = ParticleProperties.create(kinds, 3.0, np.where(kinds == CYLINDER, 3.0, 0.0), density=1.5,
+                                      group=np.arange(n) % 2, dtype=F64)
+    x = rng.uniform(1.0, 9.0, (n, 3))
+    ps = ParticleState.create(x, quaternion=rng.normal(size=(n, 4)), velocity=rng.normal(0, 0.01, (n, 3)),
+                              omega=rng.normal(0, 0.01, (n, 3)), dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=[[0.25, 0.4], [0.4, 0.15]], n_groups=2, viscosity=0.05,
+                              dtype=F64)
+    config, params, state = dry_simulation((10, 10, 10), props, ps, cp, boundaries=(Periodic(),) * 3,
+                                           precision="float64", walls=(), **MODE)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 3, lambda _, s: step(s, params, config), s))(state)
+    force, _, new = contact_loads(s.particles, props, params.contacts, s.contacts, config.contacts)
+    scale = float(jnp.max(jnp.abs(force)))
+    assert scale > 1e-5 and np.any(np.linalg.norm(np.asarray(new.markers.spring), axis=-1) > 0)
+    assert float(jnp.max(jnp.abs(force.sum(0)))) < 1e-12 * n * scale  # across periodic images too
+
+
+def test_newtons_third_law_of_the_torque_without_periodic_images():
+    rng = np.random.default_rng(7)
+    n = 10
+    kinds = np.where(np.arange(n) % 3 == 0, CYLINDER, SPHERE)
+    props = ParticleProperties.create(kinds, 3.0, np.where(kinds == CYLINDER, 3.0, 0.0), density=1.5, dtype=F64)
+    x = rng.uniform(2.0, 9.0, (n, 3))
+    ps = ParticleState.create(x, quaternion=rng.normal(size=(n, 4)), velocity=rng.normal(0, 0.01, (n, 3)),
+                              omega=rng.normal(0, 0.01, (n, 3)), dtype=F64)
+    cp = ContactParams.create(stiffness=1.2, friction=0.3, viscosity=0.05, dtype=F64)
+    config, params, state = dry_simulation((11, 11, 11), props, ps, cp, boundaries=(FreeSlip(),) * 3,
+                                           precision="float64", walls=(), **MODE)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 3, lambda _, s: step(s, params, config), s))(state)
+    force, torque, _ = contact_loads(s.particles, props, params.contacts, s.contacts, config.contacts)
+    scale = float(jnp.max(jnp.abs(force)))
+    total_torque = torque + jnp.cross(s.particles.position, force)
+    assert scale > 1e-5
+    assert float(jnp.max(jnp.abs(force.sum(0)))) < 1e-12 * n * scale
+    assert float(jnp.max(jnp.abs(total_torque.sum(0)))) < 1e-12 * n * scale * 11
+
+
+def _eq2_wall_force(height, rotation, d, k, delta0=0.1, lam=1.0, spacing=0.6):
+    """Eq. 2 summed over the markers of a sphere (template rotated by `rotation`) at centre height `height`
+    above a wall, evaluated here with numpy: every marker at height h < δ₀ pushes with k(δ₀ − h)·n_s πλ²/3."""
+    pts, _, n_s = contact_template(SPHERE, d, 0.0, spacing)
+    h = height + (pts @ rotation.T)[:, 2]
+    return float(np.sum(np.where(h < delta0, k * (delta0 - h), 0.0))) * n_s * math.pi * lam**2 / 3.0
+
+
+def test_sphere_resting_on_a_wall_reaches_the_compression_of_eq2():
+    """Settled with damping, the sphere rests where Eq. 2 summed over its markers carries its net weight. The
+    discrete markers also exert a torque: it first rolls a little into an orientation where they balance."""
+    from jaxbed.particles import quaternion as quat
+
+    d, k, density, g = 6.0, 1.0, 1.5, 4e-4
+    props = ParticleProperties.create([SPHERE], d, density=density, dtype=F64)
+    weight = (density - 1.0) * float(props.volume[0]) * g
+    ps = ParticleState.create([[8.0, 8.0, 0.5 * d + 0.05]], dtype=F64)
+    cp = ContactParams.create(stiffness=k, friction=0.3, damping=0.02, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 16), props, ps, cp, gravity=(0.0, 0.0, -g), precision="float64",
+                                           lubrication=False, **MODE)
+    final, _ = _run(config, params, state, 30, every=100)
+    assert float(jnp.max(jnp.abs(final.particles.velocity))) < 1e-8
+    rotation = np.asarray(quat.to_matrix(final.particles.quaternion[0]))
+    lo, hi = 0.5 * d - 0.5, 0.5 * d + 0.1  # bisection of F(z) = W, F decreasing in z
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _eq2_wall_force(mid, rotation, d, k) > weight else (lo, mid)
+    assert abs(float(final.particles.position[0, 2]) - 0.5 * (lo + hi)) < 1e-6
+    # the weight rule's intent is 0.6 δ₀ = 0.06 for ONE spring; the marker pairs carry it with less compression
+    lowest = 0.5 * (lo + hi) + np.min((contact_template(SPHERE, d, 0.0, 0.6)[0] @ rotation.T)[:, 2])
+    assert 0.1 - lowest < 0.06
+
+
+def test_head_on_collision_in_liquid_loses_energy_and_never_overlaps_more_than_delta0():
+    d, v = 6.0, 0.02
+    props = ParticleProperties.create([SPHERE, SPHERE], d, density=2.0, dtype=F64)
+    ps = ParticleState.create([[6.0, 8.0, 8.0], [6.0 + d + 1.5, 8.0, 8.0]],
+                              velocity=[[v, 0, 0], [-v, 0, 0]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.25, viscosity=0.002, dtype=F64)
+    config, params, state = dry_simulation((24, 16, 16), props, ps, cp, boundaries=(Periodic(),) * 3,
+                                           precision="float64", walls=(), **MODE)
+    final, (x, u, _) = _run(config, params, state, 600)
+    x, u = np.asarray(x), np.asarray(u)
+    gap = x[:, 1, 0] - x[:, 0, 0] - d
+    closest = int(np.argmin(gap))
+    separating = np.max(u[closest:, 1, 0] - u[closest:, 0, 0]) / (2 * v)
+    # rebounds off the springs, then the lubrication of the many marker pairs within δ_d drains the rest
+    assert 0.01 < separating < 0.9
+    assert abs(u[-1, 1, 0] - u[-1, 0, 0]) < 0.01 * 2 * v
+    assert gap.min() > -0.1 and gap.min() < 0.1  # made contact, overlap below δ₀
+    assert np.max(np.abs(u.sum(axis=1))) < 1e-14  # momentum
+
+
+def _sphere_on_incline(mu, theta_deg, steps, mode, d=6.0, density=2.0, k=1.0):
+    theta = math.radians(theta_deg)
+    g = 2.5e-4
+    props = ParticleProperties.create([SPHERE], d, density=density, dtype=F64)
+    ps = ParticleState.create([[10.0, 8.0, 0.5 * d + 0.07]], dtype=F64)
+    cp = ContactParams.create(stiffness=k, friction=mu, damping=0.0, dtype=F64)
+    config, params, state = dry_simulation((64, 16, 20), props, ps, cp, gravity=(g * math.sin(theta), 0.0,
+                                           -g * math.cos(theta)), precision="float64", lubrication=False, mode=mode)
+    final, (x, u, w) = _run(config, params, state, steps)
+    return np.asarray(u)[:, 0], np.asarray(w)[:, 0], g * (density - 1.0) / density, theta
+
+
+@pytest.mark.parametrize("mu", [0.25])
+def test_sphere_on_incline_rolls_below_and_slides_above_the_threshold(mu):
+    threshold = math.degrees(math.atan(3.5 * mu))
+    for theta_deg in (0.7 * threshold, 1.3 * threshold):
+        u, w, g_eff, theta = _sphere_on_incline(mu, theta_deg, 1200, "marker_pair")
+        a = np.polyfit(np.arange(400, 1200), u[400:1200, 0], 1)[0]
+        slip = np.mean(u[600:1200, 0] - 3.0 * w[600:1200, 1])
+        speed = np.mean(u[600:1200, 0])
+        if theta_deg < threshold:
+            assert abs(a / (5.0 / 7.0 * g_eff * math.sin(theta)) - 1.0) < 0.05
+            assert abs(slip) < 0.05 * speed  # the contact patch of several marker pairs creeps a little
+        else:
+            assert abs(a / (g_eff * (math.sin(theta) - mu * math.cos(theta))) - 1.0) < 0.05
+            assert slip > 0.1 * speed
+
+
+def test_tangential_history_survives_a_neighbour_rebuild():
+    """A sphere sliding on a fixed sphere: a rebuild of the pair list into a larger capacity (new slots)
+    carries every marker pair's spring by key, so the next step is the same as without the rebuild."""
+    d = 6.0
+    props = ParticleProperties.create([SPHERE, SPHERE, SPHERE], d, density=1.5, fixed=[True, False, False],
+                                      dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 4.0], [8.0, 8.0, 4.0 + d + 0.04], [30.0, 8.0, 8.0]],
+                              velocity=[[0, 0, 0], [0.002, 0, 0], [0, 0, 0]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.5, dtype=F64)
+    config, params, state = dry_simulation((40, 16, 20), props, ps, cp, precision="float64", lubrication=False,
+                                           **MODE)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, 5, lambda _, s: step(s, params, config), s))(state)
+    assert np.sum(np.linalg.norm(np.asarray(s.contacts.markers.spring), axis=-1) > 0) >= 2
+    grid = config.contacts.grid.grown(3.0)
+    config2 = dataclasses.replace(config, contacts=dataclasses.replace(config.contacts, grid=grid))
+    new = build_pairs(s.particles.position, bounding_radius(props), grid, props.fixed)
+    s2 = eqx.tree_at(lambda t: t.contacts, s, carry_over(s.contacts, new, config2.contacts))
+    assert s2.contacts.markers.index.shape[0] == 3 * s.contacts.markers.index.shape[0]
+    a, b = step(s, params, config), step(s2, params, config2)
+    np.testing.assert_allclose(np.asarray(b.particles.velocity), np.asarray(a.particles.velocity), rtol=1e-13,
+                               atol=1e-18)
+    springs = lambda st: np.sort(np.linalg.norm(np.asarray(st.contacts.markers.spring), axis=-1).ravel())  # noqa
+    np.testing.assert_allclose(springs(b)[-20:], springs(a)[-20:], rtol=1e-12)
+    assert springs(a)[-1] > 0
+
+
+def test_too_few_markers_per_pair_overflow_and_the_driver_grows_them():
+    d = 6.0
+    props = ParticleProperties.create([SPHERE, SPHERE], d, density=1.5, dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 8.0], [8.0, 8.0, 8.0 + d + 0.02]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.3, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 24), props, ps, cp, precision="float64",
+                                           boundaries=(Periodic(),) * 3, walls=(), markers_per_pair=8, **MODE)
+    chunk = lambda s, p, c: (jax.jit(lambda s: step(s, p, c))(s), None)  # noqa: E731
+    config2, state2, _ = run_chunk(chunk, state, params, config)
+    assert config2.contacts.markers.markers_per_pair > 8 and not bool(state2.contacts.markers.overflow)
+    c3, p3, s3 = dry_simulation((16, 16, 24), props, ps, cp, precision="float64", boundaries=(Periodic(),) * 3,
+                                walls=(), **MODE)
+    f_full = contact_loads(s3.particles, props, p3.contacts, s3.contacts, c3.contacts)[0]
+    f_grown = contact_loads(state.particles, props, params.contacts, state2.contacts, config2.contacts)[0]
+    np.testing.assert_allclose(np.asarray(f_grown), np.asarray(f_full), rtol=1e-12, atol=1e-15)
+
+
+def _pair_force(z, mode="marker_pair", d=6.0):
+    props = ParticleProperties.create([SPHERE, SPHERE], d, density=1.5, dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 8.0], [8.3, 8.1, 8.0 + d]], velocity=[[0, 0, 0], [0.001, 0, -0.002]],
+                              dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.3, viscosity=0.05, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 24), props, ps, cp, precision="float64",
+                                           boundaries=(Periodic(),) * 3, walls=(), mode=mode)
+
+    def force(dz):
+        p = eqx.tree_at(lambda p: p.position, state.particles, state.particles.position.at[1, 2].add(dz))
+        return contact_loads(p, props, params.contacts, state.contacts, config.contacts)[0][1, 2]
+
+    return force
+
+
+def test_force_is_differentiable_in_position_and_matches_finite_differences():
+    force = _pair_force(0.0)
+    for dz in (0.03, 0.3, 0.7):  # spring + lubrication, lubrication only, near the lubrication range
+        g = float(jax.grad(force)(dz))
+        h = 1e-6
+        fd = (float(force(dz + h)) - float(force(dz - h))) / (2 * h)
+        assert math.isfinite(g) and abs(g - fd) <= 1e-5 * max(abs(fd), 1e-6), (dz, g, fd)
+        _, t = jax.jvp(force, (jnp.asarray(dz),), (jnp.asarray(1.0),))
+        assert abs(float(t) - g) <= 1e-9 * max(abs(g), 1.0)
+
+
+def test_gradient_of_sliding_distance_with_respect_to_friction():
+    """d(x_final)/dμ of a sphere sliding down an incline (tan θ > 3.5μ) against central differences."""
+    theta, g, d = math.radians(45.0), 2.5e-4, 6.0
+    props = ParticleProperties.create([SPHERE], d, density=2.0, dtype=F64)
+    ps = ParticleState.create([[10.0, 8.0, 0.5 * d + 0.07]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.2, dtype=F64)
+    config, params, state = dry_simulation((64, 16, 20), props, ps, cp, gravity=(g * math.sin(theta), 0.0,
+                                           -g * math.cos(theta)), precision="float64", lubrication=False, **MODE)
+
+    def distance(mu):
+        p = eqx.tree_at(lambda p: p.contacts.wall_friction, params, jnp.full((1,), mu))
+        final = jax.lax.fori_loop(0, 300, lambda _, s: step(s, p, config), state)
+        return final.particles.position[0, 0]
+
+    grad = float(jax.jit(jax.grad(distance))(0.2))
+    h = 1e-5
+    f = jax.jit(distance)
+    fd = (float(f(0.2 + h)) - float(f(0.2 - h))) / (2 * h)
+    assert grad < 0 and abs(grad / fd - 1.0) < 5e-3, (grad, fd)
