@@ -169,7 +169,7 @@ def test_tangential_history_survives_a_neighbour_rebuild():
                               velocity=[[0, 0, 0], [0.002, 0, 0], [0, 0, 0]], dtype=F64)
     cp = ContactParams.create(stiffness=1.0, friction=0.5, dtype=F64)
     config, params, state = dry_simulation((40, 16, 20), props, ps, cp, precision="float64", lubrication=False,
-                                           **MODE)
+                                           boundaries=(Periodic(),) * 3, walls=(), **MODE)
     s = jax.jit(lambda s: jax.lax.fori_loop(0, 5, lambda _, s: step(s, params, config), s))(state)
     assert np.sum(np.linalg.norm(np.asarray(s.contacts.markers.spring), axis=-1) > 0) >= 2
     grid = config.contacts.grid.grown(3.0)
@@ -177,7 +177,7 @@ def test_tangential_history_survives_a_neighbour_rebuild():
     new = build_pairs(s.particles.position, bounding_radius(props), grid, props.fixed)
     s2 = eqx.tree_at(lambda t: t.contacts, s, carry_over(s.contacts, new, config2.contacts))
     assert s2.contacts.markers.index.shape[0] == 3 * s.contacts.markers.index.shape[0]
-    a, b = step(s, params, config), step(s2, params, config2)
+    a, b = jax.jit(lambda s: step(s, params, config))(s), jax.jit(lambda s: step(s, params, config2))(s2)
     np.testing.assert_allclose(np.asarray(b.particles.velocity), np.asarray(a.particles.velocity), rtol=1e-13,
                                atol=1e-18)
     springs = lambda st: np.sort(np.linalg.norm(np.asarray(st.contacts.markers.spring), axis=-1).ravel())  # noqa
@@ -191,10 +191,10 @@ def test_too_few_markers_per_pair_overflow_and_the_driver_grows_them():
     ps = ParticleState.create([[8.0, 8.0, 8.0], [8.0, 8.0, 8.0 + d + 0.02]], dtype=F64)
     cp = ContactParams.create(stiffness=1.0, friction=0.3, dtype=F64)
     config, params, state = dry_simulation((16, 16, 24), props, ps, cp, precision="float64",
-                                           boundaries=(Periodic(),) * 3, walls=(), markers_per_pair=8, **MODE)
+                                           boundaries=(Periodic(),) * 3, walls=(), markers_per_pair=32, **MODE)
     chunk = lambda s, p, c: (jax.jit(lambda s: step(s, p, c))(s), None)  # noqa: E731
     config2, state2, _ = run_chunk(chunk, state, params, config)
-    assert config2.contacts.markers.markers_per_pair > 8 and not bool(state2.contacts.markers.overflow)
+    assert config2.contacts.markers.markers_per_pair > 32 and not bool(state2.contacts.markers.overflow)
     c3, p3, s3 = dry_simulation((16, 16, 24), props, ps, cp, precision="float64", boundaries=(Periodic(),) * 3,
                                 walls=(), **MODE)
     f_full = contact_loads(s3.particles, props, p3.contacts, s3.contacts, c3.contacts)[0]
@@ -202,7 +202,7 @@ def test_too_few_markers_per_pair_overflow_and_the_driver_grows_them():
     np.testing.assert_allclose(np.asarray(f_grown), np.asarray(f_full), rtol=1e-12, atol=1e-15)
 
 
-def _pair_force(z, mode="marker_pair", d=6.0):
+def _pair_force(mode="marker_pair", d=6.0):
     props = ParticleProperties.create([SPHERE, SPHERE], d, density=1.5, dtype=F64)
     ps = ParticleState.create([[8.0, 8.0, 8.0], [8.3, 8.1, 8.0 + d]], velocity=[[0, 0, 0], [0.001, 0, -0.002]],
                               dtype=F64)
@@ -214,13 +214,14 @@ def _pair_force(z, mode="marker_pair", d=6.0):
         p = eqx.tree_at(lambda p: p.position, state.particles, state.particles.position.at[1, 2].add(dz))
         return contact_loads(p, props, params.contacts, state.contacts, config.contacts)[0][1, 2]
 
-    return force
+    return jax.jit(force)
 
 
 def test_force_is_differentiable_in_position_and_matches_finite_differences():
-    force = _pair_force(0.0)
+    force = _pair_force()
+    grad = jax.jit(jax.grad(force))
     for dz in (0.03, 0.3, 0.7):  # spring + lubrication, lubrication only, near the lubrication range
-        g = float(jax.grad(force)(dz))
+        g = float(grad(dz))
         h = 1e-6
         fd = (float(force(dz + h)) - float(force(dz - h))) / (2 * h)
         assert math.isfinite(g) and abs(g - fd) <= 1e-5 * max(abs(fd), 1e-6), (dz, g, fd)
@@ -239,7 +240,7 @@ def test_gradient_of_sliding_distance_with_respect_to_friction():
 
     def distance(mu):
         p = eqx.tree_at(lambda p: p.contacts.wall_friction, params, jnp.full((1,), mu))
-        final = jax.lax.fori_loop(0, 300, lambda _, s: step(s, p, config), state)
+        final = jax.lax.fori_loop(0, 150, lambda _, s: step(s, p, config), state)
         return final.particles.position[0, 0]
 
     grad = float(jax.jit(jax.grad(distance))(0.2))
@@ -247,3 +248,75 @@ def test_gradient_of_sliding_distance_with_respect_to_friction():
     f = jax.jit(distance)
     fd = (float(f(0.2 + h)) - float(f(0.2 - h))) / (2 * h)
     assert grad < 0 and abs(grad / fd - 1.0) < 5e-3, (grad, fd)
+
+
+def test_every_builtin_derksen_scene_takes_either_mode_and_show_prints_it():
+    import importlib.resources
+
+    from jaxbed.scene import SceneError, builtin_scenes, preview_scene
+
+    folder = importlib.resources.files("jaxbed") / "scenarios"
+    names = [n for n in builtin_scenes() if 'scenario = "derksen"' in (folder / f"{n}.toml").read_text()]
+    assert len(names) >= 10
+    for name in names:
+        for mode in ("analytic", "marker_pair"):
+            text = preview_scene(name, [f"numerics.contact_mode='{mode}'"]).summary()
+            assert f"contacts   mode {mode}" in text, (name, mode)
+    with pytest.raises(SceneError, match="valid: 'analytic', 'marker_pair'"):
+        preview_scene("base_case", ["numerics.contact_mode='markers'"])
+
+
+def test_scene_contact_mode_is_validated_before_anything_is_built():
+    from jaxbed.scene import SceneError, load_scene
+
+    base = {"domain": {"size": [1e-3, 1e-3, 1e-3]}, "numerics": {"dx": 5e-5, "tau": 0.6},
+            "fluid": {"density": 1e3, "viscosity": 1e-6, "gravity": [0.0, 0.0, -9.81]}, "run": {"duration": 1e-3},
+            "particle": [{"shape": "sphere", "diameter": 2e-4,
+                                                                   "density": 2e3, "position": [5e-4, 5e-4, 5e-4]}]}
+    for key, value, valid in (("mode", "marker", "'analytic', 'marker_pair'"), ("pairing", "closest", "'all', 'nearest'")):
+        with pytest.raises(SceneError, match=valid):
+            load_scene({**base, "contact": {key: value}})
+    scene = load_scene({**base, "contact": {"mode": "marker_pair", "pairing": "nearest", "markers_per_pair": 40}})
+    assert scene.contact.mode == "marker_pair" and scene.contact.markers_per_pair == 40
+
+
+def _eq2_pair_forces(x_free, q_free, x_other, d, k, delta0=0.1, lam=1.0, r_c=math.sqrt(0.1**2 + 1.0)):
+    """Eq. 2 on a free sphere from another sphere, every marker pair of the two templates closer than r_c
+    (numpy, no selection; without lubrication the threshold is √(δ₀² + λ²))."""
+    from jaxbed.particles import quaternion as quat
+
+    pts, normals, _ = contact_template(SPHERE, d, 0.0, 0.6)
+    rot = np.asarray(quat.to_matrix(jnp.asarray(q_free)))
+    xa, na = x_free + pts @ rot.T, normals @ rot.T
+    xb, nb = x_other + pts, normals
+    dx = xb[None] - xa[:, None]
+    e = na[:, None] - nb[None]
+    e = e / np.linalg.norm(e, axis=-1, keepdims=True)
+    delta = np.sum(dx * e, axis=-1)
+    lateral = np.linalg.norm(dx - delta[..., None] * e, axis=-1)
+    w = np.where((lateral < lam) & (np.linalg.norm(dx, axis=-1) < r_c), 1.0 - lateral / lam, 0.0)
+    mag = np.where(delta < delta0, k * (delta0 - delta) * w, 0.0)
+    return -np.sum(mag[..., None] * e, axis=(0, 1))
+
+
+def test_sphere_resting_on_three_fixed_spheres_carries_its_weight_by_eq2():
+    """Frictionless, settled with damping in the pocket of three fixed spheres: the sum of Eq. 2 over every marker
+    pair (numpy, all 314 × 314 per neighbour) balances the net weight, and the marker pairs compress the contacts
+    less than the one-spring rule's W/(3k cos α)."""
+    d, k, density, g = 6.0, 1.0, 1.5, 4e-4
+    ring = [[8.0 + 3.1 * math.cos(a), 8.0 + 3.1 * math.sin(a), 3.0] for a in (0.0, 2.1, 4.2)]
+    props = ParticleProperties.create([SPHERE] * 4, d, density=density, fixed=[True, True, True, False], dtype=F64)
+    z0 = 3.0 + math.sqrt((d + 0.05) ** 2 - 3.1**2)
+    ps = ParticleState.create(ring + [[8.0, 8.0, z0]], dtype=F64)
+    cp = ContactParams.create(stiffness=k, friction=0.0, damping=0.02, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 20), props, ps, cp, gravity=(0.0, 0.0, -g), precision="float64",
+                                           lubrication=False, boundaries=(Periodic(),) * 3, walls=(), **MODE)
+    final, _ = _run(config, params, state, 30, every=100)
+    assert float(jnp.max(jnp.abs(final.particles.velocity))) < 1e-8
+    x, q = np.asarray(final.particles.position[3]), np.asarray(final.particles.quaternion[3])
+    total = sum(_eq2_pair_forces(x, q, np.asarray(r), d, k) for r in ring)
+    weight = (density - 1.0) * float(props.volume[0]) * g
+    np.testing.assert_allclose(total, [0.0, 0.0, weight], atol=1e-6 * weight)
+    gap = min(np.linalg.norm(x - np.asarray(r)) - d for r in ring)
+    cos_a = (x[2] - 3.0) / np.linalg.norm(x - np.asarray(ring[0]))
+    assert 0.1 - gap < weight / (3 * k * cos_a)

@@ -61,6 +61,7 @@ class Variant:
     bed_depth_db      derksen.bed_depth_db, the bed's depth in d_b (-bed<B>; the scene: 4, of which the bottom
                       1.5 d_b are fixed; the paper: 16); a deeper bed has more spheres, so its seeds give other
                       realizations than the 4 d_b bed's
+    contact_mode      numerics.contact_mode (-mp for "marker_pair"; the scene: "analytic")
     """
 
     stiffness_factor: float = 1.0
@@ -71,6 +72,7 @@ class Variant:
     aspect: float | None = None
     height_db: float | None = None
     bed_depth_db: float | None = None
+    contact_mode: str = "analytic"
 
     @classmethod
     def of_row(cls, row: dict) -> "Variant":
@@ -86,12 +88,13 @@ class Variant:
         parts += [(f"-asp{self.aspect:g}", f"ℓ_a/d_a = {self.aspect:g}")] if self.aspect is not None else []
         parts += [(f"-z{self.height_db:g}", f"L_z = {self.height_db:g} d_b")] if self.height_db is not None else []
         parts += [(f"-bed{self.bed_depth_db:g}", f"bed {self.bed_depth_db:g} d_b")] if self.bed_depth_db is not None else []
+        parts += [("-mp", "marker-pair contacts")] if self.contact_mode == "marker_pair" else []
         return parts
 
     @property
     def suffix(self) -> str:
-        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap…, -asp…, -z…, -bed…
-        in this order."""
+        """Run-file suffix: "" for the scene's own settings, else -k…, -vm…, -ar…, -tau…, -gap…, -asp…, -z…, -bed…,
+        -mp in this order."""
         return "".join(p[0] for p in self._parts())
 
     @property
@@ -132,6 +135,8 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
         out.append(f"derksen.domain_db=[{lx!r}, {ly!r}, {variant.height_db!r}]")
     if variant.bed_depth_db is not None:
         out.append(f"derksen.bed_depth_db={variant.bed_depth_db!r}")
+    if variant.contact_mode != "analytic":
+        out.append(f"numerics.contact_mode='{variant.contact_mode}'")
     return out
 
 
@@ -288,6 +293,8 @@ def main(argv=None) -> dict:
     p.add_argument("--bed-depth", type=float, metavar="B", dest="bed_depth_db",
                    help="bed depth in d_b (the scene: 4, the bottom 1.5 d_b fixed; raise --height with it; run files "
                         "get -bed<B>)")
+    p.add_argument("--contact-mode", choices=("analytic", "marker_pair"), default="analytic",
+                   help="numerics.contact_mode of every run (run files get -mp for marker_pair)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -299,7 +306,7 @@ def main(argv=None) -> dict:
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
     variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db, args.aspect,
-                      args.height_db, args.bed_depth_db)
+                      args.height_db, args.bed_depth_db, args.contact_mode)
     rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:

@@ -312,7 +312,11 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
                  ka: int, kb: int):
     """One body pair by markers: (force on a, torque on a, torque on b (about their centres), new index
     (a's (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow). ta, tb = (points, normals, mask)
-    body-frame templates; `old_index`, `old_spring` as returned last step."""
+    body-frame templates; `old_index`, `old_spring` as returned last step.
+
+    The ka markers of a nearest to b's surface and the kb of b nearest to a's are kept, and all ka×kb pairs
+    among them evaluated.
+    """
     mc = config.markers
     xa, qa, va, wa, kinda, ra, ha = body_a
     xb, qb, vb, wb, kindb, rb, hb = body_b
@@ -326,16 +330,23 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
     na, nb = ta[1][ia] @ rot_a.T, tb[1][ib] @ rot_b.T
     ua, ub = _surface_velocity(va, wa, xa, pa), _surface_velocity(vb, wb, xb, pb)
     index = (jnp.where(used_a, ia, -1), jnp.where(used_b, ib, -1))
+    valid = used_a[:, None] & used_b[None, :]
+    if mc.pairing == "nearest":  # a pair acts if one marker is the other's nearest
+        dist2 = jax.lax.stop_gradient(jnp.sum((pb[None, :, :] - pa[:, None, :]) ** 2, axis=-1))
+        dist2 = jnp.where(valid, dist2, jnp.inf)
+        valid = valid & ((jnp.argmin(dist2, axis=1)[:, None] == jnp.arange(kb)[None, :])
+                         | (jnp.argmin(dist2, axis=0)[None, :] == jnp.arange(ka)[:, None]))
     spring = mp._carry(old_index, index, old_spring) if config.friction else None
     law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
-    force, point, spring = mp.marker_pair_loads(pa, na, ua, pb, nb, ub, used_a[:, None] & used_b[None, :], spring,
-                                                k_lub, mu, cp, mc, lambda d: config.closed(d, cp),
-                                                config.smooth_friction, config.lubrication, config.friction, law)
+    force, point, spring, _ = mp.marker_pair_loads(pa[:, None, :], na[:, None, :], ua[:, None, :], pb[None, :, :],
+                                                   nb[None, :, :], ub[None, :, :], valid, spring, k_lub, mu, cp, mc,
+                                                   lambda d: config.closed(d, cp), config.smooth_friction,
+                                                   config.lubrication, config.friction, law)
     total = jnp.sum(force, axis=(0, 1))
     moment = jnp.sum(jnp.cross(point, force), axis=(0, 1))  # Σ X × F, about the origin
     torque_a = moment - jnp.cross(xa, total)
     torque_b = -(moment - jnp.cross(xb, total))
-    overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))
+    overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))  # complete when each side's last kept marker lies beyond r_c
     return total, torque_a, torque_b, index, spring, overflow
 
 
@@ -370,11 +381,22 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
         return _marker_pair(template(tm.shape_of[ai]), _body(p, props, ai), template(tm.shape_of[bi]),
                             _body(p, props, bi, xbi), (idx[0], idx[1]), spr, use, k_lub, mu, cp, config, k, k)
 
-    f, t_a, t_b, (ia, ib), spring, over = jax.vmap(ordinary_pair)(a, b, xb, ms.index, old_spring, ordinary)
-    index = jnp.stack([ia, ib], axis=1)
-    total_force = jax.ops.segment_sum(f, a, n) - jax.ops.segment_sum(f, b, n)
-    total_torque = jax.ops.segment_sum(t_a, a, n) + jax.ops.segment_sum(t_b, b, n)
-    overflow = ms.overflow | jnp.any(over)
+    # only the pairs whose bounding spheres come within r_c can have marker pairs in range
+    bound = bounding_radius(props)
+    reach = jnp.sqrt(jnp.sum((xb - p.position[a]) ** 2, axis=-1)) - bound[a] - bound[b]
+    active = ordinary & (jax.lax.stop_gradient(reach) < mc.selection_radius)
+    n_pairs = a.shape[0]
+    capacity = mc.active_capacity or n_pairs
+    (slots,) = jnp.nonzero(active, size=min(capacity, n_pairs), fill_value=n_pairs)
+    live = slots < n_pairs
+    s_ = jnp.minimum(slots, n_pairs - 1)
+    f, t_a, t_b, (ia, ib), spr, over = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_], old_spring[s_], live)
+    f, t_a, t_b = (jnp.where(live[:, None], v, 0.0) for v in (f, t_a, t_b))
+    index = (-jnp.ones_like(ms.index)).at[slots].set(jnp.stack([ia, ib], axis=1), mode="drop")
+    spring = jnp.zeros_like(old_spring).at[slots].set(spr, mode="drop") if config.friction else None
+    total_force = jax.ops.segment_sum(f, a[s_], n) - jax.ops.segment_sum(f, b[s_], n)
+    total_torque = jax.ops.segment_sum(t_a, a[s_], n) + jax.ops.segment_sum(t_b, b[s_], n)
+    overflow = ms.overflow | jnp.any(over) | (jnp.sum(active) > slots.shape[0])
 
     partner, big_index, big_spring = ms.big_partner, ms.big_index, ms.big_spring
     if mc.big:  # the big body's pairs, with its own template (A = the big body), memory keyed by partner

@@ -9,7 +9,10 @@ Reading of Fig. 2 (the text defines δ and δ_λ by the figure only):
     δ   = (X₂ − X₁)·e          the radial distance, the marker separation along the average normal
                                (negative once marker 1 has passed marker 2: overlap);
     δ_λ = |(X₂ − X₁) − δ e|    the lateral distance, perpendicular to it.
-A marker pair acts with the lateral weight w = |δ_λ − λ|/λ for δ_λ < λ (w = 1 − δ_λ/λ), and
+A marker pair is in range when the distance between its markers is below r_c = √(δ_d² + λ²) ("when the
+distance between two marker points on two different particles falls below a threshold"; r_c is the largest
+|X₂ − X₁| with δ < δ_d and δ_λ < λ, and it keeps out pairs of markers on opposite sides of two bodies, whose
+δ is large and negative). It acts with the lateral weight w = |δ_λ − λ|/λ for δ_λ < λ (w = 1 − δ_λ/λ), and
     lubrication  F₁ = kⁿ (1/max(δ, δ_min) − 1/δ_d) w Δuⁿ e     for δ < δ_d          (Eq. 1)
     spring       F₁ = −k (δ₀ − δ) w e                            for δ < δ₀           (Eq. 2)
     friction     s ← P_t(s) + Δu_t Δt, F₁ = k s, k|s| ≤ μ|F₁ⁿ|   while δ < δ₀         (Eq. 3)
@@ -132,7 +135,9 @@ class MarkerTemplates(eqx.Module):
 class MarkerPairConfig:
     """Static settings of the marker-pair model.
 
-    markers_per_pair  K, markers of each body kept per pair of ordinary bodies (K×K marker pairs evaluated)
+    markers_per_pair  K, markers of each body kept per pair of ordinary bodies
+    active_capacity   body pairs evaluated per step: the listed pairs whose bounding spheres come within r_c
+                      (0: every listed pair)
     lateral_range     λ of the lateral weight [Δx] (paper: Δx)
     pairing           "all" | "nearest" (module docstring)
     spacing           marker spacing of the contact templates [Δx]
@@ -144,6 +149,7 @@ class MarkerPairConfig:
     """
 
     markers_per_pair: int = 48
+    active_capacity: int = 0
     lateral_range: float = 1.0
     pairing: str = "all"
     spacing: float = 0.6
@@ -164,6 +170,7 @@ class MarkerPairConfig:
         """All capacities enlarged by `factor` (after an overflow)."""
         up = lambda v: int(math.ceil(v * factor))  # noqa: E731
         return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair),
+                                   active_capacity=up(self.active_capacity),
                                    big_markers=tuple(up(v) for v in self.big_markers), big_capacity=up(self.big_capacity))
 
 
@@ -309,25 +316,23 @@ def _carry(old_index, new_index, old_spring):
 
 def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: ContactParams, mc: MarkerPairConfig,
                       closed, smooth_friction: bool, lubrication: bool, friction: bool, spring_law):
-    """Loads of K_a × K_b marker pairs (Eqs. 1–3): (force on A (Ka, Kb, 3), load point (Ka, Kb, 3), new spring).
+    """Loads of marker pairs (Eqs. 1–3): (force on A, load point, new spring, lateral weight w), each of the
+    pairs' shape S.
 
-    xa, na, ua: world positions, outward normals and surface velocities (Ka, 3) of A's markers; likewise B's;
-    `valid` (Ka, Kb) which pairs may act; `spring` (Ka, Kb, 3) or None. `closed(δ)` says where the spring acts,
-    `spring_law(δ, e)` returns (spring force on A, |Fⁿ|) per unit weight (`laws.spring_force`).
+    xa, na, ua: world positions, outward normals and surface velocities (..., 3) of A's markers, and likewise
+    xb, nb, ub of their partners on B, broadcast to S + (3,); `valid` (S) which pairs may act; `spring` (S + (3,))
+    or None. `closed(δ)` says where the spring acts, `spring_law(δ, e)` returns (spring force on A, |Fⁿ|) per unit
+    weight (`laws.spring_force`).
     """
-    dx = xb[None, :, :] - xa[:, None, :]
-    e, ok = _unit(na[:, None, :] - nb[None, :, :], _unit(dx, jnp.asarray([0.0, 0.0, 1.0], dx.dtype))[0])
+    dx = xb - xa
+    e, ok = _unit(na - nb, _unit(dx, jnp.asarray([0.0, 0.0, 1.0], dx.dtype))[0])
     delta = jnp.sum(dx * e, axis=-1)
     lateral = dx - delta[..., None] * e
     delta_lat = _safe_sqrt(jnp.sum(lateral * lateral, axis=-1))
     weight = jnp.maximum(0.0, 1.0 - delta_lat / mc.lateral_range)
-    if mc.pairing == "nearest":
-        dist2 = jnp.sum(dx * dx, axis=-1) + jnp.where(valid, 0.0, jnp.inf)
-        nearest = (jnp.argmin(dist2, axis=1)[:, None] == jnp.arange(dx.shape[1])[None, :]) | \
-                  (jnp.argmin(dist2, axis=0)[None, :] == jnp.arange(dx.shape[0])[:, None])
-        valid = valid & nearest
-    weight = jnp.where(valid & ok & (delta_lat < mc.lateral_range), weight, 0.0)
-    du = ub[None, :, :] - ua[:, None, :]
+    near = jnp.sum(dx * dx, axis=-1) < mc.selection_radius**2  # the markers' distance below the threshold r_c
+    weight = jnp.where(valid & ok & near & (delta_lat < mc.lateral_range), weight, 0.0)
+    du = ub - ua
     f_spring, fn = spring_law(delta, e)
     is_closed = closed(delta) & (weight > 0)
     fn = jnp.where(is_closed, fn * weight, 0.0)
@@ -337,7 +342,7 @@ def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: Cont
     if friction:
         spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
         force = force + f_t
-    return force, 0.5 * (xa[:, None, :] + xb[None, :, :]), spring
+    return force, 0.5 * (xa + xb), spring, weight
 
 
 def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density, cp: ContactParams,

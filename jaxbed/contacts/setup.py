@@ -79,8 +79,8 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
     markers = None
     if mode == "marker_pair":
         reach = math.hypot(reach, float(lateral_range))
-        markers = MarkerPairConfig(int(markers_per_pair or 1), float(lateral_range), pairing, float(marker_spacing),
-                                   selection_radius=reach)
+        markers = MarkerPairConfig(markers_per_pair=int(markers_per_pair or 1), lateral_range=float(lateral_range),
+                                   pairing=pairing, spacing=float(marker_spacing), selection_radius=reach)
     cc = ContactConfig.create(props, tuple(float(n) for n in config.shape), config.periodic, walls, skin,
                               reach, lubrication, friction, capacity, cell_capacity,
                               smooth_friction=float(contact_params.friction_width) > 0,
@@ -94,8 +94,10 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
                                              cylinder_marker_weights=np.asarray(weights, config.dtype))
     if cc.mode == "marker_pair":
         k, k_big = default_capacities(props, cc.markers.big, marker_spacing, reach)
+        n_free = int(np.sum(~np.asarray(props.fixed, bool)))
         cc = dataclasses.replace(cc, markers=dataclasses.replace(
-            cc.markers, markers_per_pair=int(markers_per_pair or k), big_markers=k_big))
+            cc.markers, markers_per_pair=int(markers_per_pair or k), big_markers=k_big,
+            active_capacity=min(cc.grid.capacity, 6 * n_free + 16)))
         templates = MarkerTemplates.create(props, cc.markers.big, marker_spacing, config.dtype)
         contact_params = dataclasses.replace(contact_params, marker_templates=templates)
     config = dataclasses.replace(config, contacts=cc)
