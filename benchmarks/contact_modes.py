@@ -2,6 +2,7 @@
 law, the static compression under one bed particle's net weight, and the cost of one contact evaluation.
 
     python benchmarks/contact_modes.py [--d 6] [--out contact_modes.json] [--quick]
+    python benchmarks/contact_modes.py --coupled reduced_base_case --bed-cache DIR [--out f.json]
 
 Lattice units, float64, no fluid (the contact kernels alone). The stiffness is the paper's weight rule
 for a sphere of diameter d, ρ_b/ρ = 1.1 and the base case's gravity scaled to d (k compresses ONE spring
@@ -11,6 +12,7 @@ by 0.6 δ₀ under the net weight W); `--quick` uses fewer gaps and a smaller be
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -26,6 +28,7 @@ from jaxbed.contacts.assemble import contact_loads  # noqa: E402
 from jaxbed.fluid.boundary import Periodic  # noqa: E402
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState  # noqa: E402
 from jaxbed.particles import quaternion as quat  # noqa: E402
+from jaxbed.state import State  # noqa: E402
 from jaxbed.step import step  # noqa: E402
 
 F64 = jnp.float64
@@ -142,12 +145,51 @@ def contact_cost(d, n_side, repeats=5, steps=5):
     return out
 
 
+def coupled_cost(scene_name, cache, steps=20, repeats=3):
+    """Median seconds per coupled step of a built-in scene in each contact mode (float32, the scene's own
+    settings; the bed from `cache`), and the fluid-only step of the same lattice for scale."""
+    from jaxbed.build import build
+    from jaxbed.rollout import advance
+    from jaxbed.scene import load_scene
+
+    out = {}
+    for mode in MODES + ("fluid only",):
+        sets = [f"run.bed_cache='{cache}'", f"numerics.contact_mode='{'analytic' if mode == 'fluid only' else mode}'"]
+        sim = build(load_scene(scene_name, sets))
+        config, params, state = sim.config, sim.params, sim.state
+        if mode == "fluid only":
+            config = dataclasses.replace(config, particles=None, contacts=None)
+            state = State(f=state.f, step=state.step)
+        run = jax.jit(lambda s, p: advance(s, p, config, steps))
+        jax.block_until_ready(run(state, params))
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            jax.block_until_ready(run(state, params))
+            times.append((time.perf_counter() - t) / steps)
+        out[mode] = {"median_s_per_step": float(np.median(times)), "repeats": repeats, "steps": steps}
+        if config.contacts is not None and config.contacts.markers is not None:
+            m = config.contacts.markers
+            out[mode].update(markers_per_pair=m.markers_per_pair, big_markers=list(m.big_markers),
+                             active_capacity=m.active_capacity)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--d", type=float, default=6.0, help="bed sphere diameter [cells] (default 6)")
     ap.add_argument("--out", default="contact_modes.json")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--coupled", metavar="SCENE", help="only the coupled step cost of this built-in scene per mode")
+    ap.add_argument("--bed-cache", default="bed-cache", help="bed cache folder for --coupled")
     a = ap.parse_args(argv)
+    if a.coupled:
+        result = {"scene": a.coupled, "coupled": coupled_cost(a.coupled, a.bed_cache, 5 if a.quick else 20),
+                  "machine": "2-core CPU (jax CPU backend)", "jax": jax.__version__}
+        with open(a.out, "w") as fh:
+            json.dump(result, fh, indent=1)
+        print(json.dumps(result["coupled"], indent=1))
+        return
     d = a.d
     g = 3.36e-4 * 6.0 / d  # the base case's g at 6 cells per d_b, scaled so that W ∝ d³ g keeps Ar
     k = paper_stiffness(d, 1.1, g)

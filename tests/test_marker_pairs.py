@@ -320,3 +320,26 @@ def test_sphere_resting_on_three_fixed_spheres_carries_its_weight_by_eq2():
     gap = min(np.linalg.norm(x - np.asarray(r)) - d for r in ring)
     cos_a = (x[2] - 3.0) / np.linalg.norm(x - np.asarray(ring[0]))
     assert 0.1 - gap < weight / (3 * k * cos_a)
+
+
+def test_a_big_cylinder_among_small_spheres_keeps_its_own_template_and_newtons_third_law():
+    """An alien-like cylinder (d = 4, ℓ = 12) lying on and among small spheres (d = 2): its pairs go through the
+    big body's own pass; the momentum is conserved to round-off over a scanned run."""
+    grid = [[3.0 + 2.5 * i, 8.0 + 2.2 * (j - 0.5), 4.95 + 0.1 * ((i + j) % 2)] for i in range(5) for j in range(2)]
+    n = len(grid)
+    x = np.concatenate([[[8.0, 8.0, 8.0]], grid])
+    kinds = [CYLINDER] + [SPHERE] * n
+    props = ParticleProperties.create(kinds, [4.0] + [2.0] * n, [12.0] + [0.0] * n, density=2.0, dtype=F64)
+    q = np.asarray(jnp.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0]))  # axis along x
+    ps = ParticleState.create(x, quaternion=[q] + [[1.0, 0, 0, 0]] * n, velocity=[[0, 0, -0.01]] + [[0, 0, 0]] * n,
+                              dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.3, viscosity=0.01, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 16), props, ps, cp, boundaries=(Periodic(),) * 3, walls=(),
+                                           precision="float64", **MODE)
+    assert config.contacts.markers.big == (0,)
+    final, (xs, us, ws) = _run(config, params, state, 40)
+    assert not bool(final.contacts.markers.overflow)
+    mass = np.asarray(props.mass)
+    momentum = np.einsum("n,tnk->tk", mass, np.asarray(us))
+    np.testing.assert_allclose(momentum, momentum[:1].repeat(len(momentum), 0), atol=1e-12)
+    assert np.min(np.asarray(us)[:, 0, 2]) > -0.01 + 1e-4  # the cylinder was slowed by the spheres under it

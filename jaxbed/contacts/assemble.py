@@ -403,10 +403,17 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
         bb = mc.big[0]
         kb, ko = mc.big_markers
         mine = pairs.valid & ((a == bb) | (b == bb))
+        # only partners within r_c of the big body's exact surface (their bounding spheres) can be in range
+        partner_all = jnp.where(a == bb, b, a)
+        x_all = p.position[bb] + minimum_image(p.position[partner_all] - p.position[bb], config.grid)
+        surface = mp.body_distance(jax.lax.stop_gradient(x_all), *jax.tree.map(jax.lax.stop_gradient, (
+            p.position[bb], p.quaternion[bb], props.kind[bb], 0.5 * props.diameter[bb], 0.5 * props.length[bb])),
+            config.has_cylinders)
+        mine = mine & (surface - jax.lax.stop_gradient(bound[partner_all]) < mc.selection_radius)
         (slots,) = jnp.nonzero(mine, size=mc.big_capacity, fill_value=a.shape[0])
         s_ = jnp.minimum(slots, a.shape[0] - 1)
         live = slots < a.shape[0]
-        new_partner = jnp.where(live, jnp.where(a[s_] == bb, b[s_], a[s_]), n)  # ascending (pairs sorted by key)
+        new_partner = jnp.where(live, jnp.where(a[s_] == bb, b[s_], a[s_]), n).astype(partner.dtype)  # ascending
         pos = jnp.clip(jnp.searchsorted(partner, new_partner), 0, partner.shape[0] - 1)
         found = (partner[pos] == new_partner) & live
         old_idx = tuple(jnp.where(found[:, None], ix[pos], -1) for ix in big_index)

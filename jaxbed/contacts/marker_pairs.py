@@ -143,7 +143,7 @@ class MarkerPairConfig:
     spacing           marker spacing of the contact templates [Δx]
     big               indices of the bodies with their own template (`NeighbourGrid.big`), at most one
     big_markers       (K_big, K_other): markers kept of the big body and of its partner per pair
-    big_capacity      listed pairs the big body may have (more raise `overflow`)
+    big_capacity      partners within r_c of the big body's surface it may have (more raise `overflow`)
     selection_radius  r_c [Δx]: √(δ_d² + λ²) with lubrication, √(δ₀'² + λ²) without (δ₀' the spring's reach);
                       no marker farther than r_c from a body's surface can be in range of its markers
     """
@@ -155,7 +155,7 @@ class MarkerPairConfig:
     spacing: float = 0.6
     big: tuple = ()
     big_markers: tuple = (96, 64)
-    big_capacity: int = 512
+    big_capacity: int = 64
     selection_radius: float = math.sqrt(2.0)
 
     def __post_init__(self):
