@@ -452,7 +452,7 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
     mc, tm = config.markers, cp.marker_templates
     k = mc.markers_per_pair
     n, dtype = props.n, p.position.dtype
-    r, h = 0.5 * props.diameter, 0.5 * props.length
+    r = 0.5 * props.diameter
     cyl = (props.kind == CYLINDER) if config.has_cylinders else None
     k_lub = lubrication_coefficient(wall_lubrication_radius(r, cyl), nu)
     reach = cp.lubrication_range if config.lubrication else cp.contact_range

@@ -58,7 +58,7 @@ from ..ibm.markers import cylinder_markers, sphere_markers
 from ..particles import quaternion as quat
 from ..particles.rigid import CYLINDER, ParticleProperties
 from ..particles.solid_fraction import _safe_sqrt
-from .laws import ContactParams, lubrication_coefficient, lubrication_force, lubrication_radius, tangential_spring
+from .laws import ContactParams, lubrication_force, tangential_spring
 
 PAIRINGS = ("all", "nearest")
 

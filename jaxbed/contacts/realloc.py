@@ -13,7 +13,7 @@ import dataclasses
 import jax
 
 from . import marker_pairs as mp
-from .assemble import ContactState, bounding_radius, carry_over
+from .assemble import bounding_radius, carry_over
 from .neighbours import build_pairs
 
 
