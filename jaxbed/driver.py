@@ -88,6 +88,10 @@ def _fingerprint(scene: Scene) -> str:
     return f"{scene.shape}|{n.lattice}|{n.collision}|{n.precision}|dx={n.dx!r}|dt={n.dt!r}"
 
 
+MARKER_CAPACITIES = ("markers_per_pair", "big_markers", "big_capacity", "active_capacity", "wall_markers")
+"""Marker-pair capacities a checkpoint records (the shapes of the marker-pair memory)."""
+
+
 def _resume_capacity(path, state, params, config):
     """(Config, State template) with the neighbour capacities the checkpoint was written with."""
     if config.contacts is None:
@@ -97,10 +101,15 @@ def _resume_capacity(path, state, params, config):
     with h5py.File(path, "r") as f:
         capacity = f.attrs.get("pair_capacity")
         cell_capacity = f.attrs.get("cell_capacity")
+        markers = {k: f.attrs[f"marker_{k}"] for k in MARKER_CAPACITIES if f"marker_{k}" in f.attrs}
     if capacity is None:
         return config, state
     grid = dataclasses.replace(config.contacts.grid, capacity=int(capacity), cell_capacity=int(cell_capacity))
-    config = dataclasses.replace(config, contacts=dataclasses.replace(config.contacts, grid=grid))
+    cc = dataclasses.replace(config.contacts, grid=grid)
+    if cc.markers is not None and markers:
+        markers = {k: tuple(int(x) for x in v) if k == "big_markers" else int(v) for k, v in markers.items()}
+        cc = dataclasses.replace(cc, markers=dataclasses.replace(cc.markers, **markers))
+    config = dataclasses.replace(config, contacts=cc)
     return config, dataclasses.replace(state, contacts=initial_contacts(state.particles, params.particles,
                                                                          config.contacts))
 
@@ -204,8 +213,8 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
                     config, previous = reallocate(previous, params, config,
                                                   pairs_needed=int(state.contacts.pairs.count), overflowed_state=state)
                 else:
-                    raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list still overflows "
-                                                "after 8 enlargements", int(previous.step))
+                    raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list or the marker-pair "
+                                                "capacities still overflow after 8 enlargements", int(previous.step))
                 records = jax.tree.map(np.asarray, records)
                 step = int(state.step)
                 steps = step - every * np.arange(n_records)[::-1]
@@ -241,6 +250,8 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
         if config.contacts is not None:
             meta.update(pair_capacity=config.contacts.grid.capacity,
                         cell_capacity=config.contacts.grid.cell_capacity)
+            if config.contacts.markers is not None:
+                meta.update({f"marker_{k}": getattr(config.contacts.markers, k) for k in MARKER_CAPACITIES})
         save_checkpoint(checkpoint, state, meta=meta)
     writer.close()
     outcome = metrics.from_run(read_run(out, load_fields=False))  # Derksen outcome when groups alien and bed exist

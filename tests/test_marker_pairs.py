@@ -38,6 +38,7 @@ def test_bad_mode_and_pairing_are_refused_with_the_valid_list():
         dry_simulation((16, 16, 16), props, ps, cp, precision="float64", mode="marker_pair", pairing="closest")
 
 
+@pytest.mark.slow
 def test_newtons_third_law_for_a_dense_mixed_configuration():
     rng = np.random.default_rng(4)
     n = 14
@@ -343,3 +344,15 @@ def test_a_big_cylinder_among_small_spheres_keeps_its_own_template_and_newtons_t
     momentum = np.einsum("n,tnk->tk", mass, np.asarray(us))
     np.testing.assert_allclose(momentum, momentum[:1].repeat(len(momentum), 0), atol=1e-12)
     assert np.min(np.asarray(us)[:, 0, 2]) > -0.01 + 1e-4  # the cylinder was slowed by the spheres under it
+
+
+def test_an_overflow_grows_only_the_capacity_that_ran_short_and_never_past_the_template():
+    from jaxbed.contacts import marker_pairs as mp
+
+    mc = mp.MarkerPairConfig(markers_per_pair=50, active_capacity=100, big_markers=(90, 60), big_capacity=64,
+                             wall_markers=40, limits=(60, 200))
+    grown = mc.grown(mp.ACTIVE)
+    assert (grown.active_capacity, grown.markers_per_pair, grown.big_markers, grown.wall_markers) == (150, 50, (90, 60), 40)
+    grown = mc.grown(mp.SELECTION | mp.BIG_MARKERS | mp.WALL)
+    assert grown.markers_per_pair == 60 and grown.big_markers == (135, 60) and grown.wall_markers == 60
+    assert grown.active_capacity == 100 and grown.big_capacity == 64

@@ -136,7 +136,11 @@ def simulated(target: Target, params: Params, policy: GradientPolicy = PlainScan
     out["angle"] = tilt_degrees(final.particles.quaternion[a])
     # the pair list has a static capacity and nothing reallocates inside a differentiated rollout:
     # an overflow (pairs missed) is reported, and `fit` refuses to go on with it
-    out["overflow"] = (final.contacts.pairs.overflow if final.contacts is not None else jnp.asarray(False))
+    out["overflow"] = jnp.asarray(False)
+    if final.contacts is not None:
+        out["overflow"] = final.contacts.pairs.overflow
+        if final.contacts.markers is not None:  # a marker-pair capacity ran short (marker pairs missed)
+            out["overflow"] = out["overflow"] | (final.contacts.markers.overflow != 0)
     return out
 
 

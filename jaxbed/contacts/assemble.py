@@ -343,9 +343,8 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
                                                    lambda d: config.closed(d, cp), config.smooth_friction,
                                                    config.lubrication, config.friction, law)
     total = jnp.sum(force, axis=(0, 1))
-    moment = jnp.sum(jnp.cross(point, force), axis=(0, 1))  # Σ X × F, about the origin
-    torque_a = moment - jnp.cross(xa, total)
-    torque_b = -(moment - jnp.cross(xb, total))
+    torque_a = jnp.sum(jnp.cross(point - xa, force), axis=(0, 1))
+    torque_b = -jnp.sum(jnp.cross(point - xb, force), axis=(0, 1))
     overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))  # complete when each side's last kept marker lies beyond r_c
     return total, torque_a, torque_b, index, spring, overflow
 
@@ -396,7 +395,8 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     spring = jnp.zeros_like(old_spring).at[slots].set(spr, mode="drop") if config.friction else None
     total_force = jax.ops.segment_sum(f, a[s_], n) - jax.ops.segment_sum(f, b[s_], n)
     total_torque = jax.ops.segment_sum(t_a, a[s_], n) + jax.ops.segment_sum(t_b, b[s_], n)
-    overflow = ms.overflow | jnp.any(over) | (jnp.sum(active) > slots.shape[0])
+    overflow = (ms.overflow | jnp.where(jnp.any(over), mp.SELECTION, 0)
+                | jnp.where(jnp.sum(active) > slots.shape[0], mp.ACTIVE, 0))
 
     partner, big_index, big_spring = ms.big_partner, ms.big_index, ms.big_spring
     if mc.big:  # the big body's pairs, with its own template (A = the big body), memory keyed by partner
@@ -434,13 +434,14 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
         total_torque = (total_torque.at[bb].add(jnp.sum(jnp.where(live[:, None], tab, 0.0), axis=0))
                         .at[other].add(jnp.where(live[:, None], tob, 0.0)))
         partner = new_partner
-        overflow = overflow | jnp.any(ob) | (jnp.sum(mine) > mc.big_capacity)
+        overflow = (overflow | jnp.where(jnp.any(ob), mp.BIG_MARKERS, 0)
+                    | jnp.where(jnp.sum(mine) > mc.big_capacity, mp.BIG_PARTNERS, 0))
 
     wall_index, wall_spring = ms.wall_index, ms.wall_spring
     if config.walls:
         f_w, t_w, wall_index, wall_spring, over_w = _marker_wall_loads(p, props, cp, ms, config, nu)
         total_force, total_torque = total_force + f_w, total_torque + t_w
-        overflow = overflow | over_w
+        overflow = overflow | jnp.where(over_w, mp.WALL, 0)
     markers = mp.MarkerPairState(index, spring if config.friction else None, wall_index, wall_spring, partner,
                                  big_index, big_spring if config.friction else None, overflow)
     return total_force, total_torque, ContactState(pairs, None, None, state.rebuilds, markers)
@@ -448,14 +449,17 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
 
 def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu):
     """Loads of every body's markers against every wall (walls as marker continua): (force (N, 3),
-    torque (N, 3), wall_index (N, W, K), wall_spring (N, W, K, 3) or None, overflow)."""
+    torque (N, 3), wall_index (N, W, K_wall), wall_spring (N, W, K_wall, 3) or None, overflow). Fixed bodies
+    are left out (their loads are never used)."""
     mc, tm = config.markers, cp.marker_templates
-    k = mc.markers_per_pair
+    k = mc.wall_markers
     n, dtype = props.n, p.position.dtype
     r = 0.5 * props.diameter
     cyl = (props.kind == CYLINDER) if config.has_cylinders else None
     k_lub = lubrication_coefficient(wall_lubrication_radius(r, cyl), nu)
-    reach = cp.lubrication_range if config.lubrication else cp.contact_range
+    reach = cp.contact_range + (SMOOTH_REACH * cp.contact_width if config.smooth_contact else 0.0)
+    if config.lubrication:
+        reach = jnp.maximum(reach, cp.lubrication_range)
     law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
     olds = ms.wall_spring if config.friction else jnp.zeros(ms.wall_index.shape + (3,), dtype)
 
@@ -467,7 +471,7 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
         world = x + points @ quat.to_matrix(q).T
         height = sgn * (position - world[:, axis])
         _, sel = jax.lax.top_k(-jnp.where(mask > 0, jax.lax.stop_gradient(height), jnp.inf), k)
-        used = (mask[sel] > 0) & (jax.lax.stop_gradient(height[sel]) < reach)
+        used = (mask[sel] > 0) & (jax.lax.stop_gradient(height[sel]) < reach) & ~props.fixed[i]
         new_idx = jnp.where(used, sel, -1)
         spring = None
         if config.friction:
@@ -480,7 +484,7 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
                                                     config.lubrication, config.friction, law)
         total = jnp.sum(force, axis=0)
         torque = jnp.sum(jnp.cross(point - x, force), axis=0)
-        over = jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach
+        over = (jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach) & ~props.fixed[i]
         return total, torque, new_idx, spring, over
 
     force = jnp.zeros((n, 3), dtype)

@@ -48,7 +48,8 @@ class ContactParams(eqx.Module):
     cylinder_markers      (K, M, 3) body-frame surface points of the K cylinder shapes (cylinder–cylinder
                           pairs only; `ContactConfig.cylinder_shapes` names them), or None
     cylinder_marker_weights (K, M) 1 for a marker, 0 for the padding of a shorter template, or None
-    marker_templates      `marker_pairs.MarkerTemplates` of the marker-pair mode (added by `add_contacts`), or None
+    marker_templates      `marker_pairs.MarkerTemplates` of the marker-pair mode (added by `add_contacts`), or None:
+                          geometry, not a coefficient (it holds an int32 leaf; differentiate the fields above)
     """
 
     stiffness: Array
@@ -159,7 +160,7 @@ def wall_lubrication_radius(r, cylinder=None):
 
 
 def lubrication_coefficient(a_star, viscosity):
-    """kⁿ = 6πρν a*² [ρ₀Δx³/Δt] (ρ = 1): a* from `lubrication_radius`, or a* = a₁ against a wall."""
+    """kⁿ = 6πρν a*² [ρ₀Δx³/Δt] (ρ = 1): a* from `lubrication_radius`, or `wall_lubrication_radius`."""
     return 6.0 * math.pi * viscosity * a_star * a_star
 
 

@@ -31,10 +31,12 @@ Pairing (the text leaves it open; `pairing`):
 
 A wall is a plane carrying a continuum of markers with the body's own areal marker density n_s: a body
 marker at height δ above the plane (along the wall normal) acts as one pair with δ_λ = 0 weighted by the
-integral of the lateral weight over the plane, W = n_s πλ²/3; e is the wall normal (from the body into
-the wall) and the load acts at the marker's foot point on the plane's midway level, X₁ + ½δ e.
+integral of the lateral weight over the plane, W = n_s πλ²/3, for Eqs. 1–2; its tangential spring stands for
+the n_s πλ² wall markers within λ, each with its own unweighted spring k s (Eq. 3) moving with the wall, so
+its stiffness is n_s πλ² k and its Coulomb limit μ|Fⁿ| with Fⁿ the weighted normal force. e is the wall normal
+(from the body into the wall) and the load acts at the marker's foot point on the plane's midway level, X₁ + ½δ e.
 
-Selection. For each listed body pair, the K markers of A nearest to B's exact surface (either side of it)
+Selection. For each listed body pair whose bounding spheres come within r_c, the K markers of A nearest to B's exact surface (either side of it)
 and the K of B nearest to A's are kept (`lax.top_k`), and the K×K pairs among them evaluated. A marker farther than
 r_c = √(δ_d² + λ²) from the other body's surface cannot be in range of any marker of it, so a pair is
 complete when its K-th selected marker lies beyond r_c; `MarkerPairState.overflow` records when one
@@ -61,6 +63,13 @@ from ..particles.solid_fraction import _safe_sqrt
 from .laws import ContactParams, lubrication_force, tangential_spring
 
 PAIRINGS = ("all", "nearest")
+
+# bits of `MarkerPairState.overflow`: which capacity ran short
+SELECTION = 1  # markers kept per ordinary pair (K)
+ACTIVE = 2  # body pairs evaluated (active_capacity)
+BIG_PARTNERS = 4  # partners of the big body (big_capacity)
+BIG_MARKERS = 8  # markers kept per pair of the big body (big_markers)
+WALL = 16  # markers kept against a wall (wall_markers)
 
 
 # ------------------------------------------------------------------------------------------ templates
@@ -144,6 +153,9 @@ class MarkerPairConfig:
     big               indices of the bodies with their own template (`NeighbourGrid.big`), at most one
     big_markers       (K_big, K_other): markers kept of the big body and of its partner per pair
     big_capacity      partners within r_c of the big body's surface it may have (more raise `overflow`)
+    wall_markers      markers of a body kept against each wall
+    limits            (markers of the largest ordinary template, of the big body's): K and K_other never
+                      grow beyond the first, K_big beyond the second
     selection_radius  r_c [Δx]: √(δ_d² + λ²) with lubrication, √(δ₀'² + λ²) without (δ₀' the spring's reach);
                       no marker farther than r_c from a body's surface can be in range of its markers
     """
@@ -157,6 +169,8 @@ class MarkerPairConfig:
     big_markers: tuple = (96, 64)
     big_capacity: int = 64
     selection_radius: float = math.sqrt(2.0)
+    wall_markers: int = 64
+    limits: tuple = (1 << 30, 1 << 30)
 
     def __post_init__(self):
         if self.pairing not in PAIRINGS:
@@ -166,12 +180,17 @@ class MarkerPairConfig:
         if not self.lateral_range > 0:
             raise ValueError(f"contact.lateral_range = {self.lateral_range}; must be > 0 cells")
 
-    def grown(self, factor: float = 1.5) -> MarkerPairConfig:
-        """All capacities enlarged by `factor` (after an overflow)."""
-        up = lambda v: int(math.ceil(v * factor))  # noqa: E731
-        return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair),
-                                   active_capacity=up(self.active_capacity),
-                                   big_markers=tuple(up(v) for v in self.big_markers), big_capacity=up(self.big_capacity))
+    def grown(self, overflow: int, factor: float = 1.5) -> MarkerPairConfig:
+        """The capacities whose bits are set in `overflow` enlarged by `factor` (marker counts at most the
+        template's)."""
+        up = lambda v, bit, cap=1 << 30: min(int(math.ceil(v * factor)), cap) if overflow & bit else v  # noqa: E731
+        m_ord, m_big = self.limits
+        kb, ko = self.big_markers
+        return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair, SELECTION, m_ord),
+                                   active_capacity=up(self.active_capacity, ACTIVE),
+                                   big_markers=(up(kb, BIG_MARKERS, m_big), up(ko, BIG_MARKERS, m_ord)),
+                                   big_capacity=up(self.big_capacity, BIG_PARTNERS),
+                                   wall_markers=up(self.wall_markers, WALL, max(m_ord, m_big)))
 
 
 def _count_near(points, centre, radius, reach):
@@ -179,7 +198,8 @@ def _count_near(points, centre, radius, reach):
 
 
 def default_capacities(props: ParticleProperties, big: tuple, spacing: float, reach: float, margin: float = 1.25):
-    """(K, (K_big, K_other)): markers of a template within `reach` of a touching partner, times `margin`.
+    """(K, (K_big, K_other), K_wall, limits): markers of a template within `reach` of a touching partner, times
+    `margin`; K_wall: of the ordinary templates within `reach` of a plane; limits: the templates' marker counts.
 
     Ordinary spheres: against an equal touching sphere; with cylinders among the ordinary bodies: against a
     plane touching a cap (flat faces meet flat faces). The big body: its markers near the largest ordinary
@@ -188,11 +208,12 @@ def default_capacities(props: ParticleProperties, big: tuple, spacing: float, re
     kind = np.asarray(props.kind)
     d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
     ordinary = np.setdiff1d(np.arange(len(kind)), np.asarray(big, int))
-    plane, own = 0, 0
+    plane, own, m_ord, m_big = 0, 0, 1, 1
     picks = sorted(ordinary.tolist(), key=lambda i: -d[i])[:1] + [i for i in ordinary if kind[i] == CYLINDER][:1]
     for i in picks:
         pts, _, _ = contact_template(int(kind[i]), float(d[i]), float(ell[i]), spacing)
         flat = int(np.sum(pts[:, 2].max() - pts[:, 2] < reach))
+        m_ord = max(m_ord, len(pts))
         plane = max(plane, flat)
         own = max(own, flat if kind[i] == CYLINDER else _count_near(pts, np.array([0.0, 0.0, d[i]]), 0.5 * d[i], reach))
     k = int(math.ceil(margin * own))
@@ -200,13 +221,15 @@ def default_capacities(props: ParticleProperties, big: tuple, spacing: float, re
     if big:
         b = big[0]
         pts, _, _ = contact_template(int(kind[b]), float(d[b]), float(ell[b]), spacing)
+        m_big = len(pts)
         r_o = 0.5 * float(np.max(np.hypot(d[ordinary], ell[ordinary]))) if len(ordinary) else 0.5 * spacing
         r_b = 0.5 * float(d[b])
         h_b = 0.5 * float(ell[b]) if kind[b] == CYLINDER else r_b
         near = max(_count_near(pts, np.array([r_b + r_o, 0.0, 0.0]), r_o, reach),
                    _count_near(pts, np.array([0.0, 0.0, h_b + r_o]), r_o, reach))
         k_big = (int(math.ceil(margin * near)), int(math.ceil(margin * plane)))
-    return k, k_big
+    k_wall = int(math.ceil(margin * plane))
+    return min(k, m_ord), (min(k_big[0], m_big if big else m_ord), min(k_big[1], m_ord)), min(k_wall, m_ord), (m_ord, m_big)
 
 
 class MarkerPairState(eqx.Module):
@@ -214,12 +237,13 @@ class MarkerPairState(eqx.Module):
 
     index        (P, 2, K) int32 template indices of the markers of body i and body j kept last step (−1: none)
     spring       (P, K, K, 3) tangential springs of those marker pairs, or None without friction
-    wall_index   (N, W, K) int32 markers kept against each wall, or None without walls
-    wall_spring  (N, W, K, 3), or None
+    wall_index   (N, W, K_wall) int32 markers kept against each wall, or None without walls
+    wall_spring  (N, W, K_wall, 3), or None
     big_partner  (C,) int32 partners of the big body last step, ascending, N for an empty slot; or None
     big_index    ((C, K_big), (C, K_other)) int32 markers of the big body and of its partner kept
     big_spring   (C, K_big, K_other, 3), or None
-    overflow     bool, a selection missed markers within range (sticky until the host grows the capacities)
+    overflow     int32 bits (SELECTION, ACTIVE, BIG_PARTNERS, BIG_MARKERS, WALL) of the capacities that ran short,
+                 so that markers or pairs within range were missed (sticky until the host grows those)
     """
 
     index: Array
@@ -237,15 +261,16 @@ def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPa
     k = mc.markers_per_pair
     index = -jnp.ones((n_pairs, 2, k), jnp.int32)
     spring = jnp.zeros((n_pairs, k, k, 3), dtype) if friction else None
-    w_index = -jnp.ones((n_bodies, n_walls, k), jnp.int32) if n_walls else None
-    w_spring = jnp.zeros((n_bodies, n_walls, k, 3), dtype) if (friction and n_walls) else None
+    kw = mc.wall_markers
+    w_index = -jnp.ones((n_bodies, n_walls, kw), jnp.int32) if n_walls else None
+    w_spring = jnp.zeros((n_bodies, n_walls, kw, 3), dtype) if (friction and n_walls) else None
     partner = big_index = big_spring = None
     if mc.big:
         c, (kb, ko) = mc.big_capacity, mc.big_markers
         partner = jnp.full((c,), n_bodies, jnp.int32)
         big_index = (-jnp.ones((c, kb), jnp.int32), -jnp.ones((c, ko), jnp.int32))
         big_spring = jnp.zeros((c, kb, ko, 3), dtype) if friction else None
-    return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), bool))
+    return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), jnp.int32))
 
 
 def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig,
@@ -266,7 +291,7 @@ def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, m
     return MarkerPairState(put(new.index, state.index), put(new.spring, state.spring),
                            put(new.wall_index, state.wall_index), put(new.wall_spring, state.wall_spring),
                            put(new.big_partner, state.big_partner), big_index, put(new.big_spring, state.big_spring),
-                           jnp.zeros((), bool))
+                           jnp.zeros((), jnp.int32))
 
 
 # ------------------------------------------------------------------------------------------- geometry
@@ -352,10 +377,12 @@ def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density,
 
     `height` (K,) distance of each marker from the plane (positive in the fluid), `n_wall` (3,) from the
     body into the wall, `density` the body's n_s: each marker acts as one pair with δ = height, δ_λ = 0 and
-    weight W = n_s πλ²/3. Returns (force on the body (K, 3), load point (K, 3), new spring (K, 3)).
+    weight W = n_s πλ²/3, its tangential spring n_s πλ² k stiff (module docstring). Returns (force on the body (K, 3), load point (K, 3), new spring (K, 3)).
     """
     e = jnp.broadcast_to(n_wall, xm.shape)
     weight = jnp.where(valid, density * math.pi * mc.lateral_range**2 / 3.0, 0.0)
+    partners = density * math.pi * mc.lateral_range**2  # wall markers within λ, one unweighted spring each
+    cp = dataclasses.replace(cp, tangential_stiffness=cp.tangential_stiffness * partners)
     du = -um
     f_spring, fn = spring_law(height, e)
     is_closed = closed(height) & valid

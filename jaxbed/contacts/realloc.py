@@ -20,18 +20,19 @@ from .neighbours import build_pairs
 def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0, overflowed_state=None):
     """(Config, State) with the neighbour capacities grown by `factor` (the pair capacity to at least
     1.25 `pairs_needed`) and the pairs rebuilt. `overflowed_state` (default `state`) is the state that
-    overflowed: a marker-pair selection that overflowed there grows the markers kept per pair instead."""
+    overflowed: where a marker-pair capacity ran short there, that capacity grows instead (the pair list
+    only if it overflowed too)."""
     cc = config.contacts
     old = state.contacts
     seen = (overflowed_state or state).contacts
-    markers_over = seen.markers is not None and bool(jax.device_get(seen.markers.overflow))
+    markers_over = int(jax.device_get(seen.markers.overflow)) if seen.markers is not None else 0
     pairs_over = bool(jax.device_get(seen.pairs.overflow)) or not markers_over
     grid = cc.grid.grown(factor) if pairs_over else cc.grid
     if pairs_needed * 1.25 > grid.capacity:
         grid = dataclasses.replace(grid, capacity=int(pairs_needed * 1.25) + 1)
     cc = dataclasses.replace(cc, grid=grid)
-    if markers_over:  # a marker selection missed markers in range: more markers per pair
-        cc = dataclasses.replace(cc, markers=cc.markers.grown(factor))
+    if markers_over:  # a marker-pair capacity ran short: grow that one
+        cc = dataclasses.replace(cc, markers=cc.markers.grown(markers_over, factor))
     if old.markers is not None:  # per-pair marker memory in the new capacities (slots remapped below by key)
         old = dataclasses.replace(old, markers=mp.resized(old.markers, old.pairs.i.shape[0], params.particles.n,
                                                           len(cc.walls), cc.markers, cc.friction,
@@ -49,7 +50,7 @@ def overflowed(state) -> bool:
         return False
     markers = state.contacts.markers
     return bool(jax.device_get(state.contacts.pairs.overflow)) or (
-        markers is not None and bool(jax.device_get(markers.overflow)))
+        markers is not None and int(jax.device_get(markers.overflow)) != 0)
 
 
 def run_chunk(chunk, state, params, config, max_tries: int = 6):
@@ -63,5 +64,5 @@ def run_chunk(chunk, state, params, config, max_tries: int = 6):
             return config, new_state, output
         config, state = reallocate(state, params, config, pairs_needed=int(new_state.contacts.pairs.count),
                                    overflowed_state=new_state)
-    raise RuntimeError(f"neighbour list still overflows after {max_tries} enlargements "
+    raise RuntimeError(f"neighbour list or marker-pair capacities still overflow after {max_tries} enlargements "
                        f"(capacity {config.contacts.grid.capacity} pairs, {config.contacts.grid.cell_capacity} per cell)")

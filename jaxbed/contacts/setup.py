@@ -93,10 +93,11 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
         contact_params = dataclasses.replace(contact_params, cylinder_markers=np.asarray(markers, config.dtype),
                                              cylinder_marker_weights=np.asarray(weights, config.dtype))
     if cc.mode == "marker_pair":
-        k, k_big = default_capacities(props, cc.markers.big, marker_spacing, reach)
+        k, k_big, k_wall, limits = default_capacities(props, cc.markers.big, marker_spacing, reach)
         n_free = int(np.sum(~np.asarray(props.fixed, bool)))
         cc = dataclasses.replace(cc, markers=dataclasses.replace(
-            cc.markers, markers_per_pair=int(markers_per_pair or k), big_markers=k_big,
+            cc.markers, markers_per_pair=int(min(markers_per_pair, limits[0]) if markers_per_pair else k),
+            big_markers=k_big, wall_markers=k_wall, limits=limits,
             active_capacity=min(cc.grid.capacity, 6 * n_free + 16)))
         templates = MarkerTemplates.create(props, cc.markers.big, marker_spacing, config.dtype)
         contact_params = dataclasses.replace(contact_params, marker_templates=templates)
