@@ -118,7 +118,8 @@ class ContactSpec:
     """Contact model: `enabled` (default: whether the scene has a [contact] table), Coulomb friction μ
     for every pair, per-group-pair overrides keyed "a-b" (symmetric; "wall" is the domain walls),
     lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
-    "text" (π/6 d³) or "formula" (2/3 d³), a factor on either k (default 1); spring range δ₀ and
+    "text" (the net weight of the particle's own volume: π/6 d³ a sphere, π/4 d²ℓ a cylinder) or "formula"
+    ((2/3) d_e³, d_e the volume-equivalent diameter), a factor on either k (default 1); spring range δ₀ and
     lubrication range δ_d (cells), the neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
     (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard).
     `mode`: "analytic" (one contact per body pair at the exact closest points) or "marker_pair" (the paper's
