@@ -87,6 +87,7 @@ def _eq2_wall_force(height, rotation, d, k, delta0=0.1, lam=1.0, spacing=0.6):
     return float(np.sum(np.where(h < delta0, k * (delta0 - h), 0.0))) * n_s * math.pi * lam**2 / 3.0
 
 
+@pytest.mark.slow
 def test_sphere_resting_on_a_wall_reaches_the_compression_of_eq2():
     """Settled with damping, the sphere rests where Eq. 2 summed over its markers carries its net weight. The
     discrete markers also exert a torque: it first rolls a little into an orientation where they balance."""
@@ -230,6 +231,7 @@ def test_force_is_differentiable_in_position_and_matches_finite_differences():
         assert abs(float(t) - g) <= 1e-9 * max(abs(g), 1.0)
 
 
+@pytest.mark.slow
 def test_gradient_of_sliding_distance_with_respect_to_friction():
     """d(x_final)/dμ of a sphere sliding down an incline (tan θ > 3.5μ) against central differences."""
     theta, g, d = math.radians(45.0), 2.5e-4, 6.0
