@@ -59,7 +59,7 @@ from jax import Array
 from ..ibm.markers import cylinder_markers, sphere_markers
 from ..particles import quaternion as quat
 from ..particles.rigid import CYLINDER, ParticleProperties
-from ..particles.solid_fraction import _safe_sqrt
+from ..particles.solid_fraction import _safe_sqrt, signed_distance_body
 from .laws import ContactParams, lubrication_force, tangential_spring
 
 PAIRINGS = ("all", "nearest")
@@ -302,17 +302,12 @@ def _unit(v, fallback):
 
 
 def body_distance(points, x, q, kind, r, h, has_cylinders: bool):
-    """Signed distance of world points (M, 3) to a body's exact surface (sphere or finite cylinder)."""
-    d = points - x
-    sphere = _safe_sqrt(jnp.sum(d * d, axis=-1)) - r
-    if not has_cylinders:
-        return sphere
-    p = d @ quat.to_matrix(q)  # rows: Rᵀ(X − x), body frame
-    a = _safe_sqrt(p[:, 0] ** 2 + p[:, 1] ** 2) - r
-    b = jnp.abs(p[:, 2]) - h
-    outside = _safe_sqrt(jnp.maximum(a, 0.0) ** 2 + jnp.maximum(b, 0.0) ** 2)
-    cylinder = outside + jnp.minimum(jnp.maximum(a, b), 0.0)
-    return jnp.where(kind == CYLINDER, cylinder, sphere)
+    """Signed distance of world points (M, 3) to a body's exact surface (`solid_fraction.signed_distance_body`);
+    without cylinders (static) no rotation is traced."""
+    p = points - x
+    if has_cylinders:
+        p = p @ quat.to_matrix(q)  # rows: Rᵀ(X − x), body frame
+    return signed_distance_body(p[..., 0], p[..., 1], p[..., 2], kind, 2.0 * r, 2.0 * h, has_cylinders)
 
 
 def _select(points, normals, mask, own, other, k: int, has_cylinders: bool):
