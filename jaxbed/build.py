@@ -139,9 +139,12 @@ def build(scene: Scene) -> Simulation:
     if scene.particles:
         n = scene.numerics
         props, pstate = build_particles(scene, config.dtype)
+        groups = [p.group for p in scene.particles]
         config, params, state = add_particles(config, params, state, props, pstate, kernel=make_kernel(n.ibm_kernel),
-                                              iterations=n.ibm_iterations, spacing=n.marker_spacing,
+                                              iterations=n.ibm_iterations,
+                                              spacing=[n.marker_spacing_of(g) for g in groups],
                                               retraction=n.marker_retraction, virtual_mass=n.virtual_mass,
-                                              overlap_limit=n.ibm_overlap_limit if len(scene.particles) > 1 else 0.0)
+                                              overlap_limit=n.ibm_overlap_limit if len(scene.particles) > 1 else 0.0,
+                                              n_sub=[n.solid_fraction_samples_of(g) for g in groups])
         config, params, state = _with_contacts(scene, config, params, state)
     return Simulation(config, params, state, units)

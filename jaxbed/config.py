@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +13,22 @@ from .fluid.boundary import Boundary, Periodic
 from .fluid.collision import CollisionOperator, Regularized
 from .ibm.kernels import DeltaKernel, Roma3
 from .lattice import D3Q19, VelocitySet
+
+
+SOLID_FRACTION_SAMPLES = 4  # n_sub: sub-samples per cell axis of the solid fractions (scene default)
+
+
+class SolidGroup(NamedTuple):
+    """Particles whose solid fractions are evaluated together (static): their `indices` (None = all),
+    the `box` of cells per axis around each, whether the group holds cylinders, the sub-samples
+    `n_sub` per cell axis and the `shell` capacity (cells sub-sampled per particle, those nearest the
+    surface; None = the whole box; `particles.solid_fraction`)."""
+
+    indices: tuple | None
+    box: int
+    has_cylinders: bool
+    n_sub: int = SOLID_FRACTION_SAMPLES
+    shell: int | None = None
 
 
 @dataclass(frozen=True)
@@ -27,10 +44,11 @@ class ParticleConfig:
     box             cells per axis of the static solid-fraction box around each particle
     n_sub           sub-samples per cell axis for solid fractions
     has_cylinders   whether any particle is a cylinder (spheres-only scenes compile no cylinder code)
-    solid_groups    ((indices, box, has_cylinders), ...): particles whose solid fractions share a box
-                    size and shape code; empty = one group of all particles with `box`. A bed of small
-                    spheres and one long cylinder then evaluates the big box for the cylinder only.
-                    Fixed particles are in no group (they need no internal-fluid momentum).
+    solid_groups    (`SolidGroup`, ...): particles whose solid fractions share a box size, shape code
+                    and sub-sampling; empty = one group of all particles with `box` and `n_sub`. A bed
+                    of small spheres and one long cylinder then evaluates the big box for the cylinder
+                    only, and a bed may take fewer sub-samples than the intruder. Fixed particles are
+                    in no group (they need no internal-fluid momentum).
     balance_weight  apply the particles' net weight, with opposite sign, as a uniform force on the fluid
                     along periodic axes: without walls to carry it, the net weight would otherwise
                     accelerate the whole periodic box and settling would never reach a terminal velocity
@@ -44,15 +62,15 @@ class ParticleConfig:
     iterations: int = 1
     overlap_limit: float = 0.0
     box: int = 8
-    n_sub: int = 4
+    n_sub: int = SOLID_FRACTION_SAMPLES
     has_cylinders: bool = False
     balance_weight: bool = True
     solid_groups: tuple = ()
     virtual_mass: float = 0.0
 
-    def groups(self):
-        """The solid-fraction groups, ((indices tuple or None for all, box, has_cylinders), ...)."""
-        return self.solid_groups or ((None, self.box, self.has_cylinders),)
+    def groups(self) -> tuple:
+        """The solid-fraction groups (`SolidGroup`, ...)."""
+        return self.solid_groups or (SolidGroup(None, self.box, self.has_cylinders, self.n_sub),)
 
 
 @dataclass(frozen=True)

@@ -1,14 +1,18 @@
 """Run-time and memory estimates of a coupled scene on this project's 2-core CPU, from a stated cost model.
 
-Per step, t = nodes · c_fluid + markers · c_ibm + c_contact(N), with constants from
-`benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2, quiet machine):
+Per step, t = nodes · c_fluid + markers · c_ibm + samples · c_sample + c_contact(N), with constants
+from `benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2):
 
 - c_fluid = 1/MLUPS of the collision operator and precision, interpolated in log(nodes) between the
   64³, 96³ and 128³ rows of the fluid table (clamped outside: lattices above 128³ take the 128³ figure).
   TRT was not benchmarked and takes the regularized figures. The regularized rows are the BGK rows
   scaled by the regularized/BGK ratio measured in one run after Π^neq was materialized (2026-12-17).
-- c_ibm = 2 µs per marker per step: the particle stage (interpolation, direct forcing, spreading,
-  internal-fluid momentum, rigid-body update) of the coupled-step table, linear in the markers.
+- c_ibm = 0.65 µs per marker per step (interpolation, direct forcing with the overlap limit,
+  spreading, loads) and c_sample = 4 ns per solid-fraction sub-point of a free particle per step
+  (the internal-fluid momentum; `particles.solid_fraction.sub_samples` counts them): a least-squares
+  fit, without intercept, to the reduced base case's coupled step at four bed settings (bed markers
+  0.6/1.0 cells apart, 4/2 sub-samples per cell axis; residuals −40 … +24 %), RESULTS.md "The coupling
+  cost of a bed".
 - c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
   interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted.
 
@@ -38,10 +42,12 @@ FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, 
     ("regularized", "float32"): (36.5, 23.5, 22.8),
     ("regularized", "float64"): (16.5, 9.4, 7.8),
 }
-IBM_SECONDS_PER_MARKER = 2.0e-6
+IBM_SECONDS_PER_MARKER = 0.65e-6
+SECONDS_PER_SUB_SAMPLE = 4.0e-9
 CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)
 MARKER_VALUES, PARTICLE_VALUES, PAIR_VALUES, STENCIL_VALUES = 14, 30, 60, 54
-BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, 2 µs per marker-step, "
+BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, 0.65 µs per marker-step, "
+         "4 ns per solid-fraction sub-point, "
          "dry contact step 1.84/11.3/50.4 ms at 1e3/5e3/2e4 spheres; ±2x, bed preparation not included")
 
 
@@ -82,10 +88,11 @@ class StepCost:
     contacts: float
     steps: int
     scale: float
+    solid_fractions: float = 0.0
 
     @property
     def per_step(self) -> float:
-        return self.fluid + self.ibm + self.contacts
+        return self.fluid + self.ibm + self.solid_fractions + self.contacts
 
     @property
     def total(self) -> float:
@@ -93,11 +100,13 @@ class StepCost:
 
 
 def step_cost(nodes: int, markers: int, particles: int, steps: int, collision: str, precision: str,
-              scale: float = 1.0, contacts: bool = True) -> StepCost:
-    """The cost model of the module docstring; `scale` multiplies every term (from `measure_scale`)."""
+              scale: float = 1.0, contacts: bool = True, sub_samples: int = 0) -> StepCost:
+    """The cost model of the module docstring; `scale` multiplies every term (from `measure_scale`);
+    `sub_samples` is the solid-fraction sub-points per step of the free particles."""
     fluid = nodes / (fluid_mlups(collision, precision, nodes) * 1e6) if nodes else 0.0
     return StepCost(scale * fluid, scale * markers * IBM_SECONDS_PER_MARKER,
-                    scale * (contact_seconds(particles) if contacts else 0.0), int(steps), scale)
+                    scale * (contact_seconds(particles) if contacts else 0.0), int(steps), scale,
+                    scale * sub_samples * SECONDS_PER_SUB_SAMPLE)
 
 
 def memory_bytes(nodes: int, q: int, markers: int, particles: int, precision: str) -> dict:

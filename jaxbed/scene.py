@@ -33,6 +33,7 @@ from .scene_schema import (
     fail,
     format_value,
 )
+from .config import SOLID_FRACTION_SAMPLES
 from .ibm.forcing import IBM_OVERLAP_LIMIT
 from .ibm.markers import MARKER_RETRACTION
 from .reference import settling_reynolds
@@ -54,7 +55,10 @@ FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initi
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
 NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
                  "ibm_kernel", "ibm_iterations", "ibm_overlap_limit", "marker_spacing", "marker_retraction",
-                 "mach_limit", "mach_warn", "velocity_scale", "virtual_mass")
+                 "mach_limit", "mach_warn", "velocity_scale", "virtual_mass", "solid_fraction_samples", "groups")
+GROUP_NUMERICS_KEYS = ("marker_spacing", "solid_fraction_samples")  # [numerics.groups.<group>]
+MARKER_SPACING_RANGE = (0.2, 1.5)  # cells
+SOLID_FRACTION_SAMPLES_RANGE = (2, 8)  # per cell axis; the smoothing width 1/n_sub must be <= 1/2
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
@@ -518,16 +522,33 @@ def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, Lat
         t.choice("collision", ("bgk", "trt", "regularized"), "regularized"), t.number("trt_magic", 3 / 16, gt=0),
         t.choice("precision", ("float32", "float64"), "float32"),
         t.choice("ibm_kernel", ("2point", "roma3", "peskin4"), "roma3"), t.integer("ibm_iterations", 1, ge=1),
-        t.number("marker_spacing", 0.6, ge=0.2, le=1.5, unit="cells"),
+        t.number("marker_spacing", 0.6, ge=MARKER_SPACING_RANGE[0], le=MARKER_SPACING_RANGE[1], unit="cells"),
         t.number("marker_retraction", MARKER_RETRACTION, ge=0.0, le=1.5, unit="cells"),
         t.number("mach_limit", 0.3, gt=0),
         t.number("mach_warn", 0.15, gt=0),
         t.number("velocity_scale", None, gt=0, unit="m/s"),
         virtual_mass=t.number("virtual_mass", 0.0, ge=0.0, le=2.0),
-        ibm_overlap_limit=t.number("ibm_overlap_limit", IBM_OVERLAP_LIMIT, ge=0.0, lt=1.0))
+        ibm_overlap_limit=t.number("ibm_overlap_limit", IBM_OVERLAP_LIMIT, ge=0.0, lt=1.0),
+        solid_fraction_samples=t.integer("solid_fraction_samples", SOLID_FRACTION_SAMPLES,
+                                         ge=SOLID_FRACTION_SAMPLES_RANGE[0], le=SOLID_FRACTION_SAMPLES_RANGE[1]),
+        groups=_group_numerics(t.data.get("groups", {}), {p.group for p in particles}))
     if spec.mach_warn > spec.mach_limit:
         fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")
     return spec, units
+
+
+def _group_numerics(data, groups: set[str]) -> dict:
+    """[numerics.groups.<group>]: per-group marker spacing and solid-fraction samples, {group: {key: value}}."""
+    top = Table(data, "numerics.groups", tuple(sorted(groups)))
+    out = {}
+    for name in top.data:
+        t = Table(top.data[name], f"numerics.groups.{name}", GROUP_NUMERICS_KEYS)
+        entry = {"marker_spacing": t.number("marker_spacing", None, ge=MARKER_SPACING_RANGE[0],
+                                            le=MARKER_SPACING_RANGE[1], unit="cells"),
+                 "solid_fraction_samples": t.integer("solid_fraction_samples", None, ge=SOLID_FRACTION_SAMPLES_RANGE[0],
+                                                     le=SOLID_FRACTION_SAMPLES_RANGE[1])}
+        out[name] = {k: v for k, v in entry.items() if v is not None}
+    return out
 
 
 def _grid(size: Vec3, n: NumericsSpec) -> tuple[int, int, int]:

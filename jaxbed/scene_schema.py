@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NoReturn
 
 Vec3 = tuple[float, float, float]
@@ -54,7 +54,11 @@ class NumericsSpec:
     estimate of the Mach prediction (scenario builders that know their flow set it).
     `virtual_mass` is C_V of the light-particle stabilisation (`config.ParticleConfig`; 0 = off).
     `ibm_overlap_limit` is θ of the direct forcing where marker shells overlap (`ibm.forcing`; 0 = off),
-    applied in scenes of two or more particles."""
+    applied in scenes of two or more particles. `solid_fraction_samples` is n_sub, the sub-samples per
+    cell axis of the particles' solid fractions (`particles.solid_fraction`). `groups` maps a particle
+    group to its own `marker_spacing` and/or `solid_fraction_samples` (a dense bed may take coarser
+    markers and fewer sub-samples than the intruder); `marker_spacing_of`/`solid_fraction_samples_of`
+    resolve them."""
 
     dx: float
     dt: float
@@ -74,6 +78,16 @@ class NumericsSpec:
     velocity_scale: float | None = None
     virtual_mass: float = 0.0
     ibm_overlap_limit: float = 0.0  # the scene reader's default is ibm.forcing.IBM_OVERLAP_LIMIT
+    solid_fraction_samples: int = 4
+    groups: dict = field(default_factory=dict)
+
+    def marker_spacing_of(self, group: str) -> float:
+        """Marker spacing (cells) of the particles of `group`."""
+        return self.groups.get(group, {}).get("marker_spacing", self.marker_spacing)
+
+    def solid_fraction_samples_of(self, group: str) -> int:
+        """Solid-fraction sub-samples per cell axis of the particles of `group`."""
+        return self.groups.get(group, {}).get("solid_fraction_samples", self.solid_fraction_samples)
 
 
 @dataclass(frozen=True)
@@ -252,14 +266,14 @@ class Table:
             fail(self.field(key), value, f"{key} must be {_range_text(gt, ge, lt, le, unit)}".rstrip())
         return value
 
-    def integer(self, key, default=MISSING, *, ge=None) -> int | None:
+    def integer(self, key, default=MISSING, *, ge=None, le=None) -> int | None:
         value = self._get(key, default)
         if value is None or key not in self.data:
             return value
         if not isinstance(value, int) or isinstance(value, bool):
             fail(self.field(key), value, f"expected an integer, got {type_name(value)}")
-        if ge is not None and value < ge:
-            fail(self.field(key), value, f"{key} must be an integer >= {ge}")
+        if (ge is not None and value < ge) or (le is not None and value > le):
+            fail(self.field(key), value, f"{key} must be an integer {_range_text(None, ge, None, le, '')}".rstrip())
         return value
 
     def boolean(self, key, default=MISSING) -> bool:

@@ -30,7 +30,16 @@ def test_tradeoff_smoke_report(tmp_path):
     assert len(ref) == 1 and ref[0]["settings"]["d"] == 5 and ref[0]["error"] == 0
     other = [r for r in settling if not r["is_reference"]]
     assert other and all(math.isfinite(r["error"]) and r["error"] > 0 for r in other)
-    assert any(na["knob"] == "contact mode" for na in report["not_available"])
+    assert report["not_available"] == []  # every knob of the plan exists (the marker-pair contact mode too)
+
+
+def test_tradeoff_runs_only_the_named_knobs(tmp_path):
+    """`--knobs` runs the default setting and the named knobs' other values, nothing else."""
+    out = tmp_path / "k.json"
+    tradeoff.main(["--smoke", "--problems", "stokes", "--knobs", "precision", "--out", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["knob"], r["value"], r["is_default"]) for r in rows] == [("d", 4, True), ("precision", "float32", False)]
+    assert all(r["status"] == "ok" and math.isfinite(r["change"]) for r in rows)
 
 
 def _row(cells, depth_error, time_s, reference=False, status="ok"):

@@ -1,7 +1,7 @@
 """Coupled-step benchmark: cost of the immersed particles on top of the fluid step.
 
     jaxbed bench coupled [--size 64] [--counts 0 1 10 100 1000] [--diameter 6] [--marker-spacing 0.6]
-                         [--json out.json]
+                         [--overlap-limit 0.9] [--solid-fraction-samples 4] [--json out.json]
 
 For each particle count: the whole step, the fluid-only step of the same lattice (the baseline)
 and the particle stage alone (IBM forcing + hydrodynamic loads + rigid-body update), in ms per step,
@@ -36,7 +36,7 @@ def interleaved_ms(calls, steps, repeats):
     return times
 
 
-def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0):
+def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0, n_sub=4):
     import jax
     import jax.numpy as jnp
     from jax import lax
@@ -73,7 +73,7 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
     props = ParticleProperties.create([kind] * count, diameter, length, 1.5)
     config, params, state = add_particles(base, params, state, props,
                                           ParticleState.create(jnp.asarray(pos, jnp.float32)), spacing=marker_spacing,
-                                          overlap_limit=overlap_limit)
+                                          overlap_limit=overlap_limit, n_sub=n_sub)
     row["markers"] = int(params.markers.owner.shape[0])
     _, drho, u, _ = streamed_fields(state, params, config)
 
@@ -103,16 +103,19 @@ def main(argv=None) -> dict:
     p.add_argument("--marker-spacing", type=float, default=0.6, help="IBM marker spacing (Δx; default 0.6)")
     p.add_argument("--overlap-limit", type=float, default=0.0,
                    help="IBM overlap limit θ (ParticleConfig.overlap_limit; default 0 = off)")
+    p.add_argument("--solid-fraction-samples", type=int, default=4,
+                   help="solid-fraction sub-samples per cell axis (ParticleConfig.n_sub; default 4)")
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json")
     args = p.parse_args(argv)
-    opts = (args.steps, args.repeats, args.marker_spacing, args.overlap_limit)
+    opts = (args.steps, args.repeats, args.marker_spacing, args.overlap_limit, args.solid_fraction_samples)
     rows = [_case(args.size, n, args.diameter, "sphere", *opts) for n in args.counts]
     if args.cylinder:
         rows.append(_case(args.size, 1, args.diameter, "cylinder", *opts))
     print(f"\n{args.size}³ lattice, D3Q19 regularized, float32, d = {args.diameter:g}, marker spacing "
-          f"{args.marker_spacing:g}, overlap limit {args.overlap_limit:g}; ms per step (median)")
+          f"{args.marker_spacing:g}, overlap limit {args.overlap_limit:g}, solid-fraction samples "
+          f"{args.solid_fraction_samples}; ms per step (median)")
     print("| particles | shape | markers | step | fluid-only step | particle stage | ratio | µs per marker |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
@@ -127,7 +130,8 @@ def main(argv=None) -> dict:
         exponent = float(np.polyfit(np.log(m), np.log(cost), 1)[0])
         print(f"particle-stage cost ∝ markers^{exponent:.2f}")
     report = {"benchmark": "coupled", "size": args.size, "diameter": args.diameter,
-              "marker_spacing": args.marker_spacing, "overlap_limit": args.overlap_limit, "device": str(jax.devices()[0]),
+              "marker_spacing": args.marker_spacing, "overlap_limit": args.overlap_limit,
+              "solid_fraction_samples": args.solid_fraction_samples, "device": str(jax.devices()[0]),
               "jax": jax.__version__, "rows": rows, "stage_exponent": exponent}
     if args.json:
         with open(args.json, "w") as fh:

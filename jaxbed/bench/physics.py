@@ -80,7 +80,7 @@ def _force_cylinder_code(config):
     """The same Config with the cylinder code compiled in (particle groups and contacts)."""
     pc, cc = config.particles, config.contacts
     if pc is not None:
-        groups = tuple((i, b, True) for i, b, _ in pc.solid_groups)
+        groups = tuple(g._replace(has_cylinders=True) for g in pc.solid_groups)
         pc = dataclasses.replace(pc, has_cylinders=True, solid_groups=groups)
     if cc is not None:
         cc = dataclasses.replace(cc, has_cylinders=True)

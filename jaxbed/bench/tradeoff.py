@@ -1,20 +1,21 @@
-"""Speed–accuracy trade-off: error, wall time and memory of each numerical knob (issue 7, deliverable 1).
+"""Speed–accuracy trade-off: error, wall time and memory of each numerical knob.
 
-    jaxbed bench tradeoff [--quick] [--problems stokes settling derksen] [--budget S] [--horizon 0.06]
-                          [--out out.json] [--markdown out.md] [--plot out.png]
+    jaxbed bench tradeoff [--quick] [--problems stokes settling derksen] [--knobs K ...] [--budget S]
+                          [--horizon 0.06] [--out out.json] [--markdown out.md] [--plot out.png]
 
 Three problems, one knob varied at a time around a default setting (lattice units unless stated):
 
   stokes    fixed sphere in a periodic simple-cubic array, d/L = 0.5, body force g = 10⁻⁶, τ = 1, run
             for 2.3 L²/ν; drag coefficient K = F/(6πμaU), U the superficial (box-mean) velocity, F the
             hydrodynamic force on the sphere. Error |K/K_SA − 1| against Sangani & Acrivos (1982),
-            K_SA(d/L = 0.5) = 2.842. Knobs: d, IBM kernel, forcing iterations, marker spacing,
+            K_SA(d/L = 0.5) = 2.842. Knobs: d, IBM kernel, forcing iterations, marker spacing (0.4–1.0Δ),
             precision, collision operator; default d = 8, roma3, 1 iteration, 0.6Δ, float64, TRT.
   settling  free sphere ρ_p/ρ = 1.5 settling in a periodic 3d × 3d × 6d box at Galileo number
             Ga = √((ρ_p/ρ − 1) g d³)/ν = 25, Mach held fixed across resolutions (ν = 0.02 d/4);
             Re = |w| d/ν at t = 2 d²/ν (`drift` in the JSON: its change over the last 20 % of the run).
             Error |Re/Re_ref − 1| against the finest d with the default knobs. Knobs: d, precision,
-            collision, kernel; default d = 6, float32, regularized, roma3.
+            collision, kernel, marker spacing, solid-fraction sub-samples per cell axis; default d = 6,
+            float32, regularized, roma3, 0.6Δ, 4.
   derksen   the built-in `derksen_mini` scene (vertical cylinder into a 47-sphere bed, Ar = 10³) run to
             a fixed physical horizon (default 0.06 s: first contact is at ≈ 0.016 s, the cylinder has
             lost ≈ 90 % of its peak speed by then, but it still creeps — it is not at rest), depth s =
@@ -24,7 +25,12 @@ Three problems, one knob varied at a time around a default setting (lattice unit
             the liquid: `numerics.bed_settling`; `bed_s` in the JSON is the bed preparation time); default
             6 cells, float32, regularized, 4 × 4 d_b, dry (lateral 4, 5, 6 d_b: at 3 d_b fewer than 10 bed
             spheres are free, too few for z_bs). Each resolution, lateral size and settling mode has its
-            own bed (`prepare_bed`).
+            own bed (`prepare_bed`). `bed_markers` "h/n" gives the bed group alone the marker spacing h
+            (cells) and n solid-fraction sub-samples per cell axis (`[numerics.groups.bed]`); the
+            intruder keeps 0.6/4, the default "0.6/4" is the paper's (every particle alike).
+
+`--knobs` runs the default setting and the named knobs only (no reference run; `change` against the
+default is reported).
 
 Timing: stokes and settling are run in 10 (20) equal jitted chunks compiled ahead of time; each chunk
 is forced with `block_until_ready` and `time_s` = median chunk time × chunks (compile time apart).
@@ -60,10 +66,17 @@ from ..reference import sangani_acrivos_k
 SANGANI_ACRIVOS_K = round(sangani_acrivos_k(0.5), 3)  # 2.842: K at d/L = 0.5, simple-cubic array
 DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # issue 7 acceptance for the recommended Derksen setting
 
-NOT_AVAILABLE = [
-    {"problem": "derksen", "knob": "contact mode", "value": "marker-pair",
-     "reason": "only the analytic sphere/cylinder contact geometry is implemented (jaxbed.contacts.geometry)"},
-]
+NOT_AVAILABLE = []  # knobs the code lacks: {"problem", "knob", "value", "reason"}
+# the bed's coupling resolution, "marker spacing (cells)/solid-fraction sub-samples per cell axis": the
+# paper's setting (every particle like the intruder) first, then coarser markers, fewer samples, both
+BED_MARKERS = ("0.6/4", "1.0/4", "0.6/2", "1.0/2")
+
+
+def bed_marker_overrides(value: str) -> list[str]:
+    """Scene overrides of a `bed_markers` knob value "spacing/samples" for the bed group only."""
+    spacing, samples = value.split("/")
+    return [f"numerics.groups.bed.marker_spacing={float(spacing)}",
+            f"numerics.groups.bed.solid_fraction_samples={int(samples)}"]
 
 
 def _plan(mode: str) -> dict:
@@ -72,19 +85,21 @@ def _plan(mode: str) -> dict:
     stokes = ({"d": 8, "kernel": "roma3", "iterations": 1, "spacing": 0.6, "precision": "float64", "collision": "trt",
                "t_star": 2.3},
               {"d": [4, 6, 8, 12, 16] if full else [4, 6, 8], "kernel": ["2point", "roma3", "peskin4"],
-               "iterations": [1, 2, 3] if full else [1], "spacing": [0.4, 0.6, 0.8] if full else [0.6],
+               "iterations": [1, 2, 3] if full else [1], "spacing": [0.4, 0.6, 0.8, 1.0] if full else [0.6, 1.0],
                "precision": ["float32", "float64"], "collision": ["bgk", "trt", "regularized"] if full else ["trt"]})
     settling = ({"d": 6 if mode != "smoke" else 4, "kernel": "roma3", "precision": "float32",
-                 "collision": "regularized", "t_star": 2.0 if full else 1.0},
+                 "collision": "regularized", "spacing": 0.6, "solid_fraction_samples": 4, "t_star": 2.0 if full else 1.0},
                 {"d": [4, 6, 8, 12] if full else [4, 6], "precision": ["float32", "float64"],
                  "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
-                 "kernel": ["2point", "roma3", "peskin4"] if full else ["roma3"]}, "d")
+                 "kernel": ["2point", "roma3", "peskin4"] if full else ["roma3"],
+                 "spacing": [0.6, 1.0], "solid_fraction_samples": [2, 4]}, "d")
     derksen = ({"cells_per_db": 6 if full else 4, "precision": "float32", "collision": "regularized", "lateral": 4.0,
-                "bed_settling": "dry"},
+                "bed_settling": "dry", "bed_markers": BED_MARKERS[0]},
                {"cells_per_db": [4, 5, 6, 8, 10] if full else [4, 6], "precision": ["float32", "float64"],
                 "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
                 "lateral": [4.0, 5.0, 6.0] if full else [4.0],
-                "bed_settling": ["dry", "wet"] if full else ["dry"]}, "cells_per_db")
+                "bed_settling": ["dry", "wet"] if full else ["dry"],
+                "bed_markers": list(BED_MARKERS) if full else [BED_MARKERS[0], BED_MARKERS[-1]]}, "cells_per_db")
     if mode == "smoke":
         stokes[0].update(d=4, t_star=0.3)
         stokes = (stokes[0], {"d": [4], "precision": ["float32", "float64"]})
@@ -220,7 +235,8 @@ def settling_reynolds(s: dict, galileo: float = 25.0, density: float = 1.5, nu4:
     collision, kernel = _objects(s)
     config, params, state = one_sphere(shape, d, (shape[0] / 2.0, shape[1] / 2.0, 0.75 * shape[2]), tau=tau,
                                        density=density, gravity=(0.0, 0.0, -g), collision=collision, kernel=kernel,
-                                       precision=s["precision"])
+                                       precision=s["precision"], spacing=s.get("spacing", 0.6),
+                                       n_sub=s.get("solid_fraction_samples", 4))
     steps = int(math.ceil(s["t_star"] * d**2 / nu))
     _, seen, info = timed_chunks(config, params, state, steps, 20,
                                  lambda st: -float(st.particles.velocity[0, 2]) * d / nu)
@@ -242,7 +258,7 @@ def derksen_outcome(s: dict, horizon: float, bed_cache, repeats: int = 1) -> dic
                  f"numerics.collision='{s['collision']}'", f"derksen.domain_db=[{lat}, {lat}, 8.0]",
                  f"numerics.bed_settling='{s.get('bed_settling', 'dry')}'",
                  f"run.duration={horizon}", "run.records=30", "run.fields=0",
-                 f"run.bed_cache='{Path(bed_cache).as_posix()}'"]
+                 f"run.bed_cache='{Path(bed_cache).as_posix()}'", *bed_marker_overrides(s.get("bed_markers", "0.6/4"))]
     t = time.perf_counter()
     scene = load_scene(_derksen_mini(), overrides)
     bed_s = time.perf_counter() - t
@@ -278,8 +294,10 @@ def _derksen_mini() -> dict:
 # ----------------------------------------------------------------------------------------------- driver
 
 def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, horizon=0.06, bed_cache=None,
-        derksen_repeats=1, overrides=None, progress_out=None) -> dict:
-    """The report: every case of `_plan(mode)` for the chosen problems (module docstring)."""
+        derksen_repeats=1, overrides=None, progress_out=None, only_knobs=None) -> dict:
+    """The report: every case of `_plan(mode)` for the chosen problems (module docstring); with
+    `only_knobs`, the default setting and the cases of those knobs only (no reference run: `change`
+    against the default is filled in, `error` only where the reference ran)."""
     import jax
 
     from ..config import precision_scope
@@ -293,6 +311,8 @@ def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, ho
     for problem in problems:
         default, knobs, ref_knob = plan[problem]
         for knob, value, s in _cases(default, knobs, ref_knob):
+            if only_knobs is not None and knob not in only_knobs and s != default:
+                continue
             row = {"problem": problem, "knob": knob, "value": value, "settings": s,
                    "is_default": s == default, "is_reference": bool(ref_knob) and knob == ref_knob
                    and value == max(knobs[ref_knob]) and s == dict(default, **{ref_knob: value})}
@@ -489,6 +509,8 @@ def main(argv=None) -> dict:
     p.add_argument("--stokes-d", type=int, nargs="+", help="diameters (cells) of the stokes d knob")
     p.add_argument("--settling-d", type=int, nargs="+", help="diameters (cells) of the settling d knob")
     p.add_argument("--derksen-cells", type=int, nargs="+", help="cells per d_b of the derksen resolution knob")
+    p.add_argument("--knobs", nargs="+", help="run only the default setting and these knobs (e.g. spacing "
+                   "solid_fraction_samples bed_markers)")
     p.add_argument("--bed-cache", help="folder of the cached beds (default: the scenes' bed cache)")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
     p.add_argument("--markdown", help="also write the Markdown table here")
@@ -509,7 +531,7 @@ def main(argv=None) -> dict:
         if values:
             overrides[problem] = {key: values}
     report = run(tuple(args.problems), mode, args.budget, horizon, args.bed_cache, args.derksen_repeats, overrides,
-                 progress_out=args.out)
+                 progress_out=args.out, only_knobs=args.knobs)
     if args.plot:
         report["plot"] = plot(report, args.plot)
     return publish(report, markdown(report), args.out, args.markdown)

@@ -52,10 +52,15 @@ class Markers(eqx.Module):
 
     @staticmethod
     def from_shapes(shapes, diameters, lengths, spacing=0.6, retraction=0.0, dtype=jnp.float32):
-        """Templates for each particle ('sphere'/'cylinder', lattice-unit sizes), concatenated."""
+        """Templates for each particle ('sphere'/'cylinder', lattice-unit sizes), concatenated.
+
+        `spacing` (cells) is one number for all particles or one per particle: a dense bed can take
+        coarser markers than the intruder (each marker then carries a larger ΔA, so Σ ΔA stays the
+        shell's area)."""
+        spacings = np.broadcast_to(np.asarray(spacing, np.float64), (len(shapes),))
         pts, vol, own = [], [], []
-        for i, (shape, d, ell) in enumerate(zip(shapes, diameters, lengths)):
-            t = marker_template(shape, float(d), float(ell) if shape == "cylinder" else None, spacing, retraction)
+        for i, (shape, d, ell, h) in enumerate(zip(shapes, diameters, lengths, spacings)):
+            t = marker_template(shape, float(d), float(ell) if shape == "cylinder" else None, float(h), retraction)
             pts.append(t.points)
             vol.append(t.areas)
             own.append(np.full(len(t.areas), i, np.int32))
@@ -79,15 +84,15 @@ def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: Delta
     the forcing operator (module docstring), which keeps one pass stable where marker shells overlap.
     """
     stencil = build_stencil(x_markers, kernel, shape, boundaries)
-    rho_m = interpolate(rho[None], stencil)[:, 0]
-    scale = 2.0 * rho_m
+    sampled = interpolate(jnp.concatenate([rho[None], u]), stencil)  # ρ and u* in one pass, (M, 4)
+    scale = 2.0 * sampled[:, 0]
     if overlap_limit:
         scale = scale * overlap_relaxation(forcing_row_sums(stencil, markers.volume, shape), overlap_limit)
     field = jnp.zeros_like(u)
     marker_force = jnp.zeros_like(u_markers)
     for it in range(iterations):
-        current = u if it == 0 else u + field / (2.0 * rho)
-        df = scale[:, None] * (u_markers - interpolate(current, stencil)) * markers.volume[:, None]
+        seen = sampled[:, 1:] if it == 0 else interpolate(u + field / (2.0 * rho), stencil)
+        df = scale[:, None] * (u_markers - seen) * markers.volume[:, None]
         marker_force = marker_force + df
         field = field + spread(df, stencil, shape)
     return field, marker_force

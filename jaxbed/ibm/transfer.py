@@ -143,11 +143,22 @@ def interpolate(field, stencil: Stencil):
     return jax.lax.scan(jax.checkpoint(plane), init, xs)[0]
 
 
+def _scatter_channels(c: int) -> int:
+    """Channels of the scatter-add buffer for C marker channels: on the CPU rounded up to a multiple of
+    4, whose rows XLA's CPU scatter adds about twice as fast as rows of 3 (a 3-vector force spread
+    with one zero channel appended took half the time of the 3-channel spread, 70 800 markers on a
+    64³ lattice, benchmarks/RESULTS.md); elsewhere C itself."""
+    return -(-c // 4) * 4 if jax.default_backend() == "cpu" else c
+
+
 def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
     """Lattice field f_n = Σ_l w_ln F_l (C, nx, ny, nz) of marker values (M, C); scatter-adds, one x-plane
     of the support at a time (as in `interpolate`)."""
     m, c = values.shape
     n_cells = shape[0] * shape[1] * shape[2]
+    padded = _scatter_channels(c)
+    if padded != c:
+        return spread(jnp.pad(values, ((0, 0), (0, padded - c))), stencil, shape)[:c]
 
     xs, nodes = _planes(stencil)
 

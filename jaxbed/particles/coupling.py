@@ -17,38 +17,40 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..config import ParticleConfig
+from ..config import SOLID_FRACTION_SAMPLES, ParticleConfig, SolidGroup
 from ..ibm.forcing import Markers, direct_forcing, marker_kinematics
 from ..ibm.kernels import Roma3
 from ..ibm.markers import MARKER_RETRACTION
 from .hydro import Coupling, internal_momentum, marker_reaction
 from .rigid import CYLINDER, integrate, net_gravity_force
-from .solid_fraction import stencil_box
+from .solid_fraction import shell_or_box, stencil_box
 
 
 def _internal(rho, u, particles, params, config):
     """Internal-fluid momentum and angular momentum (N, 3), group by group (static index sets)."""
     pc = config.particles
     momentum = rho[None] * u
-    groups = pc.groups()
-    if len(groups) == 1 and groups[0][0] is None:
-        return internal_momentum(momentum, particles.position, particles.quaternion, params.particles,
-                                 config.shape, pc.box, config.periodic, pc.n_sub, pc.has_cylinders)
     p_int = jnp.zeros_like(particles.position)
     l_int = jnp.zeros_like(particles.position)
-    for indices, box, has_cyl in groups:
-        if not indices:  # every particle fixed
+    for g in pc.groups():
+        if g.indices is not None and not g.indices:  # every particle fixed
             continue
-        idx = np.asarray(indices, np.int32)
-        props = jax.tree.map(lambda a: a[idx], params.particles)
+        whole = g.indices is None or g.indices == tuple(range(pc.n_particles))
+        idx = slice(None) if whole else np.asarray(g.indices, np.int32)
+        props = params.particles if whole else jax.tree.map(lambda a: a[idx], params.particles)
         p_g, l_g = internal_momentum(momentum, particles.position[idx], particles.quaternion[idx], props,
-                                     config.shape, box, config.periodic, pc.n_sub, has_cyl)
+                                     config.shape, g.box, config.periodic, g.n_sub, g.has_cylinders, g.shell)
+        if whole:
+            return p_g, l_g
         p_int, l_int = p_int.at[idx].set(p_g), l_int.at[idx].set(l_g)
     return p_int, l_int
 
 
-def solid_groups(props) -> tuple:
-    """Static solid-fraction groups of ParticleProperties: free particles of one kind and one box size.
+def solid_groups(props, n_sub=SOLID_FRACTION_SAMPLES) -> tuple:
+    """Static solid-fraction groups (`SolidGroup`, ...) of ParticleProperties: free particles of one
+    kind, one box size and one sub-sampling `n_sub` (one number, or one per particle), each with the
+    shell capacity of its largest member where sub-sampling only the cells near the surface pays
+    (`solid_fraction.shell_or_box`: long cylinders, not small spheres).
 
     Fixed particles belong to no group: they never move, so their internal-fluid momentum (which
     only enters their own, unused, Newton–Euler update) is not evaluated; their `Coupling.force` is
@@ -56,12 +58,17 @@ def solid_groups(props) -> tuple:
     """
     kinds = np.asarray(props.kind)
     free = ~np.asarray(props.fixed, bool)
+    samples = np.broadcast_to(np.asarray(n_sub, int), kinds.shape)
     d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
     boxes = np.ceil(np.where(kinds == CYLINDER, np.hypot(d, ell), d)).astype(int) + 2  # as `stencil_box`
-    keys = sorted(set(zip(kinds[free].tolist(), boxes[free].tolist())))
-    groups = tuple((tuple(int(i) for i in np.nonzero(free & (kinds == k) & (boxes == b))[0]), int(b),
-                    bool(k == CYLINDER)) for k, b in keys)
-    return groups or (((), 1, False),)
+    keys = sorted(set(zip(kinds[free].tolist(), boxes[free].tolist(), samples[free].tolist())))
+    groups = []
+    for k, b, n in keys:
+        members = np.nonzero(free & (kinds == k) & (boxes == b) & (samples == n))[0]
+        shells = [shell_or_box(k, d[i], ell[i], n, b) for i in members]
+        shell = None if None in shells else max(shells)
+        groups.append(SolidGroup(tuple(int(i) for i in members), int(b), bool(k == CYLINDER), int(n), shell))
+    return tuple(groups) or (SolidGroup((), 1, False, int(samples.max(initial=SOLID_FRACTION_SAMPLES))),)
 
 
 def initial_coupling(drho, u, particles, params, config) -> Coupling:
@@ -72,22 +79,22 @@ def initial_coupling(drho, u, particles, params, config) -> Coupling:
 
 
 def add_particles(config, params, state, props, particles, *, kernel=None, iterations: int = 1,
-                  spacing: float = 0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0,
-                  overlap_limit: float = 0.0):
+                  spacing=0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0,
+                  overlap_limit: float = 0.0, n_sub=SOLID_FRACTION_SAMPLES):
     """(Config, Params, State) of a fluid simulation with rigid particles added (lattice units).
 
     `props` (ParticleProperties) and `particles` (ParticleState) describe the bodies; the static
-    ParticleConfig (solid-fraction box, whether cylinders occur) and the marker templates are derived
-    from them here, so no caller re-derives them.
+    ParticleConfig (solid-fraction box and groups, whether cylinders occur) and the marker templates
+    are derived from them here, so no caller re-derives them. `spacing` (marker spacing, cells) and
+    `n_sub` (solid-fraction sub-samples per cell axis) are one value for all particles or one per
+    particle.
     """
     kinds = np.asarray(props.kind)
     has_cylinders = bool(np.any(kinds == CYLINDER))
-    groups = solid_groups(props)
+    groups = solid_groups(props, n_sub)
     pc = ParticleConfig(n_particles=int(kinds.shape[0]), kernel=kernel or Roma3(), iterations=iterations,
-                        overlap_limit=float(overlap_limit),
-                        box=stencil_box(props), has_cylinders=has_cylinders,
-                        solid_groups=groups if (len(groups) > 1 or np.any(np.asarray(props.fixed))) else (),
-                        virtual_mass=float(virtual_mass))
+                        overlap_limit=float(overlap_limit), box=stencil_box(props), n_sub=groups[0].n_sub,
+                        has_cylinders=has_cylinders, solid_groups=groups, virtual_mass=float(virtual_mass))
     config = dataclasses.replace(config, particles=pc)
     shapes = ["cylinder" if k == CYLINDER else "sphere" for k in kinds]
     markers = Markers.from_shapes(shapes, np.asarray(props.diameter), np.asarray(props.length), spacing, retraction,

@@ -45,21 +45,23 @@ def marker_reaction(marker_force, arm, owner, n_particles: int):
 
 
 def internal_momentum(momentum, position, quaternion, props, shape, box: int, periodic, n_sub: int = 4,
-                      has_cylinders: bool = True):
+                      has_cylinders: bool = True, shell: int | None = None):
     """Momentum and angular momentum of the fluid inside each particle, (N, 3) each.
 
     `momentum` is ρu (3, nx, ny, nz); cell centres are taken relative to the particle centre with the
-    minimum image on periodic axes.
+    minimum image on periodic axes. `shell` is the solid fractions' sub-sampled cell capacity
+    (`solid_fraction_stencil`).
     """
     index, phi = solid_fraction_stencil(position, quaternion, props, shape, box, n_sub, periodic,
-                                        has_cylinders=has_cylinders)
-    m = jnp.take(momentum.reshape(3, -1), index, axis=1)  # (3, N, B)
-    p_int = jnp.einsum("cnb,nb->nc", m, phi)
-    nx, ny, nz = shape
-    cell = jnp.stack([index // (ny * nz), (index // nz) % ny, index % nz], axis=-1).astype(position.dtype) + 0.5
-    arm = cell - position[:, None, :]
-    lengths = jnp.asarray(shape, position.dtype)
-    wrap = jnp.asarray(periodic)
-    arm = jnp.where(wrap, arm - lengths * jnp.round(arm / lengths), arm)
-    l_int = jnp.einsum("nbc,nb->nc", jnp.cross(arm, jnp.moveaxis(m, 0, -1)), phi)
+                                        has_cylinders=has_cylinders, shell=shell)
+    weighted = jnp.take(momentum.reshape(3, -1), index, axis=1) * phi[None]  # φ ρu per cell, (3, N, B)
+    _, ny, nz = shape
+    cells = (index // (ny * nz), (index // nz) % ny, index % nz)
+    arm = []  # cell centre − particle centre per axis (N, B), minimum image on periodic axes
+    for a, (n, per) in enumerate(zip(shape, periodic)):
+        r = cells[a].astype(position.dtype) + 0.5 - position[:, a, None]
+        arm.append(r - n * jnp.round(r / n) if per else r)
+    p_int = jnp.sum(weighted, axis=2).T
+    l_int = jnp.stack([jnp.sum(arm[(c + 1) % 3] * weighted[(c + 2) % 3] - arm[(c + 2) % 3] * weighted[(c + 1) % 3],
+                               axis=1) for c in range(3)], axis=-1)  # Σ φ (x − x_p) × ρu
     return p_int, l_int

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 def one_sphere(shape, diameter: float, position, *, tau: float, density: float = 1.0, fixed: bool = False,
                gravity=(0.0, 0.0, 0.0), body_force=None, collision=None, kernel=None, boundaries=None,
                precision: str = "float64", u0=None, iterations: int = 1, spacing: float = 0.6,
-               virtual_mass: float = 0.0):
+               virtual_mass: float = 0.0, n_sub: int = 4):
     """(Config, Params, State) of a fluid at rest (or at velocity `u0`, (3, nx, ny, nz)) with one sphere.
 
     shape       lattice nodes (nx, ny, nz)
@@ -26,6 +26,7 @@ def one_sphere(shape, diameter: float, position, *, tau: float, density: float =
     collision, kernel, boundaries   operator, IBM delta kernel and per-axis boundaries (defaults:
                 `Config`'s collision, Roma 3-point, periodic box)
     virtual_mass  C_V of the light-particle stabilisation (`ParticleConfig.virtual_mass`; 0 = off)
+    spacing, n_sub  marker spacing (cells) and solid-fraction sub-samples per cell axis
     """
     from ..config import Config
     from ..fluid import Periodic
@@ -42,4 +43,4 @@ def one_sphere(shape, diameter: float, position, *, tau: float, density: float =
     props = ParticleProperties.create(0, float(diameter), density=density, fixed=fixed, dtype=dtype)
     bodies = ParticleState.create(jnp.asarray([position], dtype), dtype=dtype)
     return add_particles(config, params, initial_state(config, u=u0), props, bodies, kernel=kernel,
-                         iterations=iterations, spacing=spacing, virtual_mass=virtual_mass)
+                         iterations=iterations, spacing=spacing, virtual_mass=virtual_mass, n_sub=n_sub)

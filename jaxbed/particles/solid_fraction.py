@@ -10,6 +10,15 @@ contributes a smoothed Heaviside H(−s) of the exact signed distance s (C¹ smo
 |s| < w, w = 1/n_sub by default). The step is symmetric, H(s) + H(−s) = 1, so a flat interface keeps
 its exact volume; the smoothing makes Σ φ f a C¹ function of the particle pose (useful gradients,
 unlike a sharp point count, whose derivative vanishes almost everywhere).
+
+Only cells near the surface need the sub-samples. The exact signed distance is 1-Lipschitz and a
+sub-sample lies within r_n = √3 (1 − 1/n_sub)/2 of its cell centre, so a cell whose centre distance
+s_c has |s_c| ≥ w + r_n has every sub-sample saturated: φ = 1 (s_c < 0) or 0, exactly. With a
+`shell` capacity K the n_sub³ samples are evaluated only for the K cells of smallest |s_c| of each
+particle's box (the others take 0 or 1 from s_c); K ≥ the number of cells with |s_c| < w + r_n
+gives exactly the full computation. `shell_capacity` bounds that number by the volume of the
+parallel shell (Steiner's formula): at n_sub = 4 a d = 12, ℓ = 24 cylinder needs 2716 of its 29³
+box's cells (11 %), a d = 6 sphere 329 of 8³ (64 %, where the selection costs more than it saves).
 """
 
 from __future__ import annotations
@@ -64,6 +73,47 @@ def stencil_box(props: ParticleProperties) -> int:
     return int(math.ceil(props.max_extent())) + 2
 
 
+def saturation_distance(n_sub: int, width: float | None = None) -> float:
+    """w + √3 (1 − 1/n_sub)/2: cells whose centre lies at least this far from the surface have φ
+    exactly 0 or 1 (module docstring)."""
+    w = 1.0 / n_sub if width is None else float(width)
+    return w + 0.5 * math.sqrt(3.0) * (1.0 - 1.0 / n_sub)
+
+
+def shell_capacity(kind: int, diameter: float, length: float, n_sub: int, box: int, width: float | None = None) -> int:
+    """Host bound K on the cells of one particle whose centres lie within the saturation distance r
+    of its surface: the parallel shell's volume by Steiner's formula for a convex body,
+    V(K ⊕ r) − V(K ⊖ r) ≤ 2 A r + M r² + (4π/3) r³ (A the area, M the integrated mean curvature:
+    4πR for a sphere, π ℓ + π² a for a cylinder of radius a), times 1.25 plus 32 cells for the
+    lattice's counting error, capped at the box's box³ cells. Lengths in cells."""
+    r, a = saturation_distance(n_sub, width), 0.5 * diameter
+    if kind == CYLINDER:
+        area, mean = 2 * math.pi * a * length + 2 * math.pi * a * a, math.pi * length + math.pi**2 * a
+    else:
+        area, mean = 4 * math.pi * a * a, 4 * math.pi * a
+    shell = 2 * area * r + mean * r * r + 4 / 3 * math.pi * r**3
+    return int(min(box**3, math.ceil(1.25 * shell) + 32))
+
+
+SHELL_FRACTION = 0.25  # sub-sample only the surface cells where they are at most this fraction of the box
+
+
+def shell_or_box(kind: int, diameter: float, length: float, n_sub: int, box: int) -> int | None:
+    """The `shell` argument of `solid_fraction_stencil` for one particle (host): its `shell_capacity`
+    where that is at most `SHELL_FRACTION` of the box (long cylinders, where the selection pays), else
+    None (the whole box: small spheres, where selecting cost more than it saved)."""
+    cap = shell_capacity(kind, diameter, length, n_sub, box)
+    return cap if cap <= SHELL_FRACTION * box**3 else None
+
+
+def sub_samples(kind: int, diameter: float, length: float, n_sub: int) -> int:
+    """Sub-points evaluated per step for one free particle (host; the cost model's count): the cells
+    sub-sampled (shell or whole box) times n_sub³. Lengths in cells."""
+    box = int(math.ceil(math.hypot(diameter, length) if kind == CYLINDER else diameter)) + 2
+    shell = shell_or_box(kind, diameter, length, n_sub, box)
+    return (box**3 if shell is None else shell) * n_sub**3
+
+
 def solid_fraction_stencil(
     position,
     quaternion,
@@ -74,6 +124,7 @@ def solid_fraction_stencil(
     periodic: tuple[bool, bool, bool] = (True, True, True),
     width: float | None = None,
     has_cylinders: bool = True,
+    shell: int | None = None,
 ):
     """Cells around each particle and their solid fractions.
 
@@ -86,7 +137,9 @@ def solid_fraction_stencil(
     touch its own periodic image — a long cylinder in a narrow box, upright or leaning). `box` ≥
     ceil(max extent) + 2 keeps the smoothed shape (which reaches `width` ≤ ½ beyond the surface) inside
     it. Periodic axes wrap indices; on the others out-of-range cells get φ = 0 and a clamped index.
-    `width` defaults to 1/n_sub.
+    `width` defaults to 1/n_sub. `shell` (static) sub-samples only that many cells per particle, those
+    nearest the surface (module docstring; `shell_capacity` gives a capacity that keeps φ exact);
+    None sub-samples the whole box.
     """
     w = 1.0 / n_sub if width is None else float(width)
     if not 0.0 < w <= 0.5:
@@ -94,40 +147,13 @@ def solid_fraction_stencil(
     sizes = tuple(min(box, n) if per else box for n, per in zip(shape, periodic))  # (b_x, b_y, b_z)
     dtype = position.dtype
     nb = position.shape[0]
-    sub = (jnp.arange(n_sub, dtype=dtype) + 0.5) / n_sub
-
     base = jnp.floor(jax.lax.stop_gradient(position) + 0.5 - 0.5 * jnp.asarray(sizes, dtype)).astype(jnp.int32)
     idx = [base[:, a, None] + jnp.arange(b) for a, b in enumerate(sizes)]  # per axis (N, b_a) unwrapped cells
-    # sub-point offsets from the particle centre, per axis: (N, b_a, n_sub)
-    rel = [i[..., None].astype(dtype) + sub - position[:, a, None, None] for a, i in enumerate(idx)]
-    # world axes in broadcast slots (N, b_x, b_y, b_z, sub_z); the x and y sub-points are summed
-    # one (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at
-    # once and only one sub-line's values (and, in forward mode, their tangents) are alive at a time;
-    # the body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub²
-    # arrays of (N, B, n_sub) distances and Heaviside values.
-    rx = jnp.moveaxis(rel[0], -1, 0)[:, :, :, None, None, None]  # (n_sub, N, b_x, 1, 1, 1)
-    ry = jnp.moveaxis(rel[1], -1, 0)[:, :, None, :, None, None]  # (n_sub, N, 1, b_y, 1, 1)
-    rz = rel[2][:, None, None, :, :]  # (N, 1, 1, b_z, n_sub)
-    pairs = (jnp.repeat(rx, n_sub, axis=0), jnp.tile(ry, (n_sub,) + (1,) * (ry.ndim - 1)))
-
-    def per_particle(a):
-        return a.reshape(nb, 1, 1, 1, 1)
-
-    radius = 0.5 * per_particle(props.diameter)
-    if has_cylinders:
-        r = quat.to_matrix(quaternion).reshape(nb, 3, 3, 1, 1, 1, 1)  # body = Rᵀ rel
-        kind, diameter, length = per_particle(props.kind), per_particle(props.diameter), per_particle(props.length)
-
-    def sub_line(phi, xy):
-        x, y = xy
-        if has_cylinders:
-            bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * y + r[:, 2, k] * rz for k in range(3))
-            sd = signed_distance_body(bx, by, bz, kind, diameter, length, True)
-        else:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
-            sd = _safe_sqrt(x * x + y * y + rz * rz) - radius
-        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
-
-    phi = jax.lax.scan(jax.checkpoint(sub_line), jnp.zeros((nb,) + sizes, dtype), pairs)[0] / n_sub**3  # (N, b_x, b_y, b_z)
+    cells = sizes[0] * sizes[1] * sizes[2]
+    if shell is not None and shell < cells:
+        phi = _shell_fractions(idx, sizes, position, quaternion, props, n_sub, w, has_cylinders, shell)
+    else:
+        phi = _box_fractions(idx, sizes, position, quaternion, props, n_sub, w, has_cylinders)
 
     valid = jnp.ones((nb,) + sizes, bool)
     wrapped = []
@@ -145,8 +171,76 @@ def solid_fraction_stencil(
     nx, ny, nz = shape
     flat = (wrapped[0][:, :, None, None] * ny + wrapped[1][:, None, :, None]) * nz + wrapped[2][:, None, None, :]
     phi = jnp.where(valid, phi, 0.0)
-    cells = sizes[0] * sizes[1] * sizes[2]
     return flat.reshape(nb, cells).astype(jnp.int32), phi.reshape(nb, cells)
+
+
+def _body_distance(x, y, z, quaternion, props, has_cylinders: bool, lead: int):
+    """Signed distance of offsets (x, y, z) from the particle centres (world axes; broadcast arrays
+    with the particle axis first and `lead` further axes)."""
+    nb = props.diameter.shape[0]
+
+    def per_particle(a):
+        return a.reshape((nb,) + (1,) * lead)
+
+    if not has_cylinders:  # spheres: rotation-invariant, |p|² is a broadcast sum of per-axis squares
+        return _safe_sqrt(x * x + y * y + z * z) - 0.5 * per_particle(props.diameter)
+    r = quat.to_matrix(quaternion).reshape((nb, 3, 3) + (1,) * lead)  # body = Rᵀ rel
+    bx, by, bz = (r[:, 0, k] * x + r[:, 1, k] * y + r[:, 2, k] * z for k in range(3))
+    return signed_distance_body(bx, by, bz, per_particle(props.kind), per_particle(props.diameter),
+                                per_particle(props.length), True)
+
+
+def _sub_sampled(rx, ry, rz, quaternion, props, n_sub: int, w: float, has_cylinders: bool, shape: tuple):
+    """Σ over n_sub³ sub-points of H_w(−s), divided by n_sub³, for per-axis sub-point offsets rx, ry, rz
+    (N, ..., n_sub) on a common cell layout `shape` (N, ...). The x and y sub-points are summed one
+    (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at once
+    and only one sub-line's values (and, in forward mode, their tangents) are alive at a time; the
+    body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub² arrays of
+    distances and Heaviside values."""
+    lead = len(shape)
+    xs = jnp.moveaxis(rx, -1, 0)[..., None]  # (n_sub, N, ..., 1)
+    ys = jnp.moveaxis(ry, -1, 0)[..., None]
+    pairs = (jnp.repeat(xs, n_sub, axis=0), jnp.tile(ys, (n_sub,) + (1,) * (ys.ndim - 1)))
+
+    def sub_line(phi, xy):
+        sd = _body_distance(*xy, rz, quaternion, props, has_cylinders, lead)
+        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
+
+    zero = jnp.zeros(shape, rz.dtype)
+    return jax.lax.scan(jax.checkpoint(sub_line), zero, pairs)[0] / n_sub**3
+
+
+def _box_fractions(idx, sizes, position, quaternion, props, n_sub, w, has_cylinders):
+    """φ (N, b_x, b_y, b_z) of every cell of the box (cells `idx` per axis, (N, b_a) each)."""
+    sub = (jnp.arange(n_sub, dtype=position.dtype) + 0.5) / n_sub
+    # sub-point offsets from the particle centre, per axis (N, b_a, n_sub), in broadcast slots
+    rel = [i[..., None].astype(position.dtype) + sub - position[:, a, None, None] for a, i in enumerate(idx)]
+    rx = rel[0][:, :, None, None, :]  # (N, b_x, 1, 1, n_sub)
+    ry = rel[1][:, None, :, None, :]  # (N, 1, b_y, 1, n_sub)
+    rz = rel[2][:, None, None, :, :]  # (N, 1, 1, b_z, n_sub)
+    return _sub_sampled(rx, ry, rz, quaternion, props, n_sub, w, has_cylinders, (rel[0].shape[0],) + tuple(sizes))
+
+
+def _shell_fractions(idx, sizes, position, quaternion, props, n_sub, w, has_cylinders, shell: int):
+    """φ (N, b_x, b_y, b_z) with only the `shell` cells nearest each surface sub-sampled; the others
+    take 1 inside and 0 outside from the centre distance (exact where they saturate)."""
+    nb, dtype = position.shape[0], position.dtype
+    centre = [i.astype(dtype) + 0.5 - position[:, a, None] for a, i in enumerate(idx)]  # (N, b_a)
+    sd_c = _body_distance(centre[0][:, :, None, None], centre[1][:, None, :, None], centre[2][:, None, None, :],
+                          quaternion, props, has_cylinders, 3).reshape(nb, -1)
+    _, near = jax.lax.top_k(-jnp.abs(jax.lax.stop_gradient(sd_c)), shell)  # (N, K) flat box cells
+    by, bz = sizes[1], sizes[2]
+    cell = (near // (by * bz), (near // bz) % by, near % bz)
+    sub = (jnp.arange(n_sub, dtype=dtype) + 0.5) / n_sub
+    rel = [jnp.take_along_axis(centre[a], cell[a], axis=1)[..., None] - 0.5 + sub for a in range(3)]  # (N, K, n)
+    # all n_sub³ sub-points of the K cells at once, (N, K, n, n, n): small beside the box, and a scan
+    # over sub-lines of so few cells would be dominated by its per-iteration cost
+    sd = _body_distance(rel[0][:, :, :, None, None], rel[1][:, :, None, :, None], rel[2][:, :, None, None, :],
+                        quaternion, props, has_cylinders, 4)
+    phi_near = jnp.mean(smooth_heaviside(-sd, w), axis=(2, 3, 4))
+    phi = jnp.where(sd_c < 0, 1.0, 0.0).astype(dtype)
+    phi = phi.at[jnp.arange(nb)[:, None], near].set(phi_near)
+    return phi.reshape((nb,) + tuple(sizes))
 
 
 def solid_fraction_field(index, phi, shape):

@@ -11,7 +11,9 @@ A derksen scene has the top-level keys name, description, scenario and three tab
                 bed_settling ("dry": damped, fast — the default; "wet": through the liquid),
                 and the generic IBM/lattice keys passed through unchanged:
                 lattice, trt_magic, ibm_kernel, ibm_iterations, ibm_overlap_limit, marker_spacing, marker_retraction,
-                mach_limit, mach_warn, velocity_scale (m/s; default below), virtual_mass. `viscous_steps = "none"` (or
+                mach_limit, mach_warn, velocity_scale (m/s; default below), virtual_mass, solid_fraction_samples
+                and [numerics.groups.bed] / [numerics.groups.alien] (the group's own marker_spacing and
+                solid_fraction_samples). `viscous_steps = "none"` (or
                 `tau = "none"`) clears a value the file gives, so `--set numerics.viscous_steps=none
                 --set numerics.tau=0.6` switches a built-in scene to a given τ.
     [run]       duration (s) or steps (lattice steps; default: the paper's ≈ 3·10⁴ steps from release
@@ -52,7 +54,7 @@ DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "r
 DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
 PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", "ibm_overlap_limit",
                         "marker_spacing", "marker_retraction", "mach_limit", "mach_warn", "velocity_scale",
-                        "virtual_mass")
+                        "virtual_mass", "solid_fraction_samples", "groups")
 DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
 PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
 PAPER_VISCOUS_STEPS = 25600.0
@@ -284,10 +286,36 @@ class DerksenPreview:
                            f"numerics.viscous_steps (lower nu) or lower numerics.stiffness_factor")
         return out
 
+    @property
+    def spacing_text(self) -> str:
+        """Marker spacing and retraction (cells) and solid-fraction sub-samples, per group where they differ."""
+        n = self.skeleton.numerics
+
+        def per_group(of):
+            bed, alien = of("bed"), of("alien")
+            return f"{bed:g}" if bed == alien else f"{bed:g} (bed), {alien:g} (alien)"
+
+        return (f"spacing {per_group(n.marker_spacing_of)}, retraction {n.marker_retraction:g} cells; "
+                f"solid-fraction sub-samples {per_group(n.solid_fraction_samples_of)} per cell axis")
+
+    @property
+    def sub_samples(self) -> int:
+        """Solid-fraction sub-points per step, every bed particle counted as free (an upper bound: the
+        bed's bottom layer is fixed and evaluates none)."""
+        from ..particles.rigid import CYLINDER, SPHERE
+        from ..particles.solid_fraction import sub_samples
+
+        s, fig, n = self.skeleton, self.spec.figures, self.skeleton.numerics
+        bed = s.particles[0]
+        kind = CYLINDER if bed.shape == "cylinder" else SPHERE
+        d, ell = bed.diameter / n.dx, (bed.length or 0.0) / n.dx
+        return (self.n_bed * sub_samples(kind, d, ell, n.solid_fraction_samples_of("bed"))
+                + sub_samples(CYLINDER, fig["d_a"], fig["length_a"], n.solid_fraction_samples_of("alien")))
+
     def cost(self):
         s = self.skeleton
         return step_cost(s.n_cells, self.n_markers, self.n_particles, s.n_steps, s.numerics.collision,
-                         s.numerics.precision, scale=self.scale)
+                         s.numerics.precision, scale=self.scale, sub_samples=self.sub_samples)
 
     def memory(self) -> dict:
         from ..scene import LATTICE_Q
@@ -321,7 +349,7 @@ class DerksenPreview:
             f"{s.velocity_scale:.4g} m/s",
             f"  particles  {self.n_particles} = {self.n_bed} bed {kind} + 1 alien cylinder",
             f"  markers    {self.n_markers} = {self.n_bed} x {self.bed_markers} (bed) + {self.alien_markers} "
-            f"(alien); spacing {n.marker_spacing:g}, retraction {n.marker_retraction:g} cells"
+            f"(alien); {self.spacing_text}"
             + (f"; virtual mass C_V = {n.virtual_mass:g}" if n.virtual_mass else ""),
             f"  contacts   mode {s.contact_mode_line(fig['d_b'], self.n_particles)}",
             f"  steps      {s.n_steps} ({s.run.duration:.4g} s), {s.n_steps // s.record_every} records every "
@@ -330,8 +358,10 @@ class DerksenPreview:
             f"arrays {format_bytes(mem['particles'])}, IBM stencil temporaries {format_bytes(mem['stencils'])}",
             f"  estimate   {format_seconds(cost.total)} on this machine (estimate for the 2-core CPU{scale}): "
             f"{format_seconds(cost.per_step)} per step = fluid {format_seconds(cost.fluid)} + IBM "
-            f"{format_seconds(cost.ibm)} + contacts {format_seconds(cost.contacts)}",
-            f"             cost model: nodes x 1/MLUPS + markers x 2 µs + contact step(N); basis {BASIS}",
+            f"{format_seconds(cost.ibm)} + solid fractions {format_seconds(cost.solid_fractions)} + contacts "
+            f"{format_seconds(cost.contacts)}",
+            f"             cost model: nodes x 1/MLUPS + markers x 0.65 µs + solid-fraction sub-points x 4 ns "
+            f"(bed counted as free) + contact step(N); basis {BASIS}",
             f"  bed        seed {self.spec.seed}, cache {self.spec.bed_cache} (built on first run: "
             f"{c.bed_settling} settling, minutes at full size{', longer wet' if c.bed_settling == 'wet' else ''})",
         ]
@@ -361,9 +391,9 @@ def preview(spec: DerksenSpec, scale: float = 1.0) -> DerksenPreview:
 
     skeleton = resolve_scene(_skeleton(spec), spec.name)
     c, fig, n = spec.case, spec.figures, skeleton.numerics
-    ret = dict(spacing=n.marker_spacing, retraction=n.marker_retraction)
     bed = skeleton.particles[0]
     bed_markers = marker_count(bed.shape, bed.diameter / n.dx, None if bed.length is None else bed.length / n.dx,
-                               **ret)
-    alien = marker_count("cylinder", fig["d_a"], fig["length_a"], **ret)
+                               spacing=n.marker_spacing_of("bed"), retraction=n.marker_retraction)
+    alien = marker_count("cylinder", fig["d_a"], fig["length_a"], spacing=n.marker_spacing_of("alien"),
+                         retraction=n.marker_retraction)
     return DerksenPreview(spec, skeleton, bed_particle_count(c), bed_markers, alien, scale)
