@@ -55,8 +55,8 @@ class Markers(eqx.Module):
         """Templates for each particle ('sphere'/'cylinder', lattice-unit sizes), concatenated.
 
         `spacing` (cells) is one number for all particles or one per particle: a dense bed can take
-        coarser markers than the intruder (each marker then carries a larger ΔA, so Σ ΔA stays the
-        shell's area)."""
+        coarser markers than the intruder (each marker then carries a larger ΔA; Σ ΔA stays the nominal
+        surface area)."""
         spacings = np.broadcast_to(np.asarray(spacing, np.float64), (len(shapes),))
         pts, vol, own = [], [], []
         for i, (shape, d, ell, h) in enumerate(zip(shapes, diameters, lengths, spacings)):

@@ -145,9 +145,8 @@ def interpolate(field, stencil: Stencil):
 
 def _scatter_channels(c: int) -> int:
     """Channels of the scatter-add buffer for C marker channels: on the CPU rounded up to a multiple of
-    4, whose rows XLA's CPU scatter adds about twice as fast as rows of 3 (a 3-vector force spread
-    with one zero channel appended took half the time of the 3-channel spread, 70 800 markers on a
-    64³ lattice, benchmarks/RESULTS.md); elsewhere C itself."""
+    4 (zero channels appended), whose rows XLA's CPU scatter adds faster than rows of 3
+    (benchmarks/RESULTS.md, "The coupling cost of a bed"); elsewhere C itself."""
     return -(-c // 4) * 4 if jax.default_backend() == "cpu" else c
 
 

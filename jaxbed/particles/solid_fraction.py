@@ -82,8 +82,8 @@ def saturation_distance(n_sub: int, width: float | None = None) -> float:
 
 def shell_capacity(kind: int, diameter: float, length: float, n_sub: int, box: int, width: float | None = None) -> int:
     """Host bound K on the cells of one particle whose centres lie within the saturation distance r
-    of its surface: the parallel shell's volume by Steiner's formula for a convex body,
-    V(K ⊕ r) − V(K ⊖ r) ≤ 2 A r + M r² + (4π/3) r³ (A the area, M the integrated mean curvature:
+    of its surface: the parallel shell's volume by Steiner's formula for a convex body B,
+    V(B ⊕ r) − V(B ⊖ r) ≤ 2 A r + M r² + (4π/3) r³ (A the area, M the integrated mean curvature:
     4πR for a sphere, π ℓ + π² a for a cylinder of radius a), times 1.25 plus 32 cells for the
     lattice's counting error, capped at the box's box³ cells. Lengths in cells."""
     r, a = saturation_distance(n_sub, width), 0.5 * diameter
