@@ -192,19 +192,21 @@ def _body_distance(x, y, z, quaternion, props, has_cylinders: bool, lead: int):
 
 def _sub_sampled(rx, ry, rz, quaternion, props, n_sub: int, w: float, has_cylinders: bool, shape: tuple):
     """Σ over n_sub³ sub-points of H_w(−s), divided by n_sub³, for per-axis sub-point offsets rx, ry, rz
-    (N, ..., n_sub) on a common cell layout `shape` (N, ...). The x and y sub-points are summed one
-    (x, y) pair at a time in a scan, so no array holds all n_sub³ sub-point values of a cell at once
-    and only one sub-line's values (and, in forward mode, their tangents) are alive at a time; the
-    body is checkpointed, so reverse mode recomputes each sub-line instead of storing n_sub² arrays of
-    distances and Heaviside values."""
-    lead = len(shape)
-    xs = jnp.moveaxis(rx, -1, 0)[..., None]  # (n_sub, N, ..., 1)
-    ys = jnp.moveaxis(ry, -1, 0)[..., None]
+    (N, ..., n_sub) on a common cell layout `shape` (N, ...). The x and y sub-points are taken one
+    (x, y) pair at a time in a scan, and within it the n_sub z sub-points one after another, each
+    adding a cell-layout array: no array holds all n_sub³ sub-point values of a cell at once, only one
+    sub-point's values (and, in forward mode, their tangents) are alive at a time, and no sum runs
+    over a short trailing axis (which XLA's CPU backend reduced slowly). The body is checkpointed, so
+    reverse mode recomputes each sub-line instead of storing its distances and Heaviside values."""
+    lead = len(shape) - 1  # the cell-layout axes after the particle axis
+    xs = jnp.moveaxis(rx, -1, 0)  # (n_sub, N, ...)
+    ys = jnp.moveaxis(ry, -1, 0)
     pairs = (jnp.repeat(xs, n_sub, axis=0), jnp.tile(ys, (n_sub,) + (1,) * (ys.ndim - 1)))
 
     def sub_line(phi, xy):
-        sd = _body_distance(*xy, rz, quaternion, props, has_cylinders, lead)
-        return phi + jnp.sum(smooth_heaviside(-sd, w), axis=-1), None
+        for k in range(n_sub):
+            phi = phi + smooth_heaviside(-_body_distance(*xy, rz[..., k], quaternion, props, has_cylinders, lead), w)
+        return phi, None
 
     zero = jnp.zeros(shape, rz.dtype)
     return jax.lax.scan(jax.checkpoint(sub_line), zero, pairs)[0] / n_sub**3
@@ -233,11 +235,7 @@ def _shell_fractions(idx, sizes, position, quaternion, props, n_sub, w, has_cyli
     cell = (near // (by * bz), (near // bz) % by, near % bz)
     sub = (jnp.arange(n_sub, dtype=dtype) + 0.5) / n_sub
     rel = [jnp.take_along_axis(centre[a], cell[a], axis=1)[..., None] - 0.5 + sub for a in range(3)]  # (N, K, n)
-    # all n_sub³ sub-points of the K cells at once, (N, K, n, n, n): small beside the box, and a scan
-    # over sub-lines of so few cells would be dominated by its per-iteration cost
-    sd = _body_distance(rel[0][:, :, :, None, None], rel[1][:, :, None, :, None], rel[2][:, :, None, None, :],
-                        quaternion, props, has_cylinders, 4)
-    phi_near = jnp.mean(smooth_heaviside(-sd, w), axis=(2, 3, 4))
+    phi_near = _sub_sampled(*rel, quaternion, props, n_sub, w, has_cylinders, (nb, shell))
     phi = jnp.where(sd_c < 0, 1.0, 0.0).astype(dtype)
     phi = phi.at[jnp.arange(nb)[:, None], near].set(phi_near)
     return phi.reshape((nb,) + tuple(sizes))
