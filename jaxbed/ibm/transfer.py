@@ -144,10 +144,10 @@ def interpolate(field, stencil: Stencil):
 
 
 def _scatter_channels(c: int) -> int:
-    """Channels of the scatter-add buffer for C marker channels: on the CPU rounded up to a multiple of
-    4 (zero channels appended), whose rows XLA's CPU scatter adds faster than rows of 3
-    (benchmarks/RESULTS.md, "The coupling cost of a bed"); elsewhere C itself."""
-    return -(-c // 4) * 4 if jax.default_backend() == "cpu" else c
+    """Channels of the scatter-add buffer for C marker channels: 4 for C = 3 on the CPU (one zero
+    channel appended: XLA's CPU scatter adds rows of 4 faster than rows of 3, while padding one
+    channel to 4 was slower; benchmarks/RESULTS.md, "The coupling cost of a bed"); otherwise C."""
+    return 4 if c == 3 and jax.default_backend() == "cpu" else c
 
 
 def spread(values, stencil: Stencil, shape: tuple[int, int, int]):
