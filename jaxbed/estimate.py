@@ -7,11 +7,11 @@ from `benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2):
   64³, 96³ and 128³ rows of the fluid table (clamped outside: lattices above 128³ take the 128³ figure).
   TRT was not benchmarked and takes the regularized figures. The regularized rows are the BGK rows
   scaled by the regularized/BGK ratio measured in one run after Π^neq was materialized (2026-12-17).
-- c_ibm = 0.65 µs per marker per step (interpolation, direct forcing with the overlap limit,
-  spreading, loads) and c_sample = 4 ns per solid-fraction sub-point of a free particle per step
+- c_ibm = 0.4 µs per marker per step (interpolation, direct forcing with the overlap limit,
+  spreading, loads) and c_sample = 1.1 ns per solid-fraction sub-point of a free particle per step
   (the internal-fluid momentum; `particles.solid_fraction.sub_samples` counts them): a least-squares
   fit, without intercept, to the reduced base case's coupled step at four bed settings (bed markers
-  0.6/1.0 cells apart, 4/2 sub-samples per cell axis; residuals −40 … +24 %), RESULTS.md "The coupling
+  0.6/1.0 cells apart, 4/2 sub-samples per cell axis; residuals −26 … +21 %), RESULTS.md "The coupling
   cost of a bed".
 - c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
   interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted.
@@ -42,12 +42,13 @@ FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, 
     ("regularized", "float32"): (36.5, 23.5, 22.8),
     ("regularized", "float64"): (16.5, 9.4, 7.8),
 }
-IBM_SECONDS_PER_MARKER = 0.65e-6
-SECONDS_PER_SUB_SAMPLE = 4.0e-9
+IBM_SECONDS_PER_MARKER = 0.4e-6
+SECONDS_PER_SUB_SAMPLE = 1.1e-9
 CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)
 MARKER_VALUES, PARTICLE_VALUES, PAIR_VALUES, STENCIL_VALUES = 14, 30, 60, 54
-BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, 0.65 µs per marker-step, "
-         "4 ns per solid-fraction sub-point, "
+BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, "
+         f"{IBM_SECONDS_PER_MARKER * 1e6:g} µs per marker-step, {SECONDS_PER_SUB_SAMPLE * 1e9:g} ns per solid-fraction "
+         "sub-point, "
          "dry contact step 1.84/11.3/50.4 ms at 1e3/5e3/2e4 spheres; ±2x, bed preparation not included")
 
 

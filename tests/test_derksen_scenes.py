@@ -225,15 +225,15 @@ def test_show_prints_the_figures_and_the_estimate(capsys):
 
 def test_cost_model_follows_the_benchmarks():
     """The constants are RESULTS.md's: regularized float32 22.8 MLUPS at 128³ (and above; the BGK table's
-    27.9 times the measured regularized/BGK ratio 15.54/19.04), 0.65 µs per marker-step and 4 ns per
+    27.9 times the measured regularized/BGK ratio 15.54/19.04), 0.4 µs per marker-step and 1.1 ns per
     solid-fraction sub-point (RESULTS.md, "The coupling cost of a bed"), dry contact step 11.3 ms at 5000
     spheres; interpolation stays between the points."""
     assert fluid_mlups("regularized", "float32", 128**3) == 22.8 == fluid_mlups("regularized", "float32", 256**3)
     assert 22.8 < fluid_mlups("regularized", "float32", 110**3) < 23.5
     assert contact_seconds(5000) == pytest.approx(11.3e-3) and 1.84e-3 < contact_seconds(2000) < 11.3e-3
     cost = step_cost(128**3, 10**5, 5000, 1000, "regularized", "float32", sub_samples=10**6)
-    assert cost.per_step == pytest.approx(128**3 / 22.8e6 + 0.065 + 0.004 + 11.3e-3)
-    assert cost.solid_fractions == pytest.approx(0.004)
+    assert cost.per_step == pytest.approx(128**3 / 22.8e6 + 0.04 + 0.0011 + 11.3e-3)
+    assert cost.solid_fractions == pytest.approx(0.0011)
     assert cost.total == pytest.approx(1000 * cost.per_step)
     assert step_cost(128**3, 0, 0, 1, "bgk", "float64", scale=2.0).fluid == pytest.approx(2 * 128**3 / 9.7e6)
 

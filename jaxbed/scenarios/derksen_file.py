@@ -45,7 +45,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..estimate import BASIS, format_bytes, format_seconds, memory_bytes, step_cost
+from ..estimate import (BASIS, IBM_SECONDS_PER_MARKER, SECONDS_PER_SUB_SAMPLE, format_bytes, format_seconds,
+                        memory_bytes, step_cost)
 from ..scene_schema import SceneError, Table, dumps, fail, format_value
 from .derksen import (NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, DerksenCase, base_duration, lattice_figures,
                       scene_dict)
@@ -360,8 +361,9 @@ class DerksenPreview:
             f"{format_seconds(cost.per_step)} per step = fluid {format_seconds(cost.fluid)} + IBM "
             f"{format_seconds(cost.ibm)} + solid fractions {format_seconds(cost.solid_fractions)} + contacts "
             f"{format_seconds(cost.contacts)}",
-            f"             cost model: nodes x 1/MLUPS + markers x 0.65 µs + solid-fraction sub-points x 4 ns "
-            f"(bed counted as free) + contact step(N); basis {BASIS}",
+            f"             cost model: nodes x 1/MLUPS + markers x {IBM_SECONDS_PER_MARKER * 1e6:g} µs + "
+            f"solid-fraction sub-points x {SECONDS_PER_SUB_SAMPLE * 1e9:g} ns (bed counted as free) + contact "
+            f"step(N); basis {BASIS}",
             f"  bed        seed {self.spec.seed}, cache {self.spec.bed_cache} (built on first run: "
             f"{c.bed_settling} settling, minutes at full size{', longer wet' if c.bed_settling == 'wet' else ''})",
         ]
