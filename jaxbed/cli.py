@@ -50,11 +50,14 @@ def cmd_show(args) -> int:
         from .estimate import measure_scale
 
         scale = measure_scale()
-        print(f"measured: a 64^3 regularized fluid step runs {scale:.3g}x the RESULTS.md time now")
+        print(f"measured: a 64^3 regularized fluid step runs {scale:.3g}x the RESULTS.md time now",
+              file=sys.stderr if args.toml else sys.stdout)
     scene = preview_scene(args.scene, args.set, scale=scale)
-    print(scene.summary())
-    if args.toml:
-        print("\n" + scene.to_toml())
+    if args.toml:  # standard output is the TOML alone (`jaxbed show X --toml > x.toml`); the summary to stderr
+        print(scene.summary(), file=sys.stderr)
+        print(scene.to_toml())
+    else:
+        print(scene.summary())
     return EXIT_OK
 
 
@@ -201,7 +204,8 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("show", help="print the resolved scene with its lattice figures and warnings")
     s.add_argument("scene")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
-    s.add_argument("--toml", action="store_true", help="also print the resolved scene as TOML")
+    s.add_argument("--toml", action="store_true",
+                   help="print the resolved scene as TOML on standard output (the summary goes to standard error)")
     s.add_argument("--measure", action="store_true", help="time a few fluid steps of a 64^3 lattice first and "
                    "rescale the run-time estimate of a derksen scene by it")
     s.set_defaults(func=cmd_show)

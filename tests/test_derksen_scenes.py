@@ -252,3 +252,20 @@ def test_tiny_scene_resolves_in_full(tmp_path):
     alien, top = scene.particles[-1], max(q.position[2] for q in scene.particles[:-1])
     assert alien.position[2] - 0.5 * alien.length > top  # released above the bed
     assert any(q.fixed for q in scene.particles)  # the bottom layer
+
+
+@pytest.mark.parametrize("name", ["taylor_green", "derksen_mini"])
+def test_show_toml_writes_the_toml_alone(capsys, name):
+    """`jaxbed show X --toml > x.toml` gives a file that loads back to the same scene: standard output holds
+    the TOML alone, the summary goes to standard error."""
+    import tomllib
+
+    from jaxbed.scene import load_scene
+
+    assert main(["show", name, "--toml"]) == 0
+    captured = capsys.readouterr()
+    data = tomllib.loads(captured.out)
+    first = captured.err.splitlines()[0]
+    assert first.startswith("scene ") and first not in captured.out
+    assert preview_scene(data).summary() == preview_scene(name).summary() if name != "taylor_green" \
+        else load_scene(data) == load_scene(name)
