@@ -22,9 +22,9 @@ def _report(report) -> int:
         if key in res:
             print(f"  {key} = {res[key]:+.3e} (against the analytic solution)")
     if "impact_reynolds" in res:
-        print(f"  first contact t = {res['first_contact_time']:.4g} s, Re_i = {res['impact_reynolds']:.3g}, "
-              f"depth s = {res['penetration_depth']:.3g} d_b (centre below z_bs), final angle "
-              f"{res['final_angle_deg']:.3g} deg, at rest from t = {res['rest_time']:.4g} s (NaN: not yet)")
+        from .metrics import describe_intrusion
+
+        print("  " + describe_intrusion(res))
     if report.message:
         print(f"  {report.message}", file=sys.stderr)
     return EXIT_OK if report.ok or report.status == "paused" else EXIT_RUN_FAILED

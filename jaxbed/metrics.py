@@ -14,6 +14,8 @@ All inputs in one consistent unit system (SI from a run file, or lattice units):
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,3 +135,18 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
         nu = float(tomllib.loads(str(attrs["scene"]))["fluid"]["viscosity"])
     return outcome(run["time"], pos[:, a, 2], vel[:, a], quat[:, a], gaps, d_a=d_a, d_b=d_b, nu=nu, z_bs=z_bs,
                    contact_range=contact_range_cells * dx)
+
+
+def describe_intrusion(res: dict) -> str:
+    """The Derksen outcome in words: first contact and Re_i, where the intruder's centre sits against the
+    bed surface (s = (z_bs − z_a)/d_b: positive below it), and whether it is at rest (else the depth and
+    angle are the last recorded values, still changing)."""
+    contact, s, angle, rest = (res.get(k, math.nan) for k in
+                               ("first_contact_time", "penetration_depth", "final_angle_deg", "rest_time"))
+    if not math.isfinite(contact):
+        return "no contact with the bed during the run (depth and Re_i undefined)"
+    where = (f"{s:.3g} d_b below the bed surface z_bs" if s >= 0 else f"{-s:.3g} d_b above the bed surface z_bs")
+    state = (f"at rest from t = {rest:.4g} s; angle at rest {angle:.3g} deg" if math.isfinite(rest) else
+             f"not at rest by the end of the run: the last depth and angle ({angle:.3g} deg) are still changing")
+    return (f"first contact t = {contact:.4g} s, Re_i = {res['impact_reynolds']:.3g}; depth s = {s:.3g} d_b "
+            f"(the intruder's centre {where}); {state}")

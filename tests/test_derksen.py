@@ -121,3 +121,20 @@ def test_a_bed_that_cannot_be_prepared_is_an_error_line(tmp_path, monkeypatch, c
     code = main(["run", "derksen_mini", "--set", f"run.bed_cache={tmp_path}", "--out", str(tmp_path / "r.h5")])
     assert code != 0 and "grow_packing did not reach phi = 0.6 (test)" in capsys.readouterr().err
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_outcome_in_words_says_above_or_below_and_whether_at_rest():
+    """s = (z_bs − z_a)/d_b: a negative s is a centre above the bed surface; without a rest time the
+    depth and angle are called still changing, not final; no contact says so."""
+    import math
+
+    from jaxbed.metrics import describe_intrusion
+
+    base = {"first_contact_time": 0.0142, "impact_reynolds": 19.2, "final_angle_deg": 72.5}
+    above = describe_intrusion({**base, "penetration_depth": -1.17, "rest_time": math.nan})
+    assert "1.17 d_b above the bed surface" in above and "below" not in above
+    assert "not at rest" in above and "still changing" in above
+    below = describe_intrusion({**base, "penetration_depth": 0.42, "rest_time": 0.25})
+    assert "0.42 d_b below the bed surface" in below and "at rest from t = 0.25 s" in below
+    assert "no contact" in describe_intrusion({**base, "first_contact_time": math.nan, "penetration_depth": math.nan,
+                                               "rest_time": math.nan})
