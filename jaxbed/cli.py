@@ -61,15 +61,54 @@ def cmd_show(args) -> int:
     return EXIT_OK
 
 
+def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | None:
+    """Why the run's output paths cannot be used (None if they can), decided before anything is built:
+    the run file and the checkpoint must be two files, neither the scene file nor (for the run file)
+    the restart file being resumed; their folders are created here and must be writable. A restart file
+    may be resumed and rewritten as the checkpoint (`--resume ck.h5 --checkpoint ck.h5`)."""
+    import os
+
+    named = {"--out": out, "--checkpoint": checkpoint, "--resume": resume}
+    paths = {flag: Path(p).expanduser().resolve() for flag, p in named.items() if p}
+    scene_file = Path(scene).expanduser()
+    if scene_file.is_file():
+        for flag in ("--out", "--checkpoint"):
+            if paths.get(flag) == scene_file.resolve():
+                return f"{flag} {named[flag]} is the scene file itself; choose another path (run files are HDF5)"
+    for a, b in (("--out", "--checkpoint"), ("--out", "--resume")):
+        if a in paths and paths.get(a) == paths.get(b):
+            return (f"{a} and {b} are the same file ({named[a]}): the run would overwrite it; give the run file "
+                    "and the restart file different paths")
+    for flag in ("--out", "--checkpoint"):
+        if flag not in paths:
+            continue
+        if paths[flag].is_dir():
+            return f"{flag} {named[flag]} is a folder; give a file path"
+        folder = paths[flag].parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            return f"{flag} {named[flag]}: cannot create its folder {folder} ({err.strerror or err})"
+        if not os.access(folder, os.W_OK):
+            return f"{flag} {named[flag]}: its folder {folder} is not writable"
+    return None
+
+
 def cmd_run(args) -> int:
     from .config import precision_scope
     from .driver import run_scene
     from .scene import load_scene
 
+    early = check_run_paths(args.scene, Path(args.out) if args.out else None, args.checkpoint, args.resume)
+    if early:
+        return _error(early)
     scene = load_scene(args.scene, args.set)
     for w in scene.warnings:
         print(f"warning: {w}", file=sys.stderr)
     out = Path(args.out or f"{scene.name}.h5")
+    late = None if args.out else check_run_paths(args.scene, out, args.checkpoint, args.resume)
+    if late:
+        return _error(late)
     with precision_scope(scene.numerics.precision):
         report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet,
                            max_wall_s=args.max_wall)

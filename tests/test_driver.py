@@ -118,6 +118,38 @@ def test_cli_bad_scene_exits_nonzero_without_traceback(tmp_path):
     assert result.returncode == 2 and "viscosty" in result.stderr and "viscosity" in result.stderr
 
 
+def test_cli_refuses_colliding_or_unwritable_output_paths_before_building(tmp_path):
+    """Each would have destroyed data or failed only after the whole run: the run file and the checkpoint
+    the same file, the run file the restart file being resumed, the run file the scene file, a
+    checkpoint under a regular file. Refused with exit 2 and no traceback, before the scene is even
+    read (the scene file here is invalid, and the message is the path's, not the scene's); the scene
+    file is kept."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text('[domain]\nsize = [1e-3, 1e-3, 1e-3]\n[numerics]\ndx = 1e-4\ntau = 0.5\n[run]\nduration = 1.0\n')
+    before = scene.read_text()
+    blocker = tmp_path / "plain"
+    blocker.write_text("not a folder")
+    x = str(tmp_path / "x.h5")
+    cases = [(["--out", x, "--checkpoint", x], "--out and --checkpoint are the same file"),
+             (["--resume", x, "--out", x], "--out and --resume are the same file"),
+             (["--out", str(scene)], "is the scene file itself"),
+             (["--out", x, "--checkpoint", str(blocker / "ck.h5")], "--checkpoint")]
+    for extra, fragment in cases:
+        result = _cli("run", str(scene), *extra)
+        assert result.returncode == 2 and fragment in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr and "numerics.tau" not in result.stderr
+    assert scene.read_text() == before and not (tmp_path / "x.h5").exists()
+
+
+def test_missing_checkpoint_folder_is_created_up_front(tmp_path):
+    from jaxbed.cli import check_run_paths
+
+    ck = tmp_path / "new" / "deeper" / "ck.h5"
+    assert check_run_paths("taylor_green", tmp_path / "run.h5", str(ck), None) is None
+    assert ck.parent.is_dir()
+    assert check_run_paths("taylor_green", tmp_path / "run.h5", str(tmp_path / "run.h5"), None) is not None
+
+
 def test_cli_show_and_scenes():
     result = _cli("show", "poiseuille")
     assert result.returncode == 0 and "tau" in result.stdout and "Mach" in result.stdout
