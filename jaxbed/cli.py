@@ -280,12 +280,13 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     from .bed import BedPreparationError
+    from .io import RunFileError
     from .scene import SceneError
 
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except (SceneError, BedPreparationError) as err:
+    except (SceneError, BedPreparationError, RunFileError) as err:
         return _error(str(err))
     except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
         return _error(str(err))

@@ -32,7 +32,8 @@ import numpy as np
 
 from jaxbed.xdmf import write_xdmf
 
-__all__ = ["RunWriter", "read_run", "save_checkpoint", "load_checkpoint", "PARTICLE_SERIES"]
+__all__ = ["RunWriter", "RunFileError", "check_complete", "read_run", "save_checkpoint", "load_checkpoint",
+           "PARTICLE_SERIES"]
 
 # Per-particle time series and their trailing width.
 PARTICLE_SERIES = {"position": 3, "velocity": 3, "quaternion": 4, "omega": 3}
@@ -239,6 +240,35 @@ class RunWriter:
         self.close()
 
 
+class RunFileError(ValueError):
+    """A run file that cannot be read (truncated, or not HDF5), with the reason."""
+
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def check_complete(path) -> None:
+    """Raise RunFileError if `path` is not an HDF5 file, or is shorter than the end-of-file address its
+    superblock records while no writer holds it (superblock version ≥ 2, file-consistency flags 0).
+
+    A SWMR read of such a file does not fail but retries its metadata reads for minutes; a file still
+    being written (or left by a writer that stopped abruptly) carries non-zero flags and is read as
+    it stands."""
+    path = pathlib.Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(48)
+    if head[:8] != _HDF5_SIGNATURE:
+        raise RunFileError(f"{path}: not an HDF5 run file ({size} bytes, no HDF5 signature at its start)")
+    version, offsets, flags = head[8], head[9], head[11]
+    if version < 2 or len(head) < 12 + 3 * offsets:
+        return  # older superblocks: HDF5's own open checks the length
+    eof = int.from_bytes(head[12 + 2 * offsets:12 + 3 * offsets], "little")
+    if flags == 0 and size < eof:
+        raise RunFileError(f"{path}: truncated: {size} of the {eof} bytes its header records (an incomplete "
+                           "copy or download, or a full disk); it cannot be read")
+
+
 def read_run(path, *, load_fields: bool = True) -> dict:
     """Read a run file, finished or still being written (opened with ``swmr=True``).
 
@@ -247,6 +277,7 @@ def read_run(path, *, load_fields: bool = True) -> dict:
     file caught mid-append reads consistently. ``fields`` is ``{"time": (S,), "velocity":
     (S, nz, ny, nx, 3) array, or None if not load_fields}``.
     """
+    check_complete(path)
     with h5py.File(path, "r", swmr=True, libver="latest") as f:
         series = f["series"]
         ds = {"time": series["time"]}

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 from matplotlib.figure import Figure
 
-from .io import read_run
+from .io import check_complete, read_run
 from .plots.derksen import is_derksen, plot_derksen
 from .plots.shapes import cylinder_section_field
 
@@ -122,6 +122,7 @@ def plot_velocity_slice(run: dict, path, axis: str = "y", velocity=None) -> Path
 
 def _last_snapshot(run_path):
     """The last velocity snapshot (nz, ny, nx, 3) of a run file, or None (reads only that one)."""
+    check_complete(run_path)
     with h5py.File(run_path, "r", swmr=True) as f:
         if "fields" not in f:
             return None

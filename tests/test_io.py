@@ -282,3 +282,29 @@ def test_checkpoint_failed_write_keeps_old_file(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["ckpt.h5"]
     state, meta = load_checkpoint(path, {"a": jnp.zeros(3)})
     assert meta["step"] == 1 and np.array_equal(state["a"], np.ones(3))
+
+
+def test_truncated_run_file_is_refused_at_once(tmp_path):
+    """A finished run file cut short (an incomplete copy) is refused with the reason, by `read_run` and by
+    `jaxbed plot` (exit 2), instead of a SWMR read that retries for minutes; the whole file still reads."""
+    from jaxbed.io import RunFileError
+
+    path = tmp_path / "run.h5"
+    with _writer(path) as w:
+        w.append_series(*_chunk(0))
+        w.append_field(0.0, np.zeros((*SHAPE, 3), np.float32))
+        w.flush()
+        w.close({"ok": True})
+    whole = path.read_bytes()
+    assert read_run(path)["time"].shape == (4,)
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(RunFileError, match=f"truncated: {len(whole) // 2} of the {len(whole)} bytes"):
+        read_run(cut)
+    other = tmp_path / "notes.h5"
+    other.write_text("not HDF5")
+    with pytest.raises(RunFileError, match="not an HDF5 run file"):
+        read_run(other)
+    result = subprocess.run([sys.executable, "-m", "jaxbed", "plot", str(cut)], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2 and "truncated" in result.stderr and "Traceback" not in result.stderr
