@@ -88,6 +88,38 @@ def _fingerprint(scene: Scene) -> str:
     return f"{scene.shape}|{n.lattice}|{n.collision}|{n.precision}|dx={n.dx!r}|dt={n.dt!r}"
 
 
+def _flat_physics(toml_text: str) -> dict:
+    """{dotted key: value} of a resolved scene's TOML without what a resumed run may change: the [run]
+    table (duration, records, chunking, ...), the name and the description."""
+    import tomllib
+
+    out = {}
+
+    def walk(prefix, node):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        elif isinstance(node, list) and node and all(isinstance(v, dict) for v in node):
+            for i, v in enumerate(node):
+                walk(f"{prefix}[{i}]", v)
+        else:
+            out[prefix] = node
+
+    data = tomllib.loads(toml_text)
+    for key in ("run", "name", "description"):
+        data.pop(key, None)
+    walk("", data)
+    return out
+
+
+def physics_differences(checkpoint_scene: str, scene_toml: str, limit: int = 8) -> list[str]:
+    """The physical inputs in which two resolved scenes (TOML) differ, as 'key: old -> new' lines."""
+    old, new = _flat_physics(checkpoint_scene), _flat_physics(scene_toml)
+    keys = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+    lines = [f"{k}: {old.get(k, '(absent)')!r} -> {new.get(k, '(absent)')!r}" for k in keys[:limit]]
+    return lines + ([f"... and {len(keys) - limit} more"] if len(keys) > limit else [])
+
+
 MARKER_CAPACITIES = ("markers_per_pair", "big_markers", "big_capacity", "active_capacity", "wall_markers")
 """Marker-pair capacities a checkpoint records (the shapes of the marker-pair memory)."""
 
@@ -150,6 +182,11 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
         if meta.get("fingerprint") != _fingerprint(scene):
             raise SceneError(f"--resume {resume}: the checkpoint was written for {meta.get('fingerprint')}, "
                              f"not this scene's {_fingerprint(scene)}")
+        differences = physics_differences(str(meta["scene"]), scene.to_toml()) if "scene" in meta else []
+        if differences:
+            raise SceneError(f"--resume {resume}: the checkpoint was written for a scene with other physics "
+                             f"(checkpoint -> this scene): {'; '.join(differences)}. Resume with the scene it was "
+                             "written for; only the [run] table may change")
         mass_excess0 = float(meta["mass_excess0"])
     start = int(state.step)
     field_shape = (config.shape[2], config.shape[1], config.shape[0]) if (

@@ -84,6 +84,24 @@ def test_resume_refuses_a_different_lattice(tmp_path):
         run_scene(other, tmp_path / "b.h5", resume=tmp_path / "ck.h5", progress=False)
 
 
+def test_resume_refuses_other_physics_and_names_it(tmp_path):
+    """A scene with another fluid density or gravity (same lattice and time step) resumed from a
+    checkpoint would run a wrong trajectory: refused, naming each differing key with both values; a
+    changed [run] table is accepted."""
+    from jaxbed.driver import physics_differences
+
+    text = _scene(0.02).to_toml()
+    assert physics_differences(text, _scene(0.04).to_toml()) == []
+    changed = _scene(0.02, ["fluid.density=1100.0", "fluid.gravity=[0.0, 0.0, -9.81]"]).to_toml()
+    lines = physics_differences(text, changed)
+    assert len(lines) == 2 and lines[0] == "fluid.density: 1000.0 -> 1100.0", lines
+    assert lines[1].startswith("fluid.gravity: [0.0, 0.0, 0.0] -> [0.0, 0.0, -9.81]"), lines
+    run_scene(_scene(0.02), tmp_path / "a.h5", checkpoint=tmp_path / "ck.h5", progress=False)
+    with pytest.raises(Exception, match=r"fluid\.density: 1000\.0 -> 1100\.0"):
+        run_scene(_scene(0.04, ["fluid.density=1100.0"]), tmp_path / "b.h5", resume=tmp_path / "ck.h5",
+                  progress=False)
+
+
 def test_failed_diagnostic_stops_with_step_and_name(tmp_path):
     scene = _scene(extra=["run.max_mass_drift=1e-30"])
     report = run_scene(scene, tmp_path / "run.h5", progress=False)
