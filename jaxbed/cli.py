@@ -64,8 +64,9 @@ def cmd_show(args) -> int:
 def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | None:
     """Why the run's output paths cannot be used (None if they can), decided before anything is built:
     the run file and the checkpoint must be two files, neither the scene file nor (for the run file)
-    the restart file being resumed; their folders are created here and must be writable. A restart file
-    may be resumed and rewritten as the checkpoint (`--resume ck.h5 --checkpoint ck.h5`)."""
+    the restart file being resumed; their folders are created here and must be writable; the restart
+    file must exist and be a whole HDF5 file. A restart file may be resumed and rewritten as the
+    checkpoint (`--resume ck.h5 --checkpoint ck.h5`)."""
     import os
 
     named = {"--out": out, "--checkpoint": checkpoint, "--resume": resume}
@@ -79,6 +80,15 @@ def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | N
         if a in paths and paths.get(a) == paths.get(b):
             return (f"{a} and {b} are the same file ({named[a]}): the run would overwrite it; give the run file "
                     "and the restart file different paths")
+    if "--resume" in paths:
+        from .io import RunFileError, check_complete
+
+        if not paths["--resume"].is_file():
+            return f"--resume {resume}: no such file"
+        try:
+            check_complete(paths["--resume"], "checkpoint")
+        except RunFileError as err:
+            return f"--resume {err}"
     for flag in ("--out", "--checkpoint"):
         if flag not in paths:
             continue

@@ -25,7 +25,7 @@ from . import diagnostics as diag
 from .build import Simulation, build
 from .contacts import initial_contacts, overflowed, reallocate
 from . import metrics
-from .io import RunWriter, load_checkpoint, read_run, save_checkpoint
+from .io import RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
 from .rollout import rollout
 from .scenarios.analytic import evaluate
 from .scene import Scene, SceneError
@@ -177,6 +177,7 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
     state = sim.state
     mass_excess0 = float(_initial_record(state, params, config)["fluid"]["mass_excess"])
     if resume is not None:
+        check_complete(resume, "checkpoint")
         config, state = _resume_capacity(resume, state, params, config)
         state, meta = load_checkpoint(resume, like=state)
         if meta.get("fingerprint") != _fingerprint(scene):

@@ -247,9 +247,10 @@ class RunFileError(ValueError):
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
-def check_complete(path) -> None:
+def check_complete(path, what: str = "run file") -> None:
     """Raise RunFileError if `path` is not an HDF5 file, or is shorter than the end-of-file address its
-    superblock records while no writer holds it (superblock version ≥ 2, file-consistency flags 0).
+    superblock records while no writer holds it (superblock version ≥ 2, file-consistency flags 0;
+    older superblocks, as in checkpoints, by a plain HDF5 open).
 
     A SWMR read of such a file does not fail but retries its metadata reads for minutes; a file still
     being written (or left by a writer that stopped abruptly) carries non-zero flags and is read as
@@ -259,10 +260,15 @@ def check_complete(path) -> None:
     with open(path, "rb") as fh:
         head = fh.read(48)
     if head[:8] != _HDF5_SIGNATURE:
-        raise RunFileError(f"{path}: not an HDF5 run file ({size} bytes, no HDF5 signature at its start)")
+        raise RunFileError(f"{path}: not an HDF5 {what} ({size} bytes, no HDF5 signature at its start)")
     version, offsets, flags = head[8], head[9], head[11]
-    if version < 2 or len(head) < 12 + 3 * offsets:
-        return  # older superblocks: HDF5's own open checks the length
+    if version < 2 or len(head) < 12 + 3 * offsets:  # older superblocks (no SWMR): HDF5's own open checks
+        try:
+            h5py.File(path, "r").close()
+        except OSError as err:
+            raise RunFileError(f"{path}: {'truncated' if 'truncated' in str(err) else 'unreadable'} {what}: "
+                               f"{err}") from None
+        return
     eof = int.from_bytes(head[12 + 2 * offsets:12 + 3 * offsets], "little")
     if flags == 0 and size < eof:
         raise RunFileError(f"{path}: truncated: {size} of the {eof} bytes its header records (an incomplete "
@@ -279,6 +285,10 @@ def read_run(path, *, load_fields: bool = True) -> dict:
     """
     check_complete(path)
     with h5py.File(path, "r", swmr=True, libver="latest") as f:
+        if "series" not in f:
+            kind = "a checkpoint (restart file; `jaxbed run --resume` reads it)" if "state" in f else \
+                "not a jaxbed run file"
+            raise RunFileError(f"{path}: {kind}: it has no /series to read")
         series = f["series"]
         ds = {"time": series["time"]}
         ds.update({f"d/{n}": v for n, v in series["diagnostics"].items()})
@@ -377,25 +387,30 @@ def load_checkpoint(path, like) -> tuple[object, dict]:
     """Load a checkpoint into the structure of the template pytree ``like``.
 
     Returns (state, meta): state has ``like``'s structure with jnp arrays holding the stored values
-    (placed like the template's arrays). Raises ValueError naming the leaf on a missing/extra leaf or
-    a shape/dtype mismatch.
+    (placed like the template's arrays). Raises RunFileError (a ValueError) for a file that is not a
+    whole checkpoint, and naming the leaf on a missing/extra leaf or a shape/dtype mismatch.
     """
     names, keys, leaves, treedef = _leaf_names(like)
+    check_complete(path, "checkpoint")
+    other = "(the checkpoint was written for another scene: a different size, particle count or physics)"
     with h5py.File(path, "r") as f:
+        if "state" not in f:
+            kind = "a run file (its series are read by `jaxbed plot`)" if "series" in f else "not a jaxbed checkpoint"
+            raise RunFileError(f"{path}: {kind}: it has no /state to resume from")
         group = f["state"]
         extra = sorted(set(group) - set(names))
         if extra:
-            raise ValueError(f"checkpoint has leaves not in the template: "
-                             f"{[group[n].attrs.get('key', n) for n in extra]}")
+            raise RunFileError(f"{path}: checkpoint has leaves not in the template: "
+                               f"{[group[n].attrs.get('key', n) for n in extra]} {other}")
         out = []
         for name, key, leaf in zip(names, keys, leaves):
             if name not in group:
-                raise ValueError(f"checkpoint leaf {key} missing from {path}")
+                raise RunFileError(f"checkpoint leaf {key} missing from {path} {other}")
             arr = group[name][()]
             ref = np.asarray(leaf) if not isinstance(leaf, jax.Array) else leaf
             if arr.shape != ref.shape or np.dtype(arr.dtype) != np.dtype(ref.dtype):
-                raise ValueError(f"checkpoint leaf {key}: stored {arr.dtype}{list(arr.shape)}, "
-                                 f"template {np.dtype(ref.dtype)}{list(ref.shape)}")
+                raise RunFileError(f"{path}: checkpoint leaf {key}: stored {arr.dtype}{list(arr.shape)}, "
+                                   f"this scene's {np.dtype(ref.dtype)}{list(ref.shape)} {other}")
             if isinstance(leaf, jax.Array):
                 out.append(jax.device_put(arr, leaf.sharding))
             else:

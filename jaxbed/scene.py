@@ -256,7 +256,13 @@ def _read_source(source) -> tuple[dict, str]:
         path = Path(source)
         if not path.is_file():
             raise SceneError(f"scene file {str(path)!r} does not exist")
-        return _parse_toml(path.read_text(encoding="utf-8"), f"scene file {str(path)!r}"), path.stem
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as err:
+            raise SceneError(f"scene file {str(path)!r} is not UTF-8 text (byte {err.object[err.start]:#04x} at "
+                             f"position {err.start}); scene files are TOML, which is UTF-8 — re-save it as "
+                             "UTF-8 (or is it a run file or checkpoint?)") from None
+        return _parse_toml(text, f"scene file {str(path)!r}"), path.stem
     if isinstance(source, str):
         names = _builtin_names()
         if source in names:

@@ -308,3 +308,30 @@ def test_truncated_run_file_is_refused_at_once(tmp_path):
     result = subprocess.run([sys.executable, "-m", "jaxbed", "plot", str(cut)], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 2 and "truncated" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_wrong_kind_or_broken_files_are_named(tmp_path):
+    """A checkpoint given to `read_run`, a run file given as a checkpoint, and an empty, zeroed, truncated
+    or mismatched checkpoint each raise RunFileError saying what the file is or what differs."""
+    from jaxbed.io import RunFileError
+
+    state = {"f": jnp.arange(6.0).reshape(2, 3), "step": jnp.asarray(3)}
+    ck = tmp_path / "ck.h5"
+    save_checkpoint(ck, state, meta={"step": 3})
+    with pytest.raises(RunFileError, match="a checkpoint"):
+        read_run(ck)
+    run = tmp_path / "run.h5"
+    with _writer(run) as w:
+        w.append_series(*_chunk(0))
+        w.close({"ok": True})
+    with pytest.raises(RunFileError, match="a run file"):
+        load_checkpoint(run, like=state)
+    with pytest.raises(RunFileError, match=r"leaf .*f.*stored float\d+\[2, 3\].*this scene's float\d+\[3, 2\]"):
+        load_checkpoint(ck, like={"f": jnp.zeros((3, 2)), "step": jnp.asarray(0)})
+    empty, zeroed, cut = tmp_path / "empty.h5", tmp_path / "zeroed.h5", tmp_path / "cut.h5"
+    empty.write_bytes(b"")
+    zeroed.write_bytes(bytes(4096))
+    cut.write_bytes(ck.read_bytes()[:1000])
+    for bad, fragment in ((empty, "not an HDF5 checkpoint"), (zeroed, "not an HDF5 checkpoint"), (cut, "truncated")):
+        with pytest.raises(RunFileError, match=fragment):
+            load_checkpoint(bad, like=state)

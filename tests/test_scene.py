@@ -362,3 +362,14 @@ def test_a_cylinder_that_can_touch_a_neighbour_through_two_periodic_images_is_wa
     assert f"{expected:.1f}°" in lines[0] and "0.02 m wide" in lines[0]
     bare = math.degrees(math.asin(6.0 / math.sqrt(40.0)) - math.atan(2.0 / 6.0))
     assert all(f"{bare:.1f}°" in w for w in scene(0.02, contact=False))  # without contacts δ_d = 0
+
+
+def test_scene_file_that_is_not_utf8_is_refused_with_a_message(tmp_path):
+    """A Latin-1 or binary file given as the scene is a SceneError naming the byte, not a UnicodeDecodeError."""
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    message = raises(str(latin), "is not UTF-8 text", "0xe9")
+    assert "latin.toml" in message
+    binary = tmp_path / "run.toml"
+    binary.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(range(256)))
+    raises(str(binary), "is not UTF-8 text")
