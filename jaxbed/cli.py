@@ -30,6 +30,29 @@ def _report(report) -> int:
     return EXIT_OK if report.ok or report.status == "paused" else EXIT_RUN_FAILED
 
 
+def memory_problem(needed: int) -> str | None:
+    """Why a scene whose arrays take `needed` bytes cannot run on this machine (None if it may): more
+    than its physical memory."""
+    import os
+
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: no check
+        return None
+    if needed > total:
+        return (f"the scene needs {needed / 2**30:.4g} GiB for its lattice populations alone, more than this "
+                f"machine's {total / 2**30:.4g} GiB of memory; reduce the domain or the resolution (dx, "
+                "cells_per_diameter), or run it on a larger machine")
+    return None
+
+
+def _scene_bytes(scene) -> int:
+    """Bytes of a resolved scene's (or a derksen preview's) largest arrays, the populations."""
+    if hasattr(scene, "memory"):
+        return scene.memory()["populations"]
+    return scene.population_bytes if scene.fluid.enabled else 0  # a dry run has no lattice
+
+
 def cmd_scenes(args) -> int:
     from .scene import builtin_scenes
 
@@ -53,6 +76,9 @@ def cmd_show(args) -> int:
         print(f"measured: a 64^3 regularized fluid step runs {scale:.3g}x the RESULTS.md time now",
               file=sys.stderr if args.toml else sys.stdout)
     scene = preview_scene(args.scene, args.set, scale=scale)
+    too_big = memory_problem(_scene_bytes(scene))
+    if too_big:
+        return _error(too_big)
     if args.toml:  # standard output is the TOML alone (`jaxbed show X --toml > x.toml`); the summary to stderr
         print(scene.summary(), file=sys.stderr)
         print(scene.to_toml())
@@ -107,11 +133,14 @@ def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | N
 def cmd_run(args) -> int:
     from .config import precision_scope
     from .driver import run_scene
-    from .scene import load_scene
+    from .scene import load_scene, preview_scene
 
     early = check_run_paths(args.scene, Path(args.out) if args.out else None, args.checkpoint, args.resume)
     if early:
         return _error(early)
+    too_big = memory_problem(_scene_bytes(preview_scene(args.scene, args.set)))  # before a bed is built
+    if too_big:
+        return _error(too_big)
     scene = load_scene(args.scene, args.set)
     for w in scene.warnings:
         print(f"warning: {w}", file=sys.stderr)

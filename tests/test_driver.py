@@ -196,3 +196,14 @@ def test_ctrl_c_stops_after_chunk_and_keeps_file(tmp_path):
     assert run["results"]["status"] == "interrupted"
     assert 0 < run["results"]["steps"] < 18432
     assert "interrupted by the user at step" in stderr
+
+
+def test_a_scene_larger_than_this_machine_is_refused_by_show_and_run(tmp_path):
+    """10⁴ cells per side: the populations alone exceed any machine's memory; `show` and `run` refuse it
+    with the figures (exit 2) instead of printing an estimate or dying in numpy."""
+    big = ["--set", "numerics.dx=1e-4", "--set", "domain.size=[1.0, 1.0, 1.0]"]
+    for command in (["show", "taylor_green"], ["run", "taylor_green", "--out", str(tmp_path / "x.h5")]):
+        result = _cli(*command, *big)
+        assert result.returncode == 2 and "GiB for its lattice populations" in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr
+    assert not (tmp_path / "x.h5").exists()
