@@ -722,6 +722,10 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     contact = _contact(data, {p.group for p in particles})
     numerics, units = _numerics(data, fluid, particles)
     shape = _grid(size, numerics)
+    for axis, cells in zip(AXES, shape):
+        if boundaries[axis] != "periodic" and cells < 2:
+            fail("domain.size", list(size), f"along {axis} the {boundaries[axis]} walls enclose {cells} cell; walls "
+                                            "need at least 2 cells between them (or make the axis periodic)")
     warnings: list[str] = []
     run, n_steps, record_every, field_every = _run(data, units.dt, warnings)
     if numerics.velocity_scale is not None:

@@ -373,3 +373,9 @@ def test_scene_file_that_is_not_utf8_is_refused_with_a_message(tmp_path):
     binary = tmp_path / "run.toml"
     binary.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(range(256)))
     raises(str(binary), "is not UTF-8 text")
+
+
+def test_a_walled_axis_of_one_cell_is_refused():
+    """`show` used to pass a no-slip axis one cell wide, which `run` then failed on with a traceback."""
+    raises("poiseuille", "along z the no_slip walls enclose 1 cell", "domain.size",
+           overrides=["domain.size=[4e-4, 4e-4, 1e-4]"])
