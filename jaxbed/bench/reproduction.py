@@ -145,7 +145,7 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     when there is none to read (absent, unreadable, interrupted or paused). γ, μ_bb and μ_ab are read from
     the run's resolved scene, the wall time from its /results; a failed run's outcome is left out."""
     from ..bed.metrics import max_overlap
-    from ..io import read_run
+    from ..io import RunFileError, read_run
     from ..metrics import lowest_point_depth
     from ..plots.derksen import domain_of, scene_of
     from ..plots.sweep import run_parameter
@@ -154,7 +154,7 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
         return None
     try:
         run = read_run(path, load_fields=False)
-    except (OSError, KeyError):
+    except (OSError, KeyError, RunFileError):
         return None
     res = run["results"] or {}
     if res.get("status") not in ("completed", "failed"):
