@@ -23,7 +23,7 @@ from ..ibm.kernels import Roma3
 from ..ibm.markers import MARKER_RETRACTION
 from .hydro import Coupling, internal_momentum, marker_reaction
 from .rigid import CYLINDER, integrate, net_gravity_force
-from .solid_fraction import shell_or_box, stencil_box
+from .solid_fraction import particle_box, shell_or_box, stencil_box
 
 
 def _internal(rho, u, particles, params, config):
@@ -60,7 +60,7 @@ def solid_groups(props, n_sub=SOLID_FRACTION_SAMPLES) -> tuple:
     free = ~np.asarray(props.fixed, bool)
     samples = np.broadcast_to(np.asarray(n_sub, int), kinds.shape)
     d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
-    boxes = np.ceil(np.where(kinds == CYLINDER, np.hypot(d, ell), d)).astype(int) + 2  # as `stencil_box`
+    boxes = np.array([particle_box(k, di, li) for k, di, li in zip(kinds.tolist(), d, ell)], int)
     keys = sorted(set(zip(kinds[free].tolist(), boxes[free].tolist(), samples[free].tolist())))
     groups = []
     for k, b, n in keys:

@@ -73,6 +73,12 @@ def stencil_box(props: ParticleProperties) -> int:
     return int(math.ceil(props.max_extent())) + 2
 
 
+def particle_box(kind: int, diameter: float, length: float) -> int:
+    """Static box (cells per axis) of one particle, as `stencil_box`: ceil(extent) + 2, the extent d for
+    a sphere and √(d² + ℓ²) for a cylinder (host int, lengths in cells)."""
+    return int(math.ceil(math.hypot(diameter, length) if kind == CYLINDER else diameter)) + 2
+
+
 def saturation_distance(n_sub: int, width: float | None = None) -> float:
     """w + √3 (1 − 1/n_sub)/2: cells whose centre lies at least this far from the surface have φ
     exactly 0 or 1 (module docstring)."""
@@ -109,7 +115,7 @@ def shell_or_box(kind: int, diameter: float, length: float, n_sub: int, box: int
 def sub_samples(kind: int, diameter: float, length: float, n_sub: int) -> int:
     """Sub-points evaluated per step for one free particle (host; the cost model's count): the cells
     sub-sampled (shell or whole box) times n_sub³. Lengths in cells."""
-    box = int(math.ceil(math.hypot(diameter, length) if kind == CYLINDER else diameter)) + 2
+    box = particle_box(kind, diameter, length)
     shell = shell_or_box(kind, diameter, length, n_sub, box)
     return (box**3 if shell is None else shell) * n_sub**3
 
