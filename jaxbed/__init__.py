@@ -1,6 +1,6 @@
 """jaxbed: differentiable particle-resolved solid–liquid simulation in JAX.
 
-Three trees (DESIGN.md §3): a static `Config`, traced `Params`, traced `State`; one pure
+Three trees (docs/design.md §3): a static `Config`, traced `Params`, traced `State`; one pure
 `step(state, params, config)`; rollouts as `lax.scan`; a host driver for scene files.
 jaxbed never changes `jax.config` (x64 is the caller's choice).
 """

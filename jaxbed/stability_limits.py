@@ -1,4 +1,4 @@
-"""The measured stability map applied to a scene before it runs (DESIGN.md §5, issue 7).
+"""The measured stability map applied to a scene before it runs (docs/design.md §5).
 
 The tables below are the unstable corners found by `jaxbed bench stability` (float32, the figures and
 the command are in benchmarks/RESULTS.md, "Stability map"); `jaxbed.bench.stability.limits(report)`

@@ -9,7 +9,7 @@ One step, from post-collision populations f* (State.f) to the next ones:
     collide     f* ← Ω(f, ρ, u, F)                                       (fluid/collision.py)
 
 This is collide → stream → boundaries → IBM → particles read from the streamed end: the
-particle (and later contact) stages of DESIGN.md §3 sit between `fields` and `collide`, where the
+particle (and later contact) stages of docs/design.md §3 sit between `fields` and `collide`, where the
 streamed velocity field is available and the force they produce enters the same step's collision.
 """
 

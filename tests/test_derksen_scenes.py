@@ -1,5 +1,5 @@
-"""Derksen scene files (`scenario = "derksen"`) and the built-in scenes of every case of the paper
-(issue 5): the cheap preview path against the paper's published figures (DESIGN.md §1), overrides,
+"""Derksen scene files (`scenario = "derksen"`) and the built-in scenes of every case of the paper:
+the cheap preview path against the paper's published figures (docs/design.md §1), overrides,
 errors that name the field before anything is built, `jaxbed show`/`scenes`, and one tiny scene
 resolved in full (bed built into a temporary cache)."""
 
@@ -13,7 +13,7 @@ from jaxbed.ibm.markers import marker_count
 from jaxbed.scenarios.derksen import MINI_CASE, DerksenCase
 from jaxbed.scene import SceneError, builtin_scenes, load_scene, preview_scene
 
-# Each built-in case as changes to the paper's base case (DESIGN.md §1, Table 1 and the results table).
+# Each built-in case as changes to the paper's base case (docs/design.md §1, Table 1 and the results table).
 # The horizontal series keeps the cylinder, liquid and gravity, so Ar = 1.1e5 (gamma - 1).
 HORIZONTAL = dict(orientation="horizontal")
 CASES = {
@@ -65,7 +65,7 @@ def test_builtin_previews_match_the_paper(name):
 
 
 def test_base_case_figures():
-    """256·256·448 nodes, 4850 bed spheres, g ≈ 3.36·10⁻⁴ (DESIGN.md §1), markers from the templates."""
+    """256·256·448 nodes, 4850 bed spheres, g ≈ 3.36·10⁻⁴ (docs/design.md §1), markers from the templates."""
     p = preview_scene("base_case")
     s = p.skeleton
     assert s.shape == (256, 256, 448) and s.n_cells == 29_360_128

@@ -1,4 +1,4 @@
-"""Extreme cases of DESIGN.md §5 (issue 7, deliverable 3): each either stays physical or fails loudly.
+"""Extreme cases of docs/design.md §5: each either stays physical or fails loudly.
 
 Lattice units. Already covered elsewhere and not repeated here:
   τ = 0.5005 with the regularized operator on the 3D Taylor–Green vortex, float64 32³ —

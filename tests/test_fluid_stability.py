@@ -1,4 +1,4 @@
-"""Stability at τ → 1/2 (DESIGN.md §5 extremes): 3D Taylor–Green vortex, 32³, Mach 0.1, float64.
+"""Stability at τ → 1/2 (docs/design.md §5 extremes): 3D Taylor–Green vortex, 32³, Mach 0.1, float64.
 
 Measured outcome on this project's CPU machine (energy E/E₀ after each 500 steps):
   τ = 0.5005: BGK and TRT(Λ=3/16) blow up (NaN) within 1000 steps; regularized decays smoothly

@@ -1,4 +1,4 @@
-"""Bed preparation (DESIGN.md §2): packing growth, cylinder beds, bed metrics, HDF5 cache.
+"""Bed preparation (docs/design.md §2): packing growth, cylinder beds, bed metrics, HDF5 cache.
 
 Host-side numpy/scipy, lattice units. Dry settling under gravity with damping (`settle_dry`) and the
 whole preparation (`prepare_bed`: grow, place, fix, settle, measure, cache) run the jitted dry

@@ -1,4 +1,4 @@
-"""Bed metrics (DESIGN.md §2 "Outcome metrics"): surface height z_bs, slab and bulk φ, contacts, Q6.
+"""Bed metrics (docs/design.md §2 "Outcome metrics"): surface height z_bs, slab and bulk φ, contacts, Q6.
 
 Host-side numpy/scipy, lattice units. Positions are (n, 3) centres; a `diameter` is a scalar or an
 (n,) array; `box` is (Lx, Ly, Lz); `periodic` flags the periodic axes (x, y by default).

@@ -1,4 +1,4 @@
-"""Bed preparation, steps (1)–(2) of DESIGN.md §2: random placement and hard-sphere growth.
+"""Bed preparation, its first two stages (docs/design.md §2): random placement and hard-sphere growth.
 
 Host-side numpy/scipy preprocessing (done once, then cached with `jaxbed.bed.store`), lattice units.
 The domain is periodic along the axes flagged in `periodic` (x, y by default) and bounded by flat
@@ -27,7 +27,7 @@ Sizes: the packing is grown in the given box to target_phi and then positions an
 that the diameter equals the requested one. `box_for` gives the height that makes n spheres of a
 diameter fill φ; with box=None this is used and the scale is 1. Use `PackingResult.box`.
 
-Cylinder beds (DESIGN.md §2): a sphere bed of diameter √2·d_c is built and every sphere replaced by a
+Cylinder beds (docs/design.md §2): a sphere bed of diameter √2·d_c is built and every sphere replaced by a
 randomly oriented cylinder d_c = ℓ_c, which fits inside its sphere (the circumscribed sphere of a
 cylinder d = ℓ has diameter √(d² + ℓ²) = √2·d_c), so the cylinders do not overlap. The paper's
 cylinders have the volume of a bed sphere d_b: π d_c³/4 = π d_b³/6, d_c = (2/3)^⅓ d_b, so their
@@ -293,7 +293,7 @@ def fixed_bottom_layer(positions, diameter, thickness: float = 1.5, bottom=None)
 
     Rule: z_centre < bottom + thickness·d, with `bottom` the lowest point of the lowest particle,
     min(z) − d/2, unless given (e.g. 0.0 for the floor). For a bed resting on the floor z = 0 this is
-    z_centre < 1.5 d_b: "the particles closest to z = 0 (a layer 1.5 d_b thick)" of DESIGN.md §1.
+    z_centre < 1.5 d_b: the fixed bottom layer of the paper's beds (docs/design.md §1).
     """
     z = np.asarray(positions, dtype=np.float64)[:, 2]
     d = float(np.mean(diameter))

@@ -1,4 +1,4 @@
-"""Bed preparation, step (3) of DESIGN.md §2: settle a grown packing dry under gravity, with damping.
+"""Bed preparation, its last stage (docs/design.md §2): settle a grown packing dry under gravity, with damping.
 
 `settle_dry` runs the dry simulation (`jaxbed.contacts.dry_simulation`: net gravity (ρ_p − 1)V g,
 the contact laws and velocity damping −γ m u, −γ L) in jitted chunks of `chunk` steps, re-run with
@@ -10,7 +10,7 @@ settles unshaken.
 
 `settle_wet` settles through the liquid instead (the coupled step, no damping; faithful, slower).
 
-`prepare_bed` is the whole of DESIGN.md §2 "Bed preparation": grow (`grow_packing`),
+`prepare_bed` is the whole of docs/design.md §2 "Bed preparation": grow (`grow_packing`),
 place on the floor z = 0 of the domain, fix the bottom layer, settle, measure (z_bs, bulk φ,
 coordination), optionally cached on disk keyed by a hash of every parameter.
 
@@ -171,7 +171,7 @@ def settle_dry(props: ParticleProperties, particles: ParticleState, box_shape, c
 def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, contact_params: ContactParams,
                gravity, *, tau: float, collision: str = "regularized", max_steps: int, chunk: int = 500,
                speed_tol=None, progress: bool = False, friction: bool = True, skin: float = 1.0) -> SettleResult:
-    """Settle bodies through the liquid (the faithful preparation of DESIGN.md §2): the coupled step —
+    """Settle bodies through the liquid (the faithful preparation of docs/design.md §2): the coupled step —
     lattice Boltzmann fluid at relaxation time `tau` with `collision`, immersed boundaries, the
     internal-fluid momentum, lubrication with the fluid's ν = (τ − ½)/3 and the contact laws — from
     rest, until the largest free-particle speed is below speed_tol (default 10⁻³·√(|g| d)). No

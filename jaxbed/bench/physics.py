@@ -1,5 +1,5 @@
 """'Model only what a scene requires', measured: the step of a reduced Derksen scene with each physics
-piece on and off (DESIGN.md §5, issue 7 deliverable 4).
+piece on and off (docs/design.md §5).
 
     jaxbed bench physics [--scene derksen_mini] [--steps 5] [--dry-steps 50] [--repeats 5]
                          [--out out.json] [--markdown out.md]

@@ -1,4 +1,4 @@
-"""Stability map (DESIGN.md §5, issue 7 deliverable 2): where each collision operator, coupling and
+"""Stability map (docs/design.md §5): where each collision operator, coupling and
 contact setting stays bounded, and how accurate it is where it does.
 
     jaxbed bench stability [--parts fluid particle contact] [--operators bgk trt regularized]
@@ -36,7 +36,7 @@ particle   one free sphere settling in a periodic (4d)²×8d box (its net weight
 contact    a dry bed of 64 spheres (ρ_b/ρ = 1.1, d = 4 and 8 cells, a jittered 4×4×4 lattice with
            gaps of ≈ 0.1 d dropped onto a wall in a periodic ≈ 4.4d × 4.4d box), μ ∈ FRICTIONS × stiffness
            k = s·k_paper with s ∈ STIFFNESS_SCALES (k_paper: 0.6 δ₀ compression under one sphere's
-           weight, DESIGN.md §1), lubrication on (ν = 0.01), δ₀ = 0.1. Gravity as in the paper
+           weight, docs/design.md §1), lubrication on (ν = 0.01), δ₀ = 0.1. Gravity as in the paper
            scaled to the resolution, g = 3.357·10⁻⁴ (16/d)³ (fixed Ar and τ: g Δt²/Δx ∝ d⁻³), and a
            velocity damping of 10 % per t_g = √(d/g') (g' = (ρ_b/ρ − 1) g/(ρ_b/ρ)), as in dry bed
            preparation (the tangential spring has no dashpot), for 300 t_g.

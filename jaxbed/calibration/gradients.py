@@ -1,4 +1,4 @@
-"""Gradient policies of a calibration (STYLE.md §8): how the Jacobian of the residuals is obtained.
+"""Gradient policies of a calibration: how the Jacobian of the residuals is obtained.
 
 A calibration needs J = ∂r/∂θ of the normalised residuals r (R,) with respect to the P fitted
 parameters: the gradient of the loss ½|r|² is Jᵀr and the Gauss–Newton curvature JᵀJ.

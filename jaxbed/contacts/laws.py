@@ -109,7 +109,7 @@ def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = 
     rule "formula": W = (2/3) d_e³ (ρ_b/ρ − 1) g, the paper's printed formula with d_e the volume-equivalent
                     diameter, d_e³ = 6V/π (d_e = d_b for a sphere: k ≈ 1.53; (3/2) d_b² ℓ for a cylinder)
     A short cylinder d_c = ℓ_c = (2/3)^⅓ d_b has the volume of a d_b sphere and so the same k under
-    either rule. DESIGN.md §1 keeps both rules as a documented choice.
+    either rule. docs/design.md §1 keeps both rules as a documented choice.
     """
     if rule not in WEIGHT_RULES:
         raise ValueError(f"stiffness rule = {rule!r}; valid: {sorted(WEIGHT_RULES)}")

@@ -1,7 +1,7 @@
 """Per-axis boundary kinds of the rectangular domain (static, hashable objects).
 
 Nodes sit at cell centres x_i = (i + 1/2) Δ, so the walls of a bounded axis lie half-way between the
-first/last node and its (absent) outside neighbour: at 0 and n Δ, as DESIGN.md §1 places them.
+first/last node and its (absent) outside neighbour: at 0 and n Δ, as docs/design.md §1 places them.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 A template is the set of Lagrangian marker points X_l on a particle surface, in the body frame
 (centre of the body at the origin; a cylinder's axis along body z), and the surface area ΔA_l each
-marker represents (lattice units, Δx = 1). Markers are spaced ≈ `spacing` apart (DESIGN.md §2:
+marker represents (lattice units, Δx = 1). Markers are spaced ≈ `spacing` apart (docs/design.md §2:
 0.6 Δx), so that the kernel supports of neighbouring markers overlap and no fluid leaks between them.
 
 Retraction. The marker shell may be moved inward by `retraction` (Breugem 2012 retracts it by a

@@ -1,4 +1,4 @@
-"""Derksen scene files: `scenario = "derksen"` (DESIGN.md §4), read, previewed cheaply, or built in full.
+"""Derksen scene files: `scenario = "derksen"` (docs/design.md §4), read, previewed cheaply, or built in full.
 
 A derksen scene has the top-level keys name, description, scenario and three tables:
 
