@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config
+from .contacts import nearest_gaps
 from .lattice import CS2
 from .params import Params
 from .state import State
@@ -50,6 +51,25 @@ def record(state: State, params: Params, config: Config) -> dict:
         out["particles"] = {"position": p.position, "velocity": p.velocity, "quaternion": p.quaternion,
                             "omega": p.omega}
     return out
+
+
+def tracked(state: State, params: Params, config: Config, bodies: tuple[int, ...], capacity: int) -> dict:
+    """One step's pose, velocity and smallest surface gap to another body (`contacts.nearest_gaps`; +inf
+    without contacts) of the bodies `bodies`: the per-step probe that places first contact to the step."""
+    p, idx = state.particles, jnp.asarray(bodies, jnp.int32)
+    if state.contacts is None:
+        gap = jnp.full((len(bodies),), jnp.inf, p.position.dtype)
+    else:
+        gap = nearest_gaps(p, params.particles, params.contacts, state.contacts, config.contacts, bodies, capacity)
+    return {"position": p.position[idx], "velocity": p.velocity[idx], "quaternion": p.quaternion[idx], "gap": gap}
+
+
+def tracked_to_si(records: dict, units: LatticeUnits) -> dict:
+    """Stacked lattice tracked series (k, K, ·) to SI: m, m/s, 1, m."""
+    return {"position": units.length_to_si(np.asarray(records["position"], np.float64)),
+            "velocity": units.velocity_to_si(np.asarray(records["velocity"], np.float64)),
+            "quaternion": np.asarray(records["quaternion"], np.float64),
+            "gap": units.length_to_si(np.asarray(records["gap"], np.float64))}
 
 
 def particles_to_si(records: dict, units: LatticeUnits) -> dict:

@@ -8,7 +8,6 @@ progress bar, and honours Ctrl-C by stopping cleanly after the current chunk.
 from __future__ import annotations
 
 import dataclasses
-import math
 import signal
 import threading
 import time
@@ -23,7 +22,7 @@ from tqdm.auto import tqdm
 
 from . import diagnostics as diag
 from .build import Simulation, build
-from .contacts import initial_contacts, overflowed, reallocate
+from .contacts import initial_contacts, overflowed, reallocate, tracked_pair_capacity
 from . import metrics
 from .io import RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
 from .rollout import rollout
@@ -52,12 +51,22 @@ class RunReport:
         return self.status == "completed"
 
 
-@partial(jax.jit, static_argnames=("config", "n_records", "save_every"))
-def _chunk(state, params, config, n_records, save_every):
-    return rollout(state, params, config, n_records, save_every, diag.record)
+@partial(jax.jit, static_argnames=("config", "n_records", "save_every", "tracked", "capacity"))
+def _chunk(state, params, config, n_records, save_every, tracked=(), capacity=0):
+    """One chunk: the records, and with `tracked` bodies (records, their every-step probe)."""
+    probe = partial(diag.tracked, bodies=tracked, capacity=capacity) if tracked else None
+    return rollout(state, params, config, n_records, save_every, diag.record, probe=probe)
 
 
 _initial_record = jax.jit(diag.record, static_argnames="config")
+_initial_tracked = jax.jit(diag.tracked, static_argnames=("config", "bodies", "capacity"))
+
+
+def _tracked_capacity(tracked, params, config) -> int:
+    """Static capacity of the tracked bodies' pair evaluation (`contacts.tracked_pair_capacity`)."""
+    if not tracked or config.contacts is None:
+        return 0
+    return tracked_pair_capacity(params.particles, tracked, config.contacts)
 
 
 @contextmanager
@@ -148,10 +157,7 @@ def _resume_capacity(path, state, params, config):
 
 def _chunk_plan(scene: Scene, start: int):
     """(n_records, save_every) blocks from `start` to the end; the last record falls on the last step."""
-    every = scene.record_every
-    chunk = scene.run.chunk_steps
-    if scene.field_every:
-        chunk = math.lcm(every, scene.field_every)
+    every, chunk = scene.record_every, scene.run.chunk_steps
     plan, step = [], start
     while step < scene.n_steps:
         n = min(chunk, scene.n_steps - step)
@@ -205,8 +211,10 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
         static = {"shape": np.array([p.shape for p in ps]), "diameter": np.array([p.diameter for p in ps]),
                   "length": np.array([p.length or 0.0 for p in ps]), "density": np.array([p.density for p in ps]),
                   "fixed": np.array([p.fixed for p in ps]), "group": np.array([p.group for p in ps])}
+    tracked = scene.tracked
+    capacity = _tracked_capacity(tracked, params, config)
     writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx,
-                       particles=static, n_particles=n_particles)
+                       particles=static, n_particles=n_particles, tracked=tracked)
 
     history = {name: [] for name in ("time", *diag.NAMES)}
 
@@ -223,8 +231,15 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
         _, u = macroscopic(s, params, config)
         writer.append_field(units.dt * int(s.step), units.velocity_to_si(np.asarray(u).transpose(3, 2, 1, 0)))
 
+    def record_tracked(steps, probes):
+        writer.append_tracked(units.dt * np.asarray(steps, float), diag.tracked_to_si(probes, units))
+
     if start == 0:
         record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_record(state, params, config)))
+        if tracked:
+            record_tracked([0], jax.tree.map(lambda x: np.asarray(x)[None],
+                                             _initial_tracked(state, params, config, bodies=tracked,
+                                                              capacity=capacity)))
         if field_shape:
             snapshot(state)
     writer.flush()
@@ -243,7 +258,8 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
                     if key not in compiled:
                         tc = time.perf_counter()
                         compiled[key] = _chunk.lower(previous, params, config=config, n_records=n_records,
-                                                     save_every=every).compile()
+                                                     save_every=every, tracked=tracked,
+                                                     capacity=capacity).compile()
                         compile_s += time.perf_counter() - tc
                     state, records = compiled[key](previous, params)
                     if not overflowed(state):
@@ -256,6 +272,10 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
                 records = jax.tree.map(np.asarray, records)
                 step = int(state.step)
                 steps = step - every * np.arange(n_records)[::-1]
+                if tracked:
+                    records, probes = records
+                    record_tracked(np.arange(step - n_records * every + 1, step + 1),
+                                   jax.tree.map(lambda x: x.reshape(n_records * every, *x.shape[2:]), probes))
                 series = record(steps, records)
                 if field_shape and step % scene.field_every == 0:
                     snapshot(state)

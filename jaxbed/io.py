@@ -2,13 +2,15 @@
 
 A run file is written by :class:`RunWriter` in HDF5 SWMR mode: a reader may open it with
 ``h5py.File(path, "r", swmr=True)`` while it grows, and after an abrupt stop it holds everything up
-to the last :meth:`RunWriter.flush`. Layout (DESIGN.md §4)::
+to the last :meth:`RunWriter.flush`. Layout (docs/design.md §4)::
 
     /                       attrs: jaxbed_version, scene (TOML text), dx, dt, tau, lattice_viscosity, ...
     /particles/<prop>       (N,)        static properties (shape, diameter, length, density, fixed, group)
     /series/time            (T,)        s
     /series/diagnostics/<d> (T,)
     /series/particles/{position (T,N,3) m, velocity (T,N,3) m/s, quaternion (T,N,4), omega (T,N,3) rad/s}
+    /series/tracked/{time (T',) s, position (T',K,3) m, velocity (T',K,3) m/s, quaternion (T',K,4),
+                     gap (T',K) m}    every step, for the K bodies of [run] track; attr `index` (K,)
     /fields/time            (S,)        s
     /fields/velocity        (S,nz,ny,nx,3) float32 m/s, one snapshot per chunk; sidecar <stem>.xdmf
     /results                attrs: scenario outcome, written by ``close(results)``
@@ -37,6 +39,8 @@ __all__ = ["RunWriter", "RunFileError", "check_complete", "read_run", "save_chec
 
 # Per-particle time series and their trailing width.
 PARTICLE_SERIES = {"position": 3, "velocity": 3, "quaternion": 4, "omega": 3}
+# Per-step series of the tracked bodies and their trailing width (0: one value per body).
+TRACKED_SERIES = {"position": 3, "velocity": 3, "quaternion": 4, "gap": 0}
 # Bounds (low, high) of the HDF5 file format: v110 is the oldest that supports SWMR, and capping
 # the high bound keeps files readable by HDF5 1.10+ (e.g. the one bundled with ParaView).
 _LIBVER = ("v110", "v110")
@@ -91,18 +95,20 @@ class RunWriter:
     ``origin`` (m, lower corner of the lattice) and ``jaxbed_version`` are added. particles: static
     (N,) arrays; string arrays are stored as UTF-8. diagnostics: names of the scalar series.
     n_particles: N of the per-particle series (0 = none). field_shape: (nz, ny, nx) lattice cells of
-    the velocity snapshots, or None for no snapshots.
+    the velocity snapshots, or None for no snapshots. tracked: indices of the bodies whose pose, velocity
+    and nearest gap are written every step (`append_tracked`).
     """
 
     def __init__(
         self, path, *, attrs: dict, particles: dict[str, np.ndarray] | None = None,
         diagnostics: Sequence[str], n_particles: int = 0,
         field_shape: tuple[int, int, int] | None = None, dx: float,
-        origin=(0.0, 0.0, 0.0),
+        origin=(0.0, 0.0, 0.0), tracked: Sequence[int] = (),
     ):
         self.path = pathlib.Path(path)
         self.diagnostics = tuple(_check_name(d) for d in diagnostics)
         self.n_particles = int(n_particles)
+        self.tracked = tuple(int(k) for k in tracked)
         self.field_shape = None if field_shape is None else tuple(int(n) for n in field_shape)
         self.dx = float(dx)
         self.origin = tuple(float(o) for o in origin)
@@ -130,6 +136,12 @@ class RunWriter:
                 sp = series.create_group("particles")
                 for name, width in PARTICLE_SERIES.items():
                     self._series_ds(sp, name, (self.n_particles, width))
+            if self.tracked:
+                tr = series.create_group("tracked")
+                tr.attrs["index"] = np.asarray(self.tracked, np.int64)
+                self._series_ds(tr, "time", ())
+                for name, width in TRACKED_SERIES.items():
+                    self._series_ds(tr, name, (len(self.tracked), width) if width else (len(self.tracked),))
             if self.field_shape is not None:
                 fields = f.create_group("fields")
                 self._series_ds(fields, "time", ())
@@ -187,6 +199,24 @@ class RunWriter:
         for name, (values, _) in data.items():
             self._append(series[name], values)
         self._append(series["time"], time)
+
+    def append_tracked(self, time: np.ndarray, series: dict[str, np.ndarray]) -> None:
+        """Append k steps of the tracked bodies: time (k,) s and each of `TRACKED_SERIES` (k, K[, w]) SI;
+        time is written last."""
+        self._check_open()
+        if not self.tracked:
+            raise ValueError("append_tracked: the writer was created with no tracked bodies")
+        time = np.atleast_1d(np.asarray(time, dtype=np.float64))
+        if set(series) != set(TRACKED_SERIES):
+            raise ValueError(f"tracked series must hold exactly {sorted(TRACKED_SERIES)}")
+        for name, width in TRACKED_SERIES.items():
+            shape = (time.shape[0], len(self.tracked)) + ((width,) if width else ())
+            if np.shape(series[name]) != shape:
+                raise ValueError(f"tracked series {name!r}: shape {np.shape(series[name])}, expected {shape}")
+        group = self._file["series/tracked"]
+        for name in TRACKED_SERIES:
+            self._append(group[name], np.asarray(series[name], np.float64))
+        self._append(group["time"], time)
 
     def append_field(self, time: float, velocity: np.ndarray) -> None:
         """Append one velocity snapshot (nz, ny, nx, 3) m/s at ``time`` s (stored float32), flush,
@@ -278,8 +308,9 @@ def check_complete(path, what: str = "run file") -> None:
 def read_run(path, *, load_fields: bool = True) -> dict:
     """Read a run file, finished or still being written (opened with ``swmr=True``).
 
-    Returns ``{"attrs", "time", "diagnostics", "particles", "series_particles", "fields",
-    "results"}``; absent parts are None. Series are cut to the length common to all of them, so a
+    Returns ``{"attrs", "time", "diagnostics", "particles", "series_particles", "tracked", "fields",
+    "results"}``; absent parts are None. ``tracked`` is ``{"index": (K,), "time": (T',), "position",
+    "velocity", "quaternion", "gap"}``, every step of the bodies of [run] track. Series are cut to the length common to all of them, so a
     file caught mid-append reads consistently. ``fields`` is ``{"time": (S,), "velocity":
     (S, nz, ny, nx, 3) array, or None if not load_fields}``.
     """
@@ -301,6 +332,12 @@ def read_run(path, *, load_fields: bool = True) -> dict:
             particles = {}
             for name, d in f["particles"].items():
                 particles[name] = d.asstr()[()] if h5py.check_string_dtype(d.dtype) else d[()]
+        tracked = None
+        if "tracked" in series:
+            tr = series["tracked"]
+            m = min(tr[name].shape[0] for name in ("time", *TRACKED_SERIES))
+            tracked = {"index": np.asarray(tr.attrs["index"]), "time": tr["time"][:m],
+                       **{name: tr[name][:m] for name in TRACKED_SERIES}}
         fields = None
         if "fields" in f:
             s = min(f["fields/time"].shape[0], f["fields/velocity"].shape[0])
@@ -313,6 +350,7 @@ def read_run(path, *, load_fields: bool = True) -> dict:
             "particles": particles,
             "series_particles": ({k[2:]: v for k, v in arrays.items() if k.startswith("p/")}
                                  if "particles" in series else None),
+            "tracked": tracked,
             "fields": fields,
             "results": _read_attrs(f["results"]),
         }
@@ -341,8 +379,18 @@ def read_segments(paths, *, load_fields: bool = False) -> dict:
     merged = dict(runs[0], time=cat([r["time"] for r in runs]),
                   diagnostics=cat([r["diagnostics"] for r in runs]),
                   series_particles=cat([r["series_particles"] for r in runs]),
+                  tracked=_cat_tracked([r["tracked"] for r in runs]),
                   fields=cat([r["fields"] for r in runs]), results=runs[-1]["results"])
     return merged
+
+
+def _cat_tracked(parts):
+    """The tracked series of consecutive segments joined in time (index from the first; None if none)."""
+    parts = [p for p in parts if p is not None]
+    if not parts:
+        return None
+    return {"index": parts[0]["index"],
+            **{k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in ("time", *TRACKED_SERIES)}}
 
 
 def _leaf_names(tree) -> tuple[list[str], list[str], list, object]:

@@ -1,11 +1,12 @@
-"""Outcome metrics of a Derksen run (DESIGN.md §2 "Outcome metrics"), from the particle series.
+"""Outcome metrics of a Derksen run (docs/design.md §2 "Outcome metrics"), from the particle series.
 
 All inputs in one consistent unit system (SI from a run file, or lattice units):
 
     z_a(t), u_za(t)     centre height and vertical velocity of the alien cylinder
     ψ(t)                angle of its axis with the vertical, degrees (0 = vertical)
-    first contact       first record where its surface gap to any bed particle is below δ₀
-    Re_i                |u_za| at first contact × d_a/ν
+    first contact       first step where its surface gap to any bed particle is below δ₀ (from the every-step
+                        series of [run] track; without it, the first record, up to a record interval late)
+    Re_i                |u_za| at first contact × d_a/ν (and, for comparison, at the first record past it)
     time to rest        first time after which |u_a| stays below rest_fraction·|u_za,i| (default 1 %)
     s                   final depth (z_bs − z_a∞)/d_b; Ψ∞ the final angle
     lowest point        depth of the cylinder's lowest point, s + ((ℓ_a/2)|cos Ψ∞| + (d_a/2) sin Ψ∞)/d_b:
@@ -33,6 +34,7 @@ class Outcome:
     penetration_depth: float
     final_angle_deg: float
     bed_surface: float
+    impact_reynolds_record: float = float("nan")
 
     def as_dict(self) -> dict:
         return dict(vars(self))
@@ -73,18 +75,27 @@ def rest_index(speeds, reference_speed, fraction: float = 0.01, start: int = 0) 
 
 
 def outcome(times, z, velocity, quaternions, gaps, *, d_a, d_b, nu, z_bs, contact_range,
-            rest_fraction: float = 0.01) -> Outcome:
+            rest_fraction: float = 0.01, dense=None) -> Outcome:
     """Outcome of one alien trajectory: times (T,), z (T,), velocity (T, 3), quaternions (T, 4),
-    gaps (T,) its smallest surface gap to the bed; sizes d_a, d_b, viscosity ν, bed surface z_bs."""
+    gaps (T,) its smallest surface gap to the bed, per record; sizes d_a, d_b, viscosity ν, bed surface z_bs.
+    `dense` = (times (T',), velocity (T', 3), gaps (T',)) of every step, if recorded: first contact and Re_i
+    are then taken at the step itself, the time to rest from the records that follow it."""
     times, z, velocity = np.asarray(times), np.asarray(z), np.asarray(velocity)
     i = first_contact_index(gaps, contact_range)
     nan = float("nan")
-    if i is None:
-        return Outcome(nan, nan, nan, nan, float(tilt_angle_deg(quaternions)[-1]), float(z_bs))
-    u_i = abs(float(velocity[i, 2]))
+    re_record = nan if i is None else abs(float(velocity[i, 2])) * d_a / nu
+    contact_time, u_i = (nan, nan) if i is None else (float(times[i]), abs(float(velocity[i, 2])))
+    if dense is not None:
+        t_d, v_d, g_d = (np.asarray(x) for x in dense)
+        k = first_contact_index(g_d, contact_range)
+        contact_time, u_i = (nan, nan) if k is None else (float(t_d[k]), abs(float(v_d[k, 2])))
+        i = None if k is None else int(np.searchsorted(times, contact_time))
+    if i is None or i >= len(times):
+        return Outcome(contact_time, u_i * d_a / nu, nan, nan, float(tilt_angle_deg(quaternions)[-1]),
+                       float(z_bs), re_record)
     r = rest_index(np.linalg.norm(velocity, axis=-1), u_i, rest_fraction, start=i)
-    return Outcome(float(times[i]), u_i * d_a / nu, nan if r is None else float(times[r]),
-                   float((z_bs - z[-1]) / d_b), float(tilt_angle_deg(quaternions)[-1]), float(z_bs))
+    return Outcome(contact_time, u_i * d_a / nu, nan if r is None else float(times[r]),
+                   float((z_bs - z[-1]) / d_b), float(tilt_angle_deg(quaternions)[-1]), float(z_bs), re_record)
 
 
 def bed_gaps(alien_positions, alien_quaternions, radius, half_length, bed_positions, bed_radius, lateral=None):
@@ -133,8 +144,12 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
         import tomllib
 
         nu = float(tomllib.loads(str(attrs["scene"]))["fluid"]["viscosity"])
+    dense, tracked = None, run.get("tracked")
+    if tracked is not None and a in np.asarray(tracked["index"]).tolist():
+        k = np.asarray(tracked["index"]).tolist().index(a)
+        dense = (tracked["time"], tracked["velocity"][:, k], tracked["gap"][:, k])
     return outcome(run["time"], pos[:, a, 2], vel[:, a], quat[:, a], gaps, d_a=d_a, d_b=d_b, nu=nu, z_bs=z_bs,
-                   contact_range=contact_range_cells * dx)
+                   contact_range=contact_range_cells * dx, dense=dense)
 
 
 def describe_intrusion(res: dict) -> str:

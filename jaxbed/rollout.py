@@ -1,7 +1,7 @@
 """Rollouts: `lax.scan` over steps, with a save function and a differentiation policy.
 
 The rollout never keeps full fields per step: a `save(state, params, config) -> pytree` is applied
-every `save_every` steps and only its output is stacked (STYLE.md §9).
+every `save_every` steps and only its output is stacked.
 """
 
 from __future__ import annotations
@@ -217,6 +217,19 @@ def advance(state: State, params: Params, config: Config, n_steps: int, policy: 
     return policy.scan(body, state, n_steps)
 
 
+def advance_probed(state: State, params: Params, config: Config, n_steps: int,
+                   probe: Callable[[State, Params, Config], object], policy: GradientPolicy = PlainScan()):
+    """`n_steps` steps, returning (final State, `probe(state)` after every step, stacked (n_steps, ...)).
+    The policy's step wrapper applies; nested-checkpoint policies scan the steps in one level here."""
+    config = policy.configure(config)
+
+    def body(s, _):
+        s = step(s, params, config)
+        return s, probe(s, params, config)
+
+    return lax.scan(policy.wrap(body), state, None, length=n_steps)
+
+
 def rollout(
     state: State,
     params: Params,
@@ -225,15 +238,20 @@ def rollout(
     save_every: int,
     save: Callable[[State, Params, Config], object],
     policy: GradientPolicy = PlainScan(),
+    probe: Callable[[State, Params, Config], object] | None = None,
 ):
     """`n_records · save_every` steps, returning (final State, stacked `save` outputs (n_records, ...)).
 
-    The record is taken after each block of `save_every` steps.
+    The record is taken after each block of `save_every` steps. With a `probe` (a small pytree per
+    step, e.g. one body's pose), the outputs are (records, probes), probes stacked (n_records, save_every, ...).
     """
 
     def block(s, _):
-        s = advance(s, params, config, save_every, policy)
-        return s, save(s, params, config)
+        if probe is None:
+            s = advance(s, params, config, save_every, policy)
+            return s, save(s, params, config)
+        s, dense = advance_probed(s, params, config, save_every, probe, policy)
+        return s, (save(s, params, config), dense)
 
     return lax.scan(block, state, None, length=n_records)
 

@@ -1,4 +1,4 @@
-"""Scene files (DESIGN.md §4): read a TOML scene, validate it before anything is traced, and
+"""Scene files (docs/design.md §4): read a TOML scene, validate it before anything is traced, and
 resolve it into a frozen `Scene` with its lattice figures (cells, Δx, Δt, τ, predicted Mach, steps).
 
 Every bad input raises `SceneError` naming the dotted field (`numerics.tau`, `particle[2].length`),
@@ -64,7 +64,7 @@ PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientat
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
                 "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width",
                 "stiffness_factor", "mode", "pairing", "lateral_range", "markers_per_pair")
-RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift")
+RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift", "track")
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -102,6 +102,11 @@ class Scene:
     @property
     def n_cells(self) -> int:
         return self.shape[0] * self.shape[1] * self.shape[2]
+
+    @property
+    def tracked(self) -> tuple[int, ...]:
+        """Indices of the particles in the groups of `run.track` (written every step)."""
+        return tuple(i for i, p in enumerate(self.particles) if p.group in self.run.track)
 
     def particle_groups(self) -> list[str]:
         """Group names in order of first appearance; a particle's group index points into this list."""
@@ -169,7 +174,7 @@ class Scene:
             "particle": [{k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(p).items()}
                          for p in self.particles] or None,
             "contact": {**vars(self.contact), "friction_pairs": dict(self.contact.friction_pairs)},
-            "run": dict(vars(self.run)),
+            "run": {**vars(self.run), "track": list(self.run.track)},
         }
         header = (f"jaxbed resolved scene: cells {self.shape[0]}x{self.shape[1]}x{self.shape[2]}, "
                   f"dx = {n.dx:.6g} m, dt = {n.dt:.6g} s, tau = {self.tau}, Mach = {self.mach:.4g}, "
@@ -572,7 +577,23 @@ def _grid(size: Vec3, n: NumericsSpec) -> tuple[int, int, int]:
     return tuple(shape)
 
 
-def _run(top: dict, dt: float, warnings: list[str]):
+LONG_RUN_STEPS = 10**7
+"""Runs longer than this many steps get a warning (a τ or dt mistake is the usual cause)."""
+
+
+def default_chunk(n_steps: int, record_every: int, field_every: int | None) -> int:
+    """Steps per jitted chunk: a multiple of the record interval near `DEFAULT_CHUNK_TARGET` and no longer
+    than the run, dividing the field interval (every snapshot ends a chunk), and the run too when a divisor
+    at least half as long as the longest candidate does (no tail chunk of another length to compile)."""
+    most = max(1, min(n_steps, DEFAULT_CHUNK_TARGET) // record_every)
+    lengths = [k * record_every for k in range(1, most + 1)]
+    if field_every:
+        lengths = [c for c in lengths if field_every % c == 0] or [record_every]
+    dividing = [c for c in lengths if n_steps % c == 0]
+    return max(dividing) if dividing and 2 * max(dividing) >= max(lengths) else max(lengths)
+
+
+def _run(top: dict, dt: float, warnings: list[str], groups: set[str]):
     if "run" not in top:
         raise SceneError("[run] is required (duration in s)")
     t = Table(top["run"], "run", RUN_KEYS)
@@ -591,17 +612,31 @@ def _run(top: dict, dt: float, warnings: list[str]):
     record_interval = t.number("record_interval", duration / 200.0, gt=0, unit="s")
     field_interval = t.number("field_interval", None, gt=0, unit="s")
     record_every, field_every = every("record_interval", record_interval), every("field_interval", field_interval)
-    base = math.lcm(record_every, field_every or 1)
+    if n_steps % record_every:  # the run ends on a record, and no short tail chunk is compiled for the rest
+        rounded = -(-n_steps // record_every) * record_every
+        warnings.append(f"run.duration = {duration:g} s is {n_steps} steps, not a whole number of record intervals "
+                        f"({record_every} steps); running {rounded} steps ({rounded * dt:.6g} s)")
+        n_steps = rounded
+    if field_every is not None and field_every % record_every:  # snapshots fall on records (chunk ends)
+        snapped = max(1, round(field_every / record_every)) * record_every
+        warnings.append(f"run.field_interval = {field_interval:g} s is {field_every} steps, not a whole number of "
+                        f"record intervals ({record_every} steps); a snapshot every {snapped} steps")
+        field_every = snapped
+    if n_steps > LONG_RUN_STEPS:
+        warnings.append(f"the run has {n_steps:.3g} steps (run.duration / dt); check dt (or tau) and the duration")
     chunk = t.integer("chunk_steps", None, ge=1)
-    if chunk is None:  # a multiple of `base` near DEFAULT_CHUNK_TARGET, dividing n_steps when it can
-        most = max(1, min(n_steps, DEFAULT_CHUNK_TARGET) // base)
-        whole = n_steps // base if n_steps % base == 0 else 0
-        chunk = base * max([k for k in range(1, most + 1) if whole % k == 0] if whole else [most])
-    elif chunk % base:
-        fail("run.chunk_steps", chunk, f"must be a multiple of {base} steps (record every {record_every}"
-                                       f"{f', field every {field_every}' if field_every else ''} steps)")
+    if chunk is None:
+        chunk = default_chunk(n_steps, record_every, field_every)
+    elif chunk % record_every or (field_every and field_every % chunk):
+        fail("run.chunk_steps", chunk, f"must be a multiple of the record interval, {record_every} steps"
+                                       + (f", and divide the field interval, {field_every} steps (every snapshot "
+                                          "ends a chunk)" if field_every else ""))
+    track = t.strings("track", ())
+    if unknown := [g for g in track if g not in groups]:
+        fail("run.track", list(track), f"no particle has the group {unknown[0]!r}; the groups are "
+                                       f"{sorted(groups) or 'none (no particles)'}")
     spec = RunSpec(duration, record_interval, field_interval, chunk, t.boolean("checkpoint", False),
-                   t.number("max_mass_drift", 1e-4, gt=0))
+                   t.number("max_mass_drift", 1e-4, gt=0), track)
     return spec, n_steps, record_every, field_every
 
 
@@ -727,7 +762,7 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
             fail("domain.size", list(size), f"along {axis} the {boundaries[axis]} walls enclose {cells} cell; walls "
                                             "need at least 2 cells between them (or make the axis periodic)")
     warnings: list[str] = []
-    run, n_steps, record_every, field_every = _run(data, units.dt, warnings)
+    run, n_steps, record_every, field_every = _run(data, units.dt, warnings, {p.group for p in particles})
     if numerics.velocity_scale is not None:
         velocity, source = numerics.velocity_scale, "numerics.velocity_scale"
     else:

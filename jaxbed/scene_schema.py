@@ -169,7 +169,8 @@ class ContactSpec:
 @dataclass(frozen=True)
 class RunSpec:
     """Run length and output: duration, record and field intervals (s), steps per jitted chunk
-    (a whole number of records and field snapshots), restart checkpoint, allowed relative mass drift."""
+    (a whole number of records and field snapshots), restart checkpoint, allowed relative mass drift,
+    and the particle groups whose pose, velocity and nearest surface gap are written every step (`track`)."""
 
     duration: float
     record_interval: float
@@ -177,6 +178,7 @@ class RunSpec:
     chunk_steps: int
     checkpoint: bool
     max_mass_drift: float
+    track: tuple[str, ...] = ()
 
 
 # ------------------------------------------------------------------------------ checked readers
@@ -287,6 +289,12 @@ class Table:
         if not isinstance(value, str):
             fail(self.field(key), value, f"expected a string, got {type_name(value)}")
         return value
+
+    def strings(self, key, default=MISSING) -> tuple[str, ...]:
+        value = self._get(key, default)
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            fail(self.field(key), value, "expected a list of strings")
+        return tuple(value)
 
     def choice(self, key, options: tuple[str, ...], default=MISSING) -> str:
         value = self._get(key, default)

@@ -42,6 +42,26 @@ def test_run_writes_readable_series_and_results(tmp_path):
     assert (tmp_path / "run.xdmf").exists()
 
 
+def test_snapshots_land_on_chunk_ends_and_the_run_on_a_record(tmp_path):
+    """A field interval of 35 steps over records of 12 becomes 36 (3 records) with a warning, the default chunk
+    divides it and never exceeds the run, and every snapshot is written; a duration of 125 steps, not a whole
+    number of records, runs on to the next record (132 steps) with a warning instead of a 5-step tail chunk."""
+    scene = load_scene("taylor_green", TG_SHORT[:2] + TG_SHORT[3:] + ["run.field_interval=0.0116",
+                                                                       "run.duration=0.0416"])
+    assert (scene.record_every, scene.field_every, scene.n_steps) == (12, 36, 132)
+    assert any("a snapshot every 36 steps" in w for w in scene.warnings)
+    assert any("running 132 steps" in w for w in scene.warnings)
+    assert 36 % scene.run.chunk_steps == 0 and scene.run.chunk_steps % 12 == 0
+    report = run_scene(scene, tmp_path / "run.h5", progress=False)
+    assert report.ok and report.step == 132
+    run = read_run(tmp_path / "run.h5")
+    np.testing.assert_allclose(run["fields"]["time"], scene.units.dt * np.array([0, 36, 72, 108]), rtol=1e-12)
+    np.testing.assert_allclose(run["time"][-1], scene.units.dt * 132, rtol=1e-12)
+    long = load_scene("taylor_green", ["numerics.tau=0.5000001"])
+    assert any("3.9e+08 steps" in w for w in long.warnings)
+    assert long.run.chunk_steps <= max(long.record_every, 1000)
+
+
 def test_restart_is_bit_identical(tmp_path):
     """2N steps in one go against N steps, a checkpoint, and N more from the checkpoint."""
     full = run_scene(_scene(0.04), tmp_path / "full.h5", progress=False)

@@ -8,6 +8,8 @@ from .assemble import (
     contact_loads,
     damping_loads,
     initial_contacts,
+    nearest_gaps,
+    tracked_pair_capacity,
     update_neighbours,
 )
 from .laws import ContactParams, paper_stiffness
@@ -30,10 +32,12 @@ __all__ = [
     "dry_system",
     "geometry",
     "initial_contacts",
+    "nearest_gaps",
     "overflowed",
     "reallocate",
     "paper_stiffness",
     "remap",
     "run_chunk",
+    "tracked_pair_capacity",
     "update_neighbours",
 ]

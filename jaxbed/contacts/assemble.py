@@ -16,6 +16,7 @@ Two models of a body pair (`ContactConfig.mode`):
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -93,9 +94,15 @@ class ContactConfig:
         if len(big) > 64 or len(big) == len(radius):
             big = np.zeros(0, int)
         small = np.setdiff1d(np.arange(len(radius)), big)
+        n_free = int(np.sum(~np.asarray(props.fixed, bool)))
+        if capacity is None and len(big):  # a big body lists many small ones: its share of the default
+            r_max, r_min = float(radius[small].max()), float(radius.min())
+            capacity = max(16, 10 * n_free) + sum(
+                min(len(radius) - 1, math.ceil(0.74 * ((radius[b] + 2.0 * r_max + reach + skin) / r_min) ** 3))
+                for b in big)
         grid = NeighbourGrid.create(lengths, periodic, float(radius[small].max()), len(kinds), skin, reach,
                                     capacity, cell_capacity, min_radius=float(radius.min()), big=tuple(big.tolist()),
-                                    n_free=int(np.sum(~np.asarray(props.fixed, bool))))
+                                    n_free=n_free)
         if mode == "marker_pair":
             if len(big) > 1:
                 raise ValueError(f"contact.mode = 'marker_pair': {len(big)} bodies more than twice the smallest "
@@ -270,6 +277,45 @@ def contact_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams
             wall_springs = jnp.stack(new_walls, axis=1)
     new_state = ContactState(pairs, springs if config.friction else None, wall_springs, state.rebuilds)
     return total_force, total_torque, new_state
+
+
+def nearest_gaps(p: ParticleState, props: ParticleProperties, cp: ContactParams, state: ContactState,
+                 config: ContactConfig, bodies: tuple[int, ...], capacity: int):
+    """(K,) smallest exact surface gap δ from each of `bodies` to any other body (walls excluded), over the
+    listed neighbour pairs, by the analytic pair geometry in either contact mode; +inf if none is listed.
+
+    Only the first `capacity` listed pairs that involve one of `bodies` are evaluated
+    (`tracked_pair_capacity` bounds how many there can be). A pair closer than the grid's reach is always
+    listed (the rebuild rule keeps every pair within R_i + R_j + reach), so no gap below the contact range
+    δ₀ is missed."""
+    markers = (cp.cylinder_markers, cp.cylinder_marker_weights)
+    r, h = 0.5 * props.diameter, 0.5 * props.length
+    pairs = state.pairs
+    body = jnp.asarray(bodies, jnp.int32)
+    involved = pairs.valid & jnp.any((pairs.i[None, :] == body[:, None]) | (pairs.j[None, :] == body[:, None]), 0)
+    (slot,) = jnp.nonzero(involved, size=min(int(capacity), pairs.i.shape[0]), fill_value=0)
+    use = involved[slot]
+    a, b = jnp.where(use, pairs.i[slot], 0), jnp.where(use, pairs.j[slot], 0)
+    xb = p.position[a] + minimum_image(p.position[b] - p.position[a], config.grid)
+    gap = jax.vmap(lambda i, j, xj: _pair_geometry(p.position[i], p.quaternion[i], props.kind[i], r[i], h[i], xj,
+                                                   p.quaternion[j], props.kind[j], r[j], h[j], markers, config)[0]
+                   )(a, b, xb)
+    gap = jnp.where(use, gap, jnp.inf)
+    mine = use[None, :] & ((a[None, :] == body[:, None]) | (b[None, :] == body[:, None]))
+    return jnp.min(jnp.where(mine, gap[None, :], jnp.inf), axis=1)
+
+
+def tracked_pair_capacity(props: ParticleProperties, bodies: tuple[int, ...], config: ContactConfig) -> int:
+    """An upper bound (host side) on the listed pairs that involve one of `bodies`. Body j is listed with k
+    when its centre lies within R_k + R_j + reach + skin (R the bounding radius), so the bodies listed with
+    k lie inside the ball of radius R_k + 2R_max + reach + skin; barely overlapping, they number at most its
+    volume over the smallest body volume V_min (sphere (π/6)d³, cylinder (π/4)d²ℓ), and at most N − 1."""
+    radius = np.asarray(bounding_radius(props), np.float64)
+    d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
+    volume = np.where(np.asarray(props.kind) == CYLINDER, 0.25 * np.pi * d * d * ell, np.pi / 6.0 * d**3)
+    reach = config.grid.reach + config.grid.skin
+    ball = [4.0 / 3.0 * np.pi * (radius[k] + 2.0 * radius.max() + reach) ** 3 for k in bodies]
+    return max(1, int(sum(min(len(radius) - 1, math.ceil(v / volume.min())) for v in ball)))
 
 
 def update_neighbours(p: ParticleState, props: ParticleProperties, state: ContactState,

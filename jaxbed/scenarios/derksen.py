@@ -1,6 +1,6 @@
 """The Derksen scenario: a heavy cylinder released above a granular bed, from the paper's inputs.
 
-J.J. Derksen, "Settling of heavy cylindrical particles in granular beds" (Table 1; DESIGN.md §1).
+J.J. Derksen, "Settling of heavy cylindrical particles in granular beds" (Table 1; docs/design.md §1).
 `DerksenCase` holds the dimensionless inputs — Archimedes number Ar = (γ − 1) g d_a³/ν², density
 ratios γ = ρ_a/ρ and ρ_b/ρ, aspect ratio ℓ_a/d_a, size ratio d_b/d_a, friction μ_bb and μ_ab, release
 gap h/d_b, domain in d_b — plus the numerics (cells per d_b, viscous steps d_b²/(νΔt) or τ).
@@ -9,7 +9,7 @@ included, from `jaxbed.bed.prepare_bed`, cached) that `jaxbed run` executes.
 
 Physical units: water (ρ = 1000 kg/m³, ν = 10⁻⁶ m²/s) and g = 9.81 m/s²; d_a then follows from Ar
 (2.24 mm at the base case, where the paper quotes 2 mm — one of the three printed inconsistencies
-kept as documented choices in DESIGN.md §1).
+kept as documented choices in docs/design.md §1).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class DerksenCase:
     bed_shape        "sphere" | "cylinder"; shaken: shake the bed before the release
     cells_per_db     d_b/Δx
     viscous_steps    d_b²/(νΔt) (the paper: 25 600 at 16 cells per d_b, τ = 0.53); or set `tau`
-    collision, precision, contact stiffness rule ("text" | "formula", DESIGN.md §1)
+    collision, precision, contact stiffness rule ("text" | "formula", docs/design.md §1)
     stiffness_scaling  "lattice": the rule as the paper words it at any resolution (0.6 δ₀ = 0.06 Δx
                      compression under one bed particle's net weight); "paper_resolution": the rule
                      evaluated at the paper's 16 cells per d_b and kept in units of d_b, i.e. k × 16/cells_per_db,
@@ -252,15 +252,8 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     A cylinder bed is prepared in a box as high as its grown (loose) sphere packing needs, which can
     exceed the domain; it settles well below `bed_depth_db` + the release height.
     """
-    from ..bed import prepare_bed
-
     fig = lattice_figures(c)
-    height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
-    bed = prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
-                      density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
-                      seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress,
-                      settling=c.bed_settling, tau=fig["tau"], collision=c.collision,
-                      stiffness_factor=stiffness_factor(c))
+    bed = derksen_bed(c, seed=seed, cache_dir=cache_dir, progress=progress)
     dx = fig["dx"]
     bed_kind = "cylinder" if bed.kind == "cylinder" else "sphere"
     particles = []
@@ -278,6 +271,20 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
                                       f"lowest point {lowest / fig['d_b']:.3g} d_b (released {c.gap_db:g} d_b above "
                                       f"the sphere bed's surface, {c.bed_depth_db:g} d_b); raise gap_db")
     return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
+
+
+def derksen_bed(c: DerksenCase, *, seed: int = 0, cache_dir=None, progress: bool = False):
+    """The case's bed (`jaxbed.bed.PreparedBed`, lattice units), prepared by `jaxbed.bed.prepare_bed` at the
+    case's resolution and gravity or loaded from `cache_dir`."""
+    from ..bed import prepare_bed
+
+    fig = lattice_figures(c)
+    height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
+    return prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
+                       density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
+                       seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress,
+                       settling=c.bed_settling, tau=fig["tau"], collision=c.collision,
+                       stiffness_factor=stiffness_factor(c))
 
 
 def stiffness_factor(c: DerksenCase) -> float:
@@ -318,5 +325,5 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
                     "stiffness_factor": stiffness_factor(c), "mode": c.contact_mode,
                     "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
-        "run": {"duration": duration, "record_interval": duration / records},
+        "run": {"duration": duration, "record_interval": duration / records, "track": ["alien"]},
     }
