@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -27,14 +28,16 @@ def _report(report) -> int:
         print("  " + describe_intrusion(res))
     if report.message:
         print(f"  {report.message}", file=sys.stderr)
+    if report.status == "interrupted":
+        if report.checkpoint is not None:
+            print(f"  checkpoint: {report.checkpoint} (continue with --resume {report.checkpoint})")
+        return 128 + int(report.signal or 2)  # 130 for Ctrl-C, 143 for SIGTERM
     return EXIT_OK if report.ok or report.status == "paused" else EXIT_RUN_FAILED
 
 
 def memory_problem(needed: int) -> str | None:
     """Why a scene whose arrays take `needed` bytes cannot run on this machine (None if it may): more
     than its physical memory."""
-    import os
-
     try:
         total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):  # not a POSIX system: no check
@@ -93,8 +96,6 @@ def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | N
     the restart file being resumed; their folders are created here and must be writable; the restart
     file must exist and be a whole HDF5 file. A restart file may be resumed and rewritten as the
     checkpoint (`--resume ck.h5 --checkpoint ck.h5`)."""
-    import os
-
     named = {"--out": out, "--checkpoint": checkpoint, "--resume": resume}
     paths = {flag: Path(p).expanduser().resolve() for flag, p in named.items() if p}
     scene_file = Path(scene).expanduser()
@@ -152,6 +153,10 @@ def cmd_run(args) -> int:
         report = run_scene(scene, out, checkpoint=args.checkpoint, resume=args.resume, progress=not args.quiet,
                            max_wall_s=args.max_wall)
     code = _report(report)
+    if report.in_flight:  # a second Ctrl-C: all is written; do not wait for the abandoned chunk to finish
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     if args.plot:
         from .plot import plot_run
 

@@ -33,8 +33,8 @@ from .step import macroscopic
 
 @dataclass
 class RunReport:
-    """What a run did. `status` is 'completed', 'paused' (wall-time budget), 'interrupted' or 'failed'
-    (see `message`)."""
+    """What a run did. `status` is 'completed', 'paused' (wall-time budget), 'interrupted' (by SIGINT or
+    SIGTERM: `signal`) or 'failed' (see `message`)."""
 
     path: Path
     status: str
@@ -45,6 +45,11 @@ class RunReport:
     message: str = ""
     results: dict = field(default_factory=dict)
     state: object = None
+    signal: int | None = None
+    checkpoint: Path | None = None
+    in_flight: bool = False
+    """A second signal left a chunk computing unread: exit the process at once (`os._exit`) rather than
+    wait for it at interpreter shutdown; everything is written by then."""
 
     @property
     def ok(self) -> bool:
@@ -69,26 +74,59 @@ def _tracked_capacity(tracked, params, config) -> int:
     return tracked_pair_capacity(params.particles, tracked, config.contacts)
 
 
+@dataclass
+class Interrupt:
+    """What the signal handlers saw: `signal` the first SIGINT/SIGTERM (stop after the chunk in flight),
+    `now` a second one (abandon the chunk in flight and stop with the last finished one). Until the run
+    file holds its first record (`armed` False) a signal stops at once with KeyboardInterrupt, as usual."""
+
+    signal: int | None = None
+    now: threading.Event = field(default_factory=threading.Event)
+    armed: bool = False
+
+    def is_set(self) -> bool:
+        return self.signal is not None
+
+
 @contextmanager
 def _interrupt_flag():
-    """Install a SIGINT handler that sets a flag (main thread only); restore it afterwards."""
-    flag = threading.Event()
+    """Install SIGINT and SIGTERM handlers recording an `Interrupt` (main thread only); restore them after."""
+    seen = Interrupt()
     if threading.current_thread() is not threading.main_thread():
-        yield flag
+        yield seen
         return
-    previous = signal.getsignal(signal.SIGINT)
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.getsignal(s) for s in signals}
 
     def handler(signum, frame):
-        if flag.is_set():  # a second Ctrl-C stops at once
-            signal.signal(signal.SIGINT, previous)
+        if not seen.armed:  # building the bed or the first record: nothing to save yet
             raise KeyboardInterrupt
-        flag.set()
+        if seen.is_set():
+            seen.now.set()
+        else:
+            seen.signal = signum
 
-    signal.signal(signal.SIGINT, handler)
+    for s in signals:
+        signal.signal(s, handler)
     try:
-        yield flag
+        yield seen
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s in signals:
+            signal.signal(s, previous[s])
+
+
+def _wait(tree, interrupted: Interrupt, poll_s: float = 0.05) -> bool:
+    """Wait for a dispatched computation's outputs in Python, so that a signal handler runs meanwhile;
+    False if a second signal asked to stop at once (the computation is then left to finish unread)."""
+    leaves = [x for x in jax.tree.leaves(tree) if hasattr(x, "is_ready")]
+    while not all(x.is_ready() for x in leaves):
+        if interrupted.now.is_set():
+            return False
+        time.sleep(poll_s)
+    return True
+
+
+SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C (SIGINT)", signal.SIGTERM: "SIGTERM"}
 
 
 def _fingerprint(scene: Scene) -> str:
@@ -173,11 +211,24 @@ def _chunk_plan(scene: Scene, start: int):
 def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool = True,
               snapshots: bool = True, max_wall_s: float | None = None) -> RunReport:
     """Run `scene`, writing the run file `out`. Optionally write a restart file `checkpoint` at the end
-    (and when stopped), or continue from the restart file `resume`. `max_wall_s`: pause (status
-    "paused") after the first chunk that ends past this many seconds of wall time, compile included —
-    with `checkpoint`, a long run is then continued call by call (`--resume`)."""
+    (and when stopped; `[run] checkpoint = true` puts one next to the run file), or continue from the
+    restart file `resume`. `max_wall_s`: pause (status "paused") after the first chunk that ends past this
+    many seconds of wall time, compile included — with `checkpoint`, a long run is then continued call by
+    call (`--resume`).
+
+    SIGINT (Ctrl-C) and SIGTERM stop the run after the chunk in flight, with its records, the checkpoint
+    and /results written (status "interrupted"); a second signal abandons the chunk in flight and stops
+    with the last finished one. The handlers stay installed until the files are written."""
+    with _interrupt_flag() as interrupted:
+        return _run_scene(scene, out, checkpoint, resume, progress, snapshots, max_wall_s, interrupted)
+
+
+def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots: bool, max_wall_s,
+               interrupted: Interrupt) -> RunReport:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if checkpoint is None and scene.run.checkpoint:  # [run] checkpoint = true: next to the run file
+        checkpoint = out.with_name(f"{out.stem}-checkpoint.h5")
     sim: Simulation = build(scene)
     config, params, units = sim.config, sim.params, sim.units
     state = sim.state
@@ -245,51 +296,59 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
     writer.flush()
 
     t0 = time.perf_counter()
-    compile_s, status, message, previous = 0.0, "completed", "", state
+    compile_s, status, message, previous, stop_signal, abandoned = 0.0, "completed", "", state, None, False
     compiled = {}
     bar = tqdm(total=scene.n_steps, initial=start, unit="step", disable=not progress, dynamic_ncols=True,
                desc=scene.name)
+    interrupted.armed = True
     try:
-        with _interrupt_flag() as interrupted:
-            for n_records, every in _chunk_plan(scene, start):
-                previous = state
-                for _ in range(8):  # a chunk that overflowed the neighbour list is re-run with more room
-                    key = (config, n_records, every)
-                    if key not in compiled:
-                        tc = time.perf_counter()
-                        compiled[key] = _chunk.lower(previous, params, config=config, n_records=n_records,
-                                                     save_every=every, tracked=tracked,
-                                                     capacity=capacity).compile()
-                        compile_s += time.perf_counter() - tc
-                    state, records = compiled[key](previous, params)
-                    if not overflowed(state):
-                        break
-                    config, previous = reallocate(previous, params, config,
-                                                  pairs_needed=int(state.contacts.pairs.count), overflowed_state=state)
-                else:
-                    raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list or the marker-pair "
-                                                "capacities still overflow after 8 enlargements", int(previous.step))
-                records = jax.tree.map(np.asarray, records)
-                step = int(state.step)
-                steps = step - every * np.arange(n_records)[::-1]
-                if tracked:
-                    records, probes = records
-                    record_tracked(np.arange(step - n_records * every + 1, step + 1),
-                                   jax.tree.map(lambda x: x.reshape(n_records * every, *x.shape[2:]), probes))
-                series = record(steps, records)
-                if field_shape and step % scene.field_every == 0:
-                    snapshot(state)
-                writer.flush()
-                bar.update(n_records * every)
-                bar.set_postfix_str(f"t={step * units.dt:.4g} s, Mach={series['max_mach'][-1]:.3f}")
-                diag.check(series, steps, mach_limit=scene.numerics.mach_limit,
-                           max_mass_drift=scene.run.max_mass_drift)
-                if interrupted.is_set():
-                    status, message = "interrupted", f"interrupted by the user at step {step}"
+        for n_records, every in _chunk_plan(scene, start):
+            previous = state
+            for _ in range(8):  # a chunk that overflowed the neighbour list is re-run with more room
+                key = (config, n_records, every)
+                if key not in compiled:
+                    tc = time.perf_counter()
+                    compiled[key] = _chunk.lower(previous, params, config=config, n_records=n_records,
+                                                 save_every=every, tracked=tracked,
+                                                 capacity=capacity).compile()
+                    compile_s += time.perf_counter() - tc
+                state, records = compiled[key](previous, params)
+                abandoned = not _wait((state, records), interrupted)
+                if abandoned or not overflowed(state):
                     break
-                if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s and step < scene.n_steps:
-                    status, message = "paused", f"wall-time budget {max_wall_s:g} s reached at step {step}"
-                    break
+                config, previous = reallocate(previous, params, config,
+                                              pairs_needed=int(state.contacts.pairs.count), overflowed_state=state)
+            else:
+                raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list or the marker-pair "
+                                            "capacities still overflow after 8 enlargements", int(previous.step))
+            if abandoned:
+                state = previous
+                status, message = "interrupted", (f"stopped at once by a second signal at step {int(state.step)} "
+                                                  "(the chunk in flight was discarded)")
+                break
+            records = jax.tree.map(np.asarray, records)
+            step = int(state.step)
+            steps = step - every * np.arange(n_records)[::-1]
+            if tracked:
+                records, probes = records
+                record_tracked(np.arange(step - n_records * every + 1, step + 1),
+                               jax.tree.map(lambda x: x.reshape(n_records * every, *x.shape[2:]), probes))
+            series = record(steps, records)
+            if field_shape and step % scene.field_every == 0:
+                snapshot(state)
+            writer.flush()
+            bar.update(n_records * every)
+            bar.set_postfix_str(f"t={step * units.dt:.4g} s, Mach={series['max_mach'][-1]:.3f}")
+            diag.check(series, steps, mach_limit=scene.numerics.mach_limit,
+                       max_mass_drift=scene.run.max_mass_drift)
+            if interrupted.is_set() and step < scene.n_steps:
+                status, message = "interrupted", (f"interrupted by {SIGNAL_NAMES[interrupted.signal]} at step "
+                                                  f"{step}")
+                break
+            if max_wall_s is not None and time.perf_counter() - t0 > max_wall_s and step < scene.n_steps:
+                status, message = "paused", f"wall-time budget {max_wall_s:g} s reached at step {step}"
+                break
+        stop_signal = interrupted.signal
     except diag.InstabilityError as err:
         status, message, state = "failed", str(err), previous
     finally:
@@ -316,4 +375,5 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
     if outcome is not None:
         results.update(outcome.as_dict())
     writer.close(results=results)
-    return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state)
+    return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state, stop_signal,
+                     None if checkpoint is None else Path(checkpoint), abandoned)

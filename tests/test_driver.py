@@ -195,27 +195,71 @@ def test_cli_show_and_scenes():
     assert "taylor_green" in result.stdout and "poiseuille" in result.stdout
 
 
-def test_ctrl_c_stops_after_chunk_and_keeps_file(tmp_path):
-    out = tmp_path / "p.h5"
+def _start_and_wait(args, out, records: int):
+    """Start `python -m jaxbed run ...`; return the process once the run file holds `records` records."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "jaxbed", "run", "poiseuille", "--out", str(out), "--quiet",
-                             "--set", "run.chunk_steps=96"], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "jaxbed", "run", *args, "--out", str(out), "--quiet"], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:
-        time.sleep(0.5)
+        time.sleep(0.2)
         try:
-            if out.exists() and len(read_run(out)["time"]) >= 3:
+            if out.exists() and len(read_run(out)["time"]) >= records:
                 break
         except OSError:
             pass
+    return proc
+
+
+def test_ctrl_c_stops_after_chunk_and_keeps_file(tmp_path):
+    """One Ctrl-C: the run stops after the chunk in flight, keeps its records and /results, and exits 130
+    (not 1, the code of a failed run)."""
+    out = tmp_path / "p.h5"
+    proc = _start_and_wait(["poiseuille", "--set", "run.chunk_steps=96"], out, 3)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 1, (stdout, stderr)
+    assert proc.returncode == 130, (stdout, stderr)
     run = read_run(out)
     assert run["results"]["status"] == "interrupted"
-    assert 0 < run["results"]["steps"] < 18432
-    assert "interrupted by the user at step" in stderr
+    assert 0 < run["results"]["steps"] < 18432 and run["results"]["steps"] == round(run["time"][-1] / run["attrs"]["dt"])
+    assert "interrupted by Ctrl-C (SIGINT) at step" in stderr
+
+
+def test_sigterm_is_a_ctrl_c_and_run_checkpoint_true_writes_one(tmp_path):
+    """SIGTERM (a batch system's stop) stops like Ctrl-C, exit 143; `[run] checkpoint = true` writes the
+    restart file next to the run file, and the run resumes from it to the end."""
+    out = tmp_path / "p.h5"
+    proc = _start_and_wait(["poiseuille", "--set", "run.chunk_steps=96", "--set", "run.checkpoint=true"], out, 3)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (stdout, stderr)
+    checkpoint = tmp_path / "p-checkpoint.h5"
+    assert checkpoint.exists() and "interrupted by SIGTERM" in stderr and str(checkpoint) in stdout
+    stopped = read_run(out)["results"]["steps"]
+    assert 0 < stopped < 18432
+    resumed = _cli("run", "poiseuille", "--quiet", "--set", "run.checkpoint=true", "--resume", str(checkpoint),
+                   "--out", str(tmp_path / "rest.h5"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert read_run(tmp_path / "rest.h5")["results"]["steps"] == 18432
+
+
+def test_a_second_ctrl_c_stops_at_once_with_the_last_finished_chunk(tmp_path):
+    """A 64³ Taylor–Green run in one chunk of 3000 steps (minutes here): the first Ctrl-C would wait for the
+    chunk, a second one abandons it; the process exits 130 within seconds, with /results and the checkpoint
+    of the last finished state (step 0)."""
+    out = tmp_path / "tg.h5"
+    big = ["taylor_green", "--set", "domain.size=[0.0128, 0.0128, 0.0128]", "--set", "run.duration=1.0",
+           "--set", "run.record_interval=0.25", "--checkpoint", str(tmp_path / "ck.h5")]
+    proc = _start_and_wait(big, out, 1)
+    time.sleep(3.0)  # into the first chunk
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    t0 = time.time()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and time.time() - t0 < 20, (stdout, stderr)
+    assert "stopped at once by a second signal at step 0" in stderr
+    assert read_run(out)["results"]["status"] == "interrupted" and (tmp_path / "ck.h5").exists()
 
 
 def test_a_scene_larger_than_this_machine_is_refused_by_show_and_run(tmp_path):
