@@ -300,7 +300,7 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     compiled = {}
     bar = tqdm(total=scene.n_steps, initial=start, unit="step", disable=not progress, dynamic_ncols=True,
                desc=scene.name)
-    interrupted.armed = True
+    interrupted.armed, written = True, start
     try:
         for n_records, every in _chunk_plan(scene, start):
             previous = state
@@ -334,6 +334,7 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
                 record_tracked(np.arange(step - n_records * every + 1, step + 1),
                                jax.tree.map(lambda x: x.reshape(n_records * every, *x.shape[2:]), probes))
             series = record(steps, records)
+            written = step
             if field_shape and step % scene.field_every == 0:
                 snapshot(state)
             writer.flush()
@@ -350,7 +351,10 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
                 break
         stop_signal = interrupted.signal
     except diag.InstabilityError as err:
-        status, message, state = "failed", str(err), previous
+        # the file holds the failing chunk's records (they show the failure); the state kept, and checkpointed,
+        # is the last one whose chunk passed every diagnostic
+        status, message, failed_at = "failed", str(err), err.step
+        state = previous
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -359,6 +363,11 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     results = {"status": status, "message": message, "steps": step, "time": step * units.dt,
                "wall_s": wall, "compile_s": compile_s,
                "mlups": n_cells * (step - start) / run_s / 1e6}
+    if status == "failed":
+        results.update(failed_at_step=failed_at, steps_recorded=written, healthy_step=step)
+        message += (f"; the run file holds records to step {written}; the last state that passed every check is "
+                    f"step {step}" + (" (the checkpoint holds it)" if checkpoint is not None else ""))
+        results["message"] = message
     if status == "completed":
         results.update(evaluate(scene, sim, state, {k: np.asarray(v) for k, v in history.items()}))
     if checkpoint is not None:

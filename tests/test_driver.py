@@ -128,7 +128,14 @@ def test_failed_diagnostic_stops_with_step_and_name(tmp_path):
     assert report.status == "failed"
     assert "mass_drift" in report.message and "step 12" in report.message
     run = read_run(tmp_path / "run.h5")  # what was written stays readable
-    assert run["results"]["status"] == "failed" and len(run["time"]) >= 2
+    res = run["results"]
+    assert res["status"] == "failed" and len(run["time"]) >= 2
+    # the summary and /results agree with the file: records to the failing chunk's end, the step that failed,
+    # and the last state whose chunk passed every check (the one returned)
+    dt = run["attrs"]["dt"]
+    assert res["steps_recorded"] == round(run["time"][-1] / dt) and res["failed_at_step"] == 12
+    assert res["steps"] == res["healthy_step"] == report.step == int(report.state.step) < res["failed_at_step"]
+    assert f"records to step {res['steps_recorded']}" in report.message
 
 
 def test_check_names_nan_and_mach():
