@@ -8,16 +8,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config
-from .contacts import nearest_gaps
+from .contacts import bounding_radius, nearest_gaps
 from .lattice import CS2
 from .params import Params
 from .state import State
 from .step import streamed_fields
 from .units import LatticeUnits
 
-NAMES = ("mass", "mass_drift", "max_speed", "max_mach", "kinetic_energy", "max_particle_speed", "contact_pairs")
-"""Diagnostics written to /series/diagnostics (SI units: kg, 1, m/s, 1, J, m/s, count). A dry run has no
-fluid: its fluid entries are zero. `contact_pairs` counts the listed neighbour pairs."""
+NAMES = ("mass", "mass_drift", "max_speed", "max_mach", "kinetic_energy", "max_particle_speed", "max_surface_speed",
+         "particle_mach", "contact_pairs")
+"""Diagnostics written to /series/diagnostics (SI units: kg, 1, m/s, 1, J, m/s, m/s, 1, count). A dry run has
+no fluid: its fluid entries are zero. `max_surface_speed` is the largest |ω| R of a particle (R its bounding
+radius), `particle_mach` the larger of it and the largest particle speed over the lattice sound speed (0 in a
+dry run):
+a particle the coupling has spun or thrown off (light bodies near ρ_p/ρ = 1) is stopped by the Mach limit
+like the fluid. `contact_pairs` counts the listed neighbour pairs."""
 
 
 def fluid_diagnostics(state: State, params: Params, config: Config) -> dict:
@@ -41,13 +46,19 @@ def fluid_diagnostics(state: State, params: Params, config: Config) -> dict:
 def record(state: State, params: Params, config: Config) -> dict:
     """What the driver saves per record: fluid diagnostics and, with particles, their pose/velocities."""
     out = {"fluid": fluid_diagnostics(state, params, config)}
-    out["fluid"]["max_particle_speed"] = jnp.zeros((), config.dtype)
-    out["fluid"]["contact_pairs"] = jnp.zeros((), jnp.int32)
+    zero = jnp.zeros((), config.dtype)
+    out["fluid"].update(max_particle_speed=zero, max_surface_speed=zero, particle_mach=zero,
+                        contact_pairs=jnp.zeros((), jnp.int32))
     if state.contacts is not None:
         out["fluid"]["contact_pairs"] = state.contacts.pairs.count
     if state.particles is not None:
         p = state.particles
         out["fluid"]["max_particle_speed"] = jnp.sqrt(jnp.max(jnp.sum(p.velocity**2, axis=-1)))
+        spin = jnp.sqrt(jnp.sum(p.omega**2, axis=-1)) * bounding_radius(params.particles)
+        out["fluid"]["max_surface_speed"] = jnp.max(spin)
+        if config.fluid:  # a dry run has no lattice sound speed
+            fastest = jnp.maximum(out["fluid"]["max_particle_speed"], out["fluid"]["max_surface_speed"])
+            out["fluid"]["particle_mach"] = fastest / math.sqrt(CS2)
         out["particles"] = {"position": p.position, "velocity": p.velocity, "quaternion": p.quaternion,
                             "omega": p.omega}
     return out
@@ -91,6 +102,8 @@ def to_si(records: dict, units: LatticeUnits, n_cells: int, mass_excess0: float)
         "max_mach": speed / math.sqrt(CS2),
         "kinetic_energy": np.asarray(records["kinetic_energy"], np.float64) * units.rho * units.dx**5 / units.dt**2,
         "max_particle_speed": units.velocity_to_si(np.asarray(records["max_particle_speed"], np.float64)),
+        "max_surface_speed": units.velocity_to_si(np.asarray(records["max_surface_speed"], np.float64)),
+        "particle_mach": np.asarray(records["particle_mach"], np.float64),
         "contact_pairs": np.asarray(records["contact_pairs"], np.float64),
     }
 
@@ -111,6 +124,12 @@ def check(series: dict, steps: np.ndarray, *, mach_limit: float, max_mass_drift:
                 raise InstabilityError(f"step {step}: diagnostic {name} is {series[name][i]} (NaN/Inf) — the "
                                        "run went unstable; lower the Mach number (smaller dt) or raise tau, or "
                                        "use collision = 'regularized'", int(step))
+        if series["particle_mach"][i] > mach_limit:
+            raise InstabilityError(f"step {step}: a particle moves at Mach {series['particle_mach'][i]:.4g} (speed "
+                                   f"{series['max_particle_speed'][i]:.4g} m/s, surface speed from its spin "
+                                   f"{series['max_surface_speed'][i]:.4g} m/s), above numerics.mach_limit = "
+                                   f"{mach_limit:g}: the coupling has run away (light particles near ρ_p/ρ = 1 need "
+                                   "numerics.virtual_mass = 1, or more cells per diameter)", int(step))
         if series["max_mach"][i] > mach_limit:
             raise InstabilityError(f"step {step}: max_mach = {series['max_mach'][i]:.4g} exceeds "
                                    f"numerics.mach_limit = {mach_limit:g} (max_speed = "

@@ -138,6 +138,21 @@ def test_failed_diagnostic_stops_with_step_and_name(tmp_path):
     assert f"records to step {res['steps_recorded']}" in report.message
 
 
+def test_a_runaway_light_sphere_is_stopped_by_the_particle_mach_check(tmp_path):
+    """ρ_p/ρ = 1.0001 at 6 cells per diameter without the virtual mass: the internal-fluid coupling spins the
+    sphere up until its surface moves faster than the lattice can carry (it used to end "completed" with |ω|
+    grown 10⁶×); the particle Mach check stops it, naming the spin, before anything is NaN."""
+    scene = load_scene("settling_sphere", ["particle[0].density=1000.1", "numerics.dx=1.866666666667e-4",
+                                           "run.duration=0.35", "run.record_interval=0.01"])
+    report = run_scene(scene, tmp_path / "light.h5", progress=False)
+    assert report.status == "failed" and "a particle moves at Mach" in report.message, report.message
+    assert "surface speed from its spin" in report.message
+    d = read_run(tmp_path / "light.h5")["diagnostics"]
+    bad = int(np.nonzero(d["particle_mach"] > scene.numerics.mach_limit)[0][0])
+    assert np.all(np.isfinite(d["max_speed"][:bad + 1]))  # caught while the fluid was still finite
+    assert d["max_surface_speed"][bad] > d["max_particle_speed"][bad]  # a runaway spin, not a fall
+
+
 def test_check_names_nan_and_mach():
     series = {name: np.array([0.0, 0.0]) for name in diag.NAMES}
     series["max_speed"] = np.array([0.01, np.nan])
@@ -146,6 +161,10 @@ def test_check_names_nan_and_mach():
     series["max_speed"][:] = 0.0
     series["max_mach"] = np.array([0.1, 0.4])
     with pytest.raises(diag.InstabilityError, match="step 20: max_mach = 0.4 exceeds"):
+        diag.check(series, np.array([10, 20]), mach_limit=0.3, max_mass_drift=1e-3)
+    series["max_mach"][:] = 0.0
+    series["particle_mach"] = np.array([0.0, 0.35])
+    with pytest.raises(diag.InstabilityError, match="step 20: a particle moves at Mach 0.35"):
         diag.check(series, np.array([10, 20]), mach_limit=0.3, max_mass_drift=1e-3)
 
 
