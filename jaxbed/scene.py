@@ -17,6 +17,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .scene_schema import (
     CONTACT_MODES,
     CONTACT_PAIRINGS,
@@ -736,6 +738,47 @@ def _periodic_image_warnings(particles, size, boundaries, reach: float) -> list[
     return out
 
 
+OVERLAP_TOLERANCE = 0.3
+"""Largest initial overlap accepted between two bodies, in units of the smaller one's diameter. A bed at rest
+overlaps by a few δ₀ at the paper's stiffness in units of d_b (≈ 0.01–0.03 d_b), but the paper's 4850-sphere bed
+settled at 6 cells per d_b with the stiffness in lattice units (`stiffness_scaling = "lattice"`) presses its
+lowest free spheres 0.21 d_b into the fixed layer; coincident or half-overlapping bodies are refused."""
+
+
+def _check_placement(particles, size, boundaries) -> None:
+    """Refuse a body at least as wide as a periodic period it spans (it would touch itself), and two bodies
+    that overlap by more than `OVERLAP_TOLERANCE` of the smaller diameter: spheres by their exact distance,
+    pairs with a cylinder when even their inscribed spheres (radius min(d, ℓ)/2) overlap that much (minimum
+    image on periodic axes)."""
+    if not particles:
+        return
+    periodic = np.array([boundaries[a] == "periodic" for a in AXES])
+    period = np.asarray(size, float)
+    for i, p in enumerate(particles):
+        extent = p.diameter if p.shape != "cylinder" else min(p.diameter, p.length)
+        for axis, per, length in zip(AXES, periodic, period):
+            if per and extent >= length:
+                fail(f"particle[{i}].diameter", p.diameter, f"the body is at least as wide as the periodic {axis} "
+                                                            f"extent {length:g} m: it would touch its own image")
+    x = np.array([p.position for p in particles], float)
+    inner = np.array([0.5 * (p.diameter if p.shape != "cylinder" else min(p.diameter, p.length)) for p in particles])
+    sphere = np.array([p.shape != "cylinder" for p in particles])
+    for start in range(0, len(x), 512):  # rows in blocks: 512 × N distances at a time
+        rows = slice(start, start + 512)
+        d = x[None, :, :] - x[rows, None, :]
+        d = np.where(periodic, d - period * np.round(d / period), d)
+        overlap = inner[rows, None] + inner[None, :] - np.sqrt(np.sum(d * d, axis=-1))
+        limit = OVERLAP_TOLERANCE * 2.0 * np.minimum(inner[rows, None], inner[None, :])
+        bad = (overlap > limit) & (np.arange(len(x))[None, :] > np.arange(len(x))[rows, None])
+        if bad.any():
+            a, b = (int(v) for v in np.argwhere(bad)[0])
+            a += start
+            kind = "spheres" if sphere[a] and sphere[b] else "bodies (their inscribed spheres)"
+            fail(f"particle[{b}].position", list(particles[b].position),
+                 f"the {kind} particle[{a}] and particle[{b}] overlap by {overlap[a - start, b]:.3g} m, more than "
+                 f"{OVERLAP_TOLERANCE:g} of the smaller diameter; move them apart")
+
+
 def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     """Validate a scene dict (after overrides) and resolve it; raises SceneError.
 
@@ -754,6 +797,7 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     if not isinstance(plist, list):
         fail("particle", plist, "expected an array of tables [[particle]]")
     particles = tuple(_particle(i, p, size, boundaries) for i, p in enumerate(plist))
+    _check_placement(particles, size, boundaries)
     contact = _contact(data, {p.group for p in particles})
     numerics, units = _numerics(data, fluid, particles)
     shape = _grid(size, numerics)

@@ -379,3 +379,18 @@ def test_a_walled_axis_of_one_cell_is_refused():
     """`show` used to pass a no-slip axis one cell wide, which `run` then failed on with a traceback."""
     raises("poiseuille", "along z the no_slip walls enclose 1 cell", "domain.size",
            overrides=["domain.size=[4e-4, 4e-4, 1e-4]"])
+
+
+def test_overlapping_bodies_and_bodies_wider_than_their_period_are_refused():
+    """Coincident and half-overlapping spheres (and across the periodic x boundary), a cylinder whose
+    inscribed sphere sits inside a sphere, and a sphere as wide as the periodic box are refused naming both
+    bodies; spheres touching with an overlap of 0.05 d (a bed at rest) are accepted."""
+    at = lambda x, y=5e-4, z=1e-3, **kw: {**SPHERE, "position": [x, y, z], **kw}  # noqa: E731
+    raises(scene(particles=[at(5e-4), at(5e-4)]), "particle[1].position", "particle[0] and particle[1] overlap")
+    raises(scene(particles=[at(5e-4), at(6e-4)]), "overlap by 0.0001 m")
+    raises(scene(particles=[at(0.5e-4), at(9.5e-4)]), "overlap")  # 1e-4 apart through the periodic x boundary
+    cylinder = at(6e-4, shape="cylinder", length=4e-4, orientation="vertical")
+    raises(scene(particles=[at(5e-4), cylinder]), "inscribed spheres")
+    load_scene(scene(particles=[at(3e-4), at(3e-4 + 1.9e-4)]))  # 1e-5 m = 0.05 d into each other
+    raises(scene(particles=[at(5e-4, diameter=1e-3, fixed=True)]), "particle[0].diameter",
+           "at least as wide as the periodic x extent")
