@@ -86,7 +86,7 @@ def contact_params(scene: Scene, props: ParticleProperties, dtype) -> ContactPar
                                 lubrication_range=c.lubrication_range,
                                 viscosity=units.viscosity_to_lattice(scene.fluid.viscosity),
                                 damping=c.damping * units.dt, friction_width=c.friction_width,
-                                contact_width=c.contact_width, dtype=dtype)
+                                contact_width=c.contact_width, restitution=c.restitution, dtype=dtype)
 
 
 def _with_contacts(scene: Scene, config, params, state):

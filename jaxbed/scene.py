@@ -64,7 +64,7 @@ SOLID_FRACTION_SAMPLES_RANGE = (2, 8)  # per cell axis; the smoothing width 1/n_
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
 CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
-                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width",
+                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width", "restitution",
                 "stiffness_factor", "mode", "pairing", "lateral_range", "markers_per_pair")
 RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift", "track")
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
@@ -494,7 +494,15 @@ def _contact(top: dict, groups: set[str]) -> ContactSpec:
                        t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"),
                        t.number("stiffness_factor", 1.0, gt=0, unit=""),
                        t.choice("mode", CONTACT_MODES, "analytic"), t.choice("pairing", CONTACT_PAIRINGS, "all"),
-                       t.number("lateral_range", 1.0, gt=0, unit="cells"), t.integer("markers_per_pair", 0, ge=0))
+                       t.number("lateral_range", 1.0, gt=0, unit="cells"), t.integer("markers_per_pair", 0, ge=0),
+                       _restitution(t))
+
+
+def _restitution(t: Table) -> float:
+    e = t.number("restitution", 1.0, gt=0, le=1, unit="")
+    if e < 1 and t.data.get("mode", "analytic") != "analytic":
+        fail("contact.restitution", e, "a normal dashpot (e < 1) is implemented for contact.mode = 'analytic' only")
+    return e
 
 
 def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:

@@ -135,7 +135,8 @@ class ContactSpec:
     "text" (the net weight of the particle's own volume: π/6 d³ a sphere, π/4 d²ℓ a cylinder) or "formula"
     ((2/3) d_e³, d_e the volume-equivalent diameter), a factor on either k (default 1); spring range δ₀ and
     lubrication range δ_d (cells), the neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width
-    (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard).
+    (0 = the paper's hard switch) and the smoothing width of the spring onset (cells; 0 = hard), and the
+    coefficient of restitution e of a normal dashpot (1, the paper's: none; analytic mode only).
     `mode`: "analytic" (one contact per body pair at the exact closest points) or "marker_pair" (the paper's
     Eqs. 1–3 between surface markers, `jaxbed.contacts.marker_pairs`), with its `pairing` ("all" | "nearest"),
     lateral range λ (cells) and markers kept per body pair (0: derived from the templates)."""
@@ -157,6 +158,7 @@ class ContactSpec:
     pairing: str = "all"
     lateral_range: float = 1.0
     markers_per_pair: int = 0
+    restitution: float = 1.0
 
     def friction_between(self, group_a: str, group_b: str) -> float:
         """μ for a pair of groups (order does not matter)."""

@@ -586,3 +586,41 @@ def test_unequal_cylinders_collide_conserving_momentum():
         w_body = np.asarray(quat.to_matrix(p.quaternion[k])).T @ np.asarray(p.omega[k])
         energy += 0.5 * m[k] * float(np.sum(np.asarray(p.velocity[k]) ** 2)) + 0.5 * float(np.sum(inertia * w_body**2))
     assert 0.85 < energy / (0.5 * np.sum(m) * 1e-4) < 1.0
+
+
+@pytest.mark.parametrize("e", [1.0, 0.8, 0.5])
+def test_restitution_coefficient_gives_the_analytic_rebound(e):
+    """A dry sphere (d = 8, density ratio 2, k = 1.2) hitting a wall at 0.01, and two such spheres head-on:
+    the linear spring–dashpot with ζ = −ln e/√(π² + ln² e) rebounds at e times the approach speed — exactly
+    for the continuous-time model; the explicit step's error is within 2 % here (the contact lasts ≈ 47–67
+    steps). e = 1 (the paper's) compiles no dashpot and rebounds elastically (0.1 %)."""
+    import jaxbed
+    from jaxbed.contacts import ContactParams, dry_simulation
+    from jaxbed.particles import SPHERE, ParticleProperties, ParticleState
+
+    cp = ContactParams.create(stiffness=1.2, friction=0.0, restitution=e, dtype="float64")
+    props = ParticleProperties.create([SPHERE], 8.0, density=2.0, dtype="float64")
+    wall = ParticleState.create([[16, 16, 6.1]], velocity=[[0, 0, -0.01]], dtype="float64")
+    config, params, state = dry_simulation((32, 32, 32), props, wall, cp, precision="float64")
+    assert config.contacts.damped == (e < 1)
+    state = jaxbed.run_steps(state, params, config, 700)
+    assert float(state.particles.velocity[0, 2]) / 0.01 == pytest.approx(e, rel=0.02 if e < 1 else 1e-3)
+    props = ParticleProperties.create([SPHERE, SPHERE], 8.0, density=2.0, dtype="float64")
+    pair = ParticleState.create([[10, 16, 16], [20.1, 16, 16]], velocity=[[0.01, 0, 0], [-0.01, 0, 0]], dtype="float64")
+    config, params, state = dry_simulation((48, 32, 32), props, pair, cp, precision="float64")
+    state = jaxbed.run_steps(state, params, config, 500)
+    v = np.asarray(state.particles.velocity[:, 0]) / 0.01
+    np.testing.assert_allclose(v, [-e, e], rtol=0.02 if e < 1 else 1e-3)
+
+
+def test_restitution_is_refused_outside_its_range_and_in_marker_mode():
+    from jaxbed.scene import SceneError, load_scene
+
+    with pytest.raises(ValueError, match="restitution = 0.0"):
+        ContactParams.create(stiffness=1.0, restitution=0.0)
+    base = load_scene("derksen_mini").to_toml()
+    with pytest.raises(SceneError, match="contact.restitution = 1.5"):
+        load_scene(base, ["contact.restitution=1.5"])
+    with pytest.raises(SceneError, match="contact.restitution = 0.5 is invalid: a normal dashpot"):
+        load_scene(base, ["contact.restitution=0.5", "contact.mode='marker_pair'"])
+    assert load_scene(base, ["contact.restitution=0.5"]).contact.restitution == 0.5

@@ -30,7 +30,7 @@ from ..particles.rigid import CYLINDER, ParticleProperties, ParticleState, angul
 from . import geometry
 from . import marker_pairs as mp
 from .laws import (SMOOTH_REACH, ContactParams, lubrication_coefficient, lubrication_force, lubrication_radius,
-                   spring_force, tangential_spring, wall_lubrication_radius)
+                   normal_damping_force, spring_force, tangential_spring, wall_lubrication_radius)
 from .neighbours import NeighbourGrid, PairList, build_pairs, minimum_image, needs_rebuild, remap
 
 MODES = ("analytic", "marker_pair")
@@ -54,6 +54,7 @@ class ContactConfig:
                     `ContactParams.cylinder_markers` (`setup.cylinder_templates`); () or one: a single template
     mode            "analytic" | "marker_pair" (module docstring)
     markers         `marker_pairs.MarkerPairConfig` of the marker-pair mode, else None
+    damped          compile the normal dashpot of a restitution coefficient e < 1 (`ContactParams.damping_ratio`)
     """
 
     grid: NeighbourGrid
@@ -68,6 +69,7 @@ class ContactConfig:
     cylinder_shapes: tuple = ()
     mode: str = "analytic"
     markers: mp.MarkerPairConfig | None = None
+    damped: bool = False
 
     def closed(self, gap, cp: ContactParams):
         """Where a contact is closed (springs and friction act): δ < δ₀, or δ < δ₀ + 8w when smoothed."""
@@ -79,11 +81,14 @@ class ContactConfig:
     def create(props: ParticleProperties, lengths, periodic, walls=None, skin: float = 1.0, reach: float = 1.0,
                lubrication: bool = True, friction: bool = True, capacity=None, cell_capacity=None,
                smooth_friction: bool = False, smooth_contact: bool = False, support_width: float = 0.0,
-               mode: str = "analytic", markers: mp.MarkerPairConfig | None = None):
+               mode: str = "analytic", markers: mp.MarkerPairConfig | None = None, damped: bool = False):
         """Derive the static flags and the grid from the bodies; walls default to the non-periodic axes.
         `markers` (marker-pair mode): its `big` is filled in here from the grid's big bodies."""
         if mode not in MODES:
             raise ValueError(f"contact.mode = {mode!r}; valid: {list(MODES)}")
+        if damped and mode != "analytic":
+            raise ValueError("contact.restitution < 1 (a normal dashpot) is implemented for contact.mode = 'analytic' "
+                             "only; the paper's marker pairs have e = 1")
         kinds = np.asarray(props.kind)
         n_cyl = int(np.sum(kinds == CYLINDER))
         if walls is None:
@@ -111,7 +116,7 @@ class ContactConfig:
         else:
             markers = None
         return ContactConfig(grid, tuple(walls), lubrication, friction, smooth_friction, n_cyl > 0, n_cyl > 1,
-                             smooth_contact, float(support_width) if n_cyl > 0 else 0.0, (), mode, markers)
+                             smooth_contact, float(support_width) if n_cyl > 0 else 0.0, (), mode, markers, damped)
 
 
 class ContactState(eqx.Module):
@@ -200,6 +205,11 @@ def _pair_loads(a, b, xb, spring, p: ParticleState, props: ParticleProperties, c
     du = _surface_velocity(p.velocity[b], p.omega[b], xb, point) - _surface_velocity(p.velocity[a], p.omega[a], xa,
                                                                                        point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
+    if config.damped:
+        m_a, m_b = props.mass[a], props.mass[b]
+        m_star = jnp.where(props.fixed[a], m_b, jnp.where(props.fixed[b], m_a, m_a * m_b / (m_a + m_b)))
+        dashpot = normal_damping_force(normal, jnp.dot(du, normal), m_star, cp)
+        force = force + jnp.where(config.closed(gap, cp), 1.0, 0.0) * dashpot
     if config.lubrication:
         cylinders = (props.kind[a] == CYLINDER, props.kind[b] == CYLINDER) if config.has_cylinders else None
         k_lub = lubrication_coefficient(lubrication_radius(r[a], r[b], cylinders), nu)
@@ -212,8 +222,8 @@ def _pair_loads(a, b, xb, spring, p: ParticleState, props: ParticleProperties, c
     return force, point, spring
 
 
-def _wall_loads(x, q, v, w, kind, r, h, group, spring, wall, cp: ContactParams, nu, config: ContactConfig):
-    """Force on one body from one wall (body 1 = particle, body 2 = the resting wall)."""
+def _wall_loads(x, q, v, w, kind, r, h, group, mass, spring, wall, cp: ContactParams, nu, config: ContactConfig):
+    """Force on one body (of mass `mass`) from one wall (body 1 = particle, body 2 = the resting wall)."""
     axis, side, position = wall
     gap, normal, point = geometry.sphere_plane(x, r, axis, side, position)
     if config.has_cylinders:
@@ -222,6 +232,9 @@ def _wall_loads(x, q, v, w, kind, r, h, group, spring, wall, cp: ContactParams, 
         gap, normal, point = jnp.where(cyl, g_c, gap), jnp.where(cyl, n_c, normal), jnp.where(cyl, p_c, point)
     du = -_surface_velocity(v, w, x, point)
     force, fn_mag = spring_force(gap, normal, cp, smooth=config.smooth_contact)
+    if config.damped:
+        dashpot = normal_damping_force(normal, jnp.dot(du, normal), mass, cp)
+        force = force + jnp.where(config.closed(gap, cp), 1.0, 0.0) * dashpot
     if config.lubrication:
         k_lub = lubrication_coefficient(wall_lubrication_radius(r, kind == CYLINDER if config.has_cylinders else None),
                                         nu)
@@ -267,9 +280,9 @@ def contact_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams
         for k, wall in enumerate(config.walls):
             sk = wall_springs[:, k] if wall_springs is not None else jnp.zeros_like(p.position)
             f_w, pt_w, s_w = jax.vmap(
-                lambda x, q, v, w, kind, ri, hi, g, s: _wall_loads(x, q, v, w, kind, ri, hi, g, s, wall, cp, nu,
-                                                                   config)
-            )(p.position, p.quaternion, p.velocity, p.omega, props.kind, r, h, props.group, sk)
+                lambda x, q, v, w, kind, ri, hi, g, m, s: _wall_loads(x, q, v, w, kind, ri, hi, g, m, s, wall, cp, nu,
+                                                                      config)
+            )(p.position, p.quaternion, p.velocity, p.omega, props.kind, r, h, props.group, props.mass, sk)
             total_force = total_force + f_w
             total_torque = total_torque + jnp.cross(pt_w - p.position, f_w)
             new_walls.append(s_w)

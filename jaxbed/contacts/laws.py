@@ -12,6 +12,10 @@ body 2 receives the opposite force at the same point (Newton's third law is buil
   spring       F₁ = −k (δ₀ − δ) n                    for δ < δ₀
                (`contact_width` w > 0: −k w softplus((δ₀ − δ)/w) n, smooth at the onset of contact,
                the hard law as w → 0)
+  restitution  F₁ = c Δuⁿ n, c = 2ζ√(m* k)            for δ < δ₀, optional (the paper's e = 1: off)
+               ζ = −ln e/√(π² + ln² e) makes a linear spring–dashpot collision rebound at exactly e times
+               its approach speed (m* = m₁m₂/(m₁ + m₂), the free body's mass against a fixed one or a wall);
+               the dashpot may pull at the very end of a contact, as the linear model does
   friction     s ← P_t(s) + Δu_t Δt,  F₁ = k_t s,  |k_t s| ≤ μ|Fⁿ| (s truncated to the Coulomb limit);
                P_t turns s into the current tangent plane keeping |s|; s = 0 once the contact opens.
 
@@ -45,6 +49,8 @@ class ContactParams(eqx.Module):
     friction_width        0: hard Coulomb switch; > 0: smoothed saturation of that relative width
     contact_width         0: the spring starts with a kink at δ = δ₀; > 0: smoothed onset over that gap
                           width [Δx] (see `spring_force`)
+    damping_ratio         ζ of the normal dashpot from the coefficient of restitution e (`damping_ratio`;
+                          0 for the paper's e = 1)
     cylinder_markers      (K, M, 3) body-frame surface points of the K cylinder shapes (cylinder–cylinder
                           pairs only; `ContactConfig.cylinder_shapes` names them), or None
     cylinder_marker_weights (K, M) 1 for a marker, 0 for the padding of a shorter template, or None
@@ -63,6 +69,7 @@ class ContactParams(eqx.Module):
     damping: Array
     friction_width: Array
     contact_width: Array
+    damping_ratio: Array | None = None
     cylinder_markers: Array | None = None
     cylinder_marker_weights: Array | None = None
     marker_templates: eqx.Module | None = None
@@ -70,7 +77,7 @@ class ContactParams(eqx.Module):
     @staticmethod
     def create(stiffness, friction=0.25, wall_friction=None, tangential_stiffness=None, n_groups: int = 1,
                contact_range=0.1, lubrication_range=1.0, lubrication_min_gap=None, viscosity=0.0, damping=0.0,
-               friction_width=0.0, contact_width=0.0, dtype=jnp.float32):
+               friction_width=0.0, contact_width=0.0, restitution=1.0, dtype=jnp.float32):
         """Scalars broadcast: `friction` to (G, G), `wall_friction` (default: friction of group 0) to (G,).
         The cylinder marker templates are added by `add_contacts`, with the shapes they belong to."""
         mu = jnp.broadcast_to(jnp.asarray(friction, dtype), (n_groups, n_groups))
@@ -92,10 +99,26 @@ class ContactParams(eqx.Module):
                              f"{lubrication_range}] (above it the lubrication force would attract approaching bodies)")
         if not 0 <= float(friction_width) <= 1:
             raise ValueError(f"ContactParams.friction_width = {friction_width}; must lie in [0, 1]")
+        if not 0 < float(restitution) <= 1:
+            raise ValueError(f"ContactParams restitution = {restitution}; must lie in (0, 1]")
         kt = stiffness if tangential_stiffness is None else tangential_stiffness
         f = lambda v: jnp.asarray(v, dtype)  # noqa: E731
         return ContactParams(f(stiffness), f(kt), mu, jnp.broadcast_to(f(mu_w), (n_groups,)), f(contact_range),
-                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width))
+                             f(lubrication_range), f(min_gap), f(viscosity), f(damping), f(friction_width), f(contact_width),
+                             f(damping_ratio(restitution)))
+
+
+def damping_ratio(restitution):
+    """ζ = −ln e/√(π² + ln² e): the damping ratio of a linear spring–dashpot contact whose rebound speed is
+    e times its approach speed (0 at e = 1)."""
+    log_e = math.log(float(restitution))
+    return -log_e / math.sqrt(math.pi**2 + log_e**2)
+
+
+def normal_damping_force(normal, du_n, reduced_mass, params: ContactParams):
+    """The dashpot on body 1, c Δuⁿ n with c = 2ζ√(m* k): it opposes the relative normal motion."""
+    c = 2.0 * params.damping_ratio * jnp.sqrt(reduced_mass * params.stiffness)
+    return (c * du_n)[..., None] * normal
 
 
 def paper_stiffness(d_b, density_ratio, gravity, contact_range=0.1, rule: str = "text", length=None):

@@ -86,7 +86,8 @@ def add_contacts(config: Config, params: Params, state: State, contact_params: C
                               smooth_friction=float(contact_params.friction_width) > 0,
                               smooth_contact=float(contact_params.contact_width) > 0,
                               support_width=marker_spacing if support_width is None else support_width,
-                              mode=mode, markers=markers)
+                              mode=mode, markers=markers,
+                              damped=contact_params.damping_ratio is not None and float(contact_params.damping_ratio) > 0)
     if cc.cylinder_pairs:  # templates and the shapes that index them are built together, here only
         markers, weights, shapes = cylinder_templates(props, marker_spacing)
         cc = dataclasses.replace(cc, cylinder_shapes=shapes)
