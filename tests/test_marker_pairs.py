@@ -358,3 +358,34 @@ def test_an_overflow_grows_only_the_capacity_that_ran_short_and_never_past_the_t
     grown = mc.grown(mp.SELECTION | mp.BIG_MARKERS | mp.WALL)
     assert grown.markers_per_pair == 60 and grown.big_markers == (135, 60) and grown.wall_markers == 60
     assert grown.active_capacity == 100 and grown.big_capacity == 64
+
+
+def test_a_marker_pair_run_resumes_bit_identically_with_its_spring_history(tmp_path):
+    """A dry marker-pair scene (a sphere thrown obliquely onto two fixed ones, friction on): 60 steps in one run
+    against 30, a checkpoint and 30 more. The resumed run rebuilds the capacities recorded in the checkpoint
+    and continues with the same tangential springs per marker pair: the final states are bit-identical."""
+    from jaxbed.driver import run_scene
+    from jaxbed.scene import load_scene
+
+    d = 2e-4
+    scene = {"domain": {"size": [1.2e-3, 1.2e-3, 1.2e-3], "boundaries": {"x": "periodic", "y": "periodic",
+                                                                          "z": "free_slip"}},
+             "fluid": {"enabled": False, "density": 1e3, "viscosity": 1e-6, "gravity": [0.0, 0.0, -9.81]},
+             "numerics": {"dx": 5e-5, "dt": 2e-4, "precision": "float64"},
+             "particle": [{"shape": "sphere", "diameter": d, "density": 2e3, "position": [4.5e-4, 6e-4, 1.0e-4],
+                           "fixed": True},
+                          {"shape": "sphere", "diameter": d, "density": 2e3, "position": [6.5e-4, 6e-4, 1.0e-4],
+                           "fixed": True},
+                          {"shape": "sphere", "diameter": d, "density": 2e3, "position": [5.3e-4, 6.1e-4, 3.1e-4],
+                           "velocity": [2e-3, 0.0, -5e-3]}],
+             "contact": {"mode": "marker_pair", "friction": 0.3, "stiffness": 0.01, "lubrication": False},
+             "run": {"duration": 60 * 2e-4, "record_interval": 10 * 2e-4}}
+    whole = run_scene(load_scene(scene), tmp_path / "whole.h5", progress=False)
+    half = {**scene, "run": {**scene["run"], "duration": 30 * 2e-4}}
+    first = run_scene(load_scene(half), tmp_path / "a.h5", checkpoint=tmp_path / "ck.h5", progress=False)
+    resumed = run_scene(load_scene(scene), tmp_path / "b.h5", resume=tmp_path / "ck.h5", progress=False)
+    assert whole.ok and first.ok and resumed.ok and resumed.step == 60, (whole.message, first.message)
+    springs = resumed.state.contacts.markers.spring
+    assert springs is not None and float(jnp.max(jnp.abs(springs))) > 0  # the history is in use
+    for a, b in zip(jax.tree.leaves(whole.state), jax.tree.leaves(resumed.state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
