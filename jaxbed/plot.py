@@ -6,10 +6,10 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from matplotlib.figure import Figure
 
 from .io import check_complete, read_run
 from .plots.derksen import is_derksen, plot_derksen
+from .plots.figure import Figure
 from .plots.shapes import cylinder_section_field
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure
+
+from ..plots.figure import Figure
 
 
 def plot_history(result, path) -> Path:

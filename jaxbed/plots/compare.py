@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from matplotlib.figure import Figure
 
 from ..io import read_run
 from .derksen import alien_history, history_panels, is_derksen
+from .figure import Figure
 from .sweep import PARAMETERS, run_parameter
 
 SYMBOLS = {"mu_bb": "μ_bb", "mu_ab": "μ_ab", "gamma": "γ"}

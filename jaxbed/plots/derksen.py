@@ -19,10 +19,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 from matplotlib.collections import PatchCollection
-from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
+from .figure import Figure
 from .shapes import cylinder_projection, cylinder_section_field, min_image, periodic_shifts, wrap
 
 ALIEN_COLOUR = "tab:red"
