@@ -6,6 +6,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from .io import check_complete, read_run
 from .plots.derksen import is_derksen, plot_derksen
@@ -34,25 +35,48 @@ def plot_diagnostics(run: dict, path) -> Path:
     return path
 
 
-def plot_particles(run: dict, path) -> Path | None:
-    """Particle centre heights, velocities and x–z trajectories against time, or None without particles."""
+CROWD = 5
+"""A group with more members than this is drawn in thin, faint lines of one colour (a bed), with one legend entry."""
+
+
+def particles_figure(run: dict) -> Figure | None:
+    """Particle centre heights, vertical velocities and x–z trajectories against time, one colour per particle
+    group (a large group, such as a bed, in faint thin lines; the others, such as an intruder, bold), with a
+    legend of the groups and their sizes; None without particles."""
     series = run.get("series_particles")
     if not series:
         return None
     t = run["time"]
     pos, vel = np.asarray(series["position"]), np.asarray(series["velocity"])
+    static = run.get("particles") or {}
+    groups = np.asarray(static.get("group", ["particle"] * pos.shape[1])).astype(str)
     fig = Figure(figsize=(11, 3.4), layout="constrained")
     axes = fig.subplots(1, 3)
-    for i in range(pos.shape[1]):
-        axes[0].plot(t, pos[:, i, 2])
-        axes[1].plot(t, vel[:, i, 2], label=f"u_z #{i}" if i < 5 else None)
-        axes[2].plot(pos[:, i, 0], pos[:, i, 2])
+    colours = {g: f"C{k}" for k, g in enumerate(dict.fromkeys(groups))}
+    for g, colour in colours.items():
+        members = np.nonzero(groups == g)[0]
+        crowd = len(members) > CROWD
+        style = dict(color=colour, lw=0.6 if crowd else 1.6, alpha=0.35 if crowd else 1.0)
+        for k, i in enumerate(members):
+            label = (f"{g} ({len(members)})" if crowd else f"{g} #{i}") if (crowd and k == 0) or not crowd else None
+            axes[0].plot(t, pos[:, i, 2], **style)
+            axes[1].plot(t, vel[:, i, 2], label=label, **style)
+            axes[2].plot(pos[:, i, 0], pos[:, i, 2], **style)
     axes[0].set(xlabel="t (s)", ylabel="z (m)", title="centre height")
     axes[1].set(xlabel="t (s)", ylabel="u_z (m/s)", title="vertical velocity")
     axes[2].set(xlabel="x (m)", ylabel="z (m)", title="trajectories (x–z)")
     axes[2].set_aspect("equal", adjustable="datalim")
-    if pos.shape[1] <= 5:
-        axes[1].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
+    for ax in axes:
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+    return fig
+
+
+def plot_particles(run: dict, path) -> Path | None:
+    """`particles_figure` written to `path`, or None without particles."""
+    fig = particles_figure(run)
+    if fig is None:
+        return None
     path = Path(path)
     fig.savefig(path, dpi=120)
     return path
@@ -90,8 +114,18 @@ def _outlines(ax, run: dict, axis: str, level: float, record: int = -1):
 
 
 def plot_velocity_slice(run: dict, path, axis: str = "y", velocity=None) -> Path | None:
+    """`velocity_slice_figure` written to `path`, or None without snapshots."""
+    fig = velocity_slice_figure(run, axis, velocity)
+    if fig is None:
+        return None
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def velocity_slice_figure(run: dict, axis: str = "y", velocity=None) -> Figure | None:
     """|u| on the mid-plane normal to `axis` of the last velocity snapshot (or of `velocity`,
-    (nz, ny, nx, 3) m/s, at the last snapshot time), or None without snapshots."""
+    (nz, ny, nx, 3) m/s, at the last snapshot time) with the particles' sections, or None without snapshots."""
     fields = run.get("fields")
     if not fields or len(fields["time"]) == 0 or (velocity is None and fields.get("velocity") is None):
         return None
@@ -115,9 +149,12 @@ def plot_velocity_slice(run: dict, path, axis: str = "y", velocity=None) -> Path
     _outlines(ax, run, axis, level, record)
     ax.set(xlim=extent[:2], ylim=extent[2:], xlabel=labels[0], ylabel=labels[1],
            title=f"|u| at t = {t_field:.4g} s, mid-plane normal to {axis}")
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    if max(extent) < 0.1:  # a box of millimetres: ticks in mm (metre ticks such as 0.00025 overlap)
+        ax.set(xlabel=labels[0].replace("(m)", "(mm)"), ylabel=labels[1].replace("(m)", "(mm)"))
+        for a in (ax.xaxis, ax.yaxis):
+            a.set_major_formatter(FuncFormatter(lambda v, _: f"{v * 1e3:.3g}"))
+    ax.xaxis.set_major_locator(MaxNLocator(4))
+    return fig
 
 
 def _last_snapshot(run_path):

@@ -278,3 +278,24 @@ def test_cli_plot_compare(tmp_path, capsys):
     other = write_run(tmp_path / "other.h5", groups=("a", "b"), fields=False)
     assert main(["plot", "--compare", str(a), str(other)]) != 0
     assert "other.h5: not a Derksen run" in capsys.readouterr().err
+
+
+def test_particle_figure_colours_groups_and_summarises_a_bed():
+    """Ten bed spheres and one intruder: the bed in one faint colour with one legend entry naming its size,
+    the intruder bold with its own; a millimetre box's velocity slice is labelled in mm."""
+    from jaxbed.plot import particles_figure, velocity_slice_figure
+
+    t = np.linspace(0.0, 1.0, 5)
+    pos = np.zeros((5, 11, 3))
+    pos[:, :, 2] = np.linspace(1e-3, 2e-3, 11)
+    run = {"time": t, "series_particles": {"position": pos, "velocity": np.zeros((5, 11, 3))},
+           "particles": {"group": np.array(["bed"] * 10 + ["alien"])}}
+    fig = particles_figure(run)
+    assert [x.get_text() for x in fig.axes[1].get_legend().get_texts()] == ["bed (10)", "alien #10"]
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == 11 and {ln.get_alpha() for ln in lines[:10]} == {0.35} and lines[10].get_alpha() == 1.0
+    assert lines[0].get_color() != lines[10].get_color()
+    field = {"time": np.array([1.0]), "velocity": np.zeros((1, 8, 4, 4, 3))}
+    slice_run = {**run, "attrs": {"dx": 1e-4}, "fields": field, "particles": None, "series_particles": None}
+    ax = velocity_slice_figure(slice_run).axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x (mm)", "z (mm)") and len(ax.get_xticks()) <= 6
