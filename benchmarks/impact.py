@@ -63,8 +63,9 @@ PAPER_CELLS = 16
 PAPER_VISCOUS_STEPS = 25600.0
 
 
-def case_at(name: str, cells: float, quick: bool = False):
-    """The built-in scene's DerksenCase at `cells` per d_b with the paper's Mach number."""
+def case_at(name: str, cells: float, quick: bool = False, gap_db: float | None = None):
+    """The built-in scene's DerksenCase at `cells` per d_b with the paper's Mach number (and release gap
+    `gap_db` d_b, if given)."""
     from jaxbed.scene import preview_scene
 
     c = preview_scene(name).spec.case
@@ -72,7 +73,7 @@ def case_at(name: str, cells: float, quick: bool = False):
                             tau=None)
     if quick:
         c = dataclasses.replace(c, domain_db=(4.0, 4.0, 14.5), bed_depth_db=2.5)
-    return c
+    return c if gap_db is None else dataclasses.replace(c, gap_db=float(gap_db))
 
 
 def bed_layer(case, layer_db: float, bed_cells: float, cache_dir):
@@ -81,7 +82,7 @@ def bed_layer(case, layer_db: float, bed_cells: float, cache_dir):
     to 0.5 d_b so that every resolution of the table has whole cells."""
     from jaxbed.scenarios.derksen import derksen_bed
 
-    base = dataclasses.replace(case, cells_per_db=float(bed_cells), gamma=2.0, archimedes=1.1e5,
+    base = dataclasses.replace(case, cells_per_db=float(bed_cells), gamma=2.0, archimedes=1.1e5, gap_db=3.62,
                                orientation="vertical",
                                viscous_steps=PAPER_VISCOUS_STEPS * bed_cells / PAPER_CELLS)
     bed = derksen_bed(base, seed=0, cache_dir=cache_dir)
@@ -136,7 +137,7 @@ def run_fall(name: str, cells: float, args) -> dict:
     from jaxbed.rollout import rollout
     from jaxbed.scene import load_scene
 
-    case = case_at(name, cells, args.quick)
+    case = case_at(name, cells, args.quick, args.gap_db)
     layer = bed_layer(case, args.layer_db, args.bed_cells, args.bed_cache)
     scene = load_scene(impact_scene(case, layer))
     sim = build(scene)
@@ -192,7 +193,7 @@ def run_fall(name: str, cells: float, args) -> dict:
     to_re = d_a / nu
     before = slice(0, None if k is None else k + 1)
     return {
-        "case": name, "cells_per_db": cells, "quick": args.quick, "layer_db": args.layer_db,
+        "case": name, "cells_per_db": cells, "quick": args.quick, "layer_db": args.layer_db, "gap_db": case.gap_db,
         "paper_re_i": PAPER_RE_I[name], "shape": list(config.shape), "nodes": int(np.prod(config.shape)),
         "bed_spheres_fixed": int(len(layer[0])), "markers": int(params.markers.owner.shape[0]),
         "tau": scene.tau, "nu": nu, "d_a": d_a, "steps": int(state.step), "contact_step": None if k is None else
@@ -230,23 +231,29 @@ def observed_order(values: list[float], cells: list[float]):
 def table(rows: list[dict]) -> str:
     lines = ["| case | cells per d_b | nodes | τ | Re_i | Re_i / paper | Re at δ < δ_d | max Re | Re_i at first record "
              "| Mach max | steps | wall s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in sorted(rows, key=lambda r: (r["case"], r["cells_per_db"])):
+    for r in sorted(rows, key=lambda r: (_label(r), r["cells_per_db"])):
         re_i = r["re_i"]
-        lines.append(f"| {r['case']} | {r['cells_per_db']:g} | {r['nodes']:,} | {r['tau']:.4g} | "
+        lines.append(f"| {_label(r)} | {r['cells_per_db']:g} | {r['nodes']:,} | {r['tau']:.4g} | "
                      f"{_fmt(re_i)} | "
                      f"{_fmt(None if re_i is None else re_i / r['paper_re_i'], '.3f')} | "
                      f"{_fmt(r['re_lubrication_onset'])} | {r['re_max']:.1f} | {_fmt(r.get('re_i_first_record'))} | "
                      f"{r['max_mach']:.3f} | {r['steps']} | "
                      f"{r['wall_s']:.0f} |")
     lines += ["", "| case | paper Re_i | observed order p | Richardson Re_i | finest / paper |", "|---|---|---|---|---|"]
-    for name in dict.fromkeys(r["case"] for r in rows):
-        mine = sorted((r for r in rows if r["case"] == name and r["re_i"] is not None), key=lambda r: r["cells_per_db"])
+    for name in dict.fromkeys(_label(r) for r in rows):
+        mine = sorted((r for r in rows if _label(r) == name and r["re_i"] is not None), key=lambda r: r["cells_per_db"])
         if not mine:
             continue
         p, limit = observed_order([r["re_i"] for r in mine], [r["cells_per_db"] for r in mine])
         lines.append(f"| {name} | {mine[0]['paper_re_i']:g} | {_fmt(p, '.2f')} | {_fmt(limit)} | "
                      f"{mine[-1]['re_i'] / mine[-1]['paper_re_i']:.3f} ({mine[-1]['cells_per_db']:g} cells) |")
     return "\n".join(lines)
+
+
+def _label(row: dict) -> str:
+    """The case's name, with its release gap where it is not the paper's 3.62 d_b."""
+    gap = row.get("gap_db", 3.62)
+    return row["case"] + ("" if abs(gap - 3.62) < 1e-9 else f" (h = {gap:g} d_b)")
 
 
 def _fmt(v, spec=".1f"):
@@ -264,6 +271,7 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--out", default="impact-runs")
     p.add_argument("--bed-cache", default=None)
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--gap-db", type=float, default=None, help="release gap h/d_b (default: the scene's, 3.62)")
     p.add_argument("--report", action="store_true", help="only tabulate the JSON files already in --out")
     args = p.parse_args(argv)
     if args.quick:
@@ -276,7 +284,8 @@ def main(argv=None) -> list[dict]:
         args.cells = []
     for cells in sorted(args.cells):  # the cheap resolutions of every case first
         for name in args.cases:
-            path = out / f"{name}-{cells:g}{'-quick' if args.quick else ''}.json"
+            gap = "" if args.gap_db is None else f"-h{args.gap_db:g}"
+            path = out / f"{name}-{cells:g}{gap}{'-quick' if args.quick else ''}.json"
             if path.exists():
                 rows.append(json.loads(path.read_text()))
                 continue
