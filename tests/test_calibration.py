@@ -163,6 +163,28 @@ def test_fit_recovers_friction_of_a_dry_sliding_cylinder(tmp_path):
     assert 0 < result.sigma["mu_ab"] < 0.05
 
 
+@pytest.mark.parametrize("name", ["levenberg_marquardt", "gauss_newton"])
+def test_least_squares_fit_arrives_in_a_handful_of_evaluations(name):
+    """The same twin with the least-squares optimisers (the default is Levenberg–Marquardt): within 0.1 % of
+    μ_ab = 0.25 from 0.45 in at most 8 evaluations (Adam above takes up to 30 for 1 %), stopped by its own
+    rule (not the iteration cap); every row is logged with whether its step was accepted, the best is the
+    lowest loss."""
+    from jaxbed.calibration import LevenbergMarquardt, evaluate_observables, gauss_newton
+
+    parameters = (FitParameter("mu_ab", 0.45, 0.0, 1.0),)
+    probe = make_target(_dry(), GROUPS, 150, depth=0.0, depth_sigma=1.0)
+    true = evaluate_observables(theta_of(parameters, [0.25]), probe, parameters)
+    target = make_target(_dry(), GROUPS, 150, depth=float(true["depth"]), depth_sigma=1e-3,
+                         angle=float(true["angle"]), angle_sigma=0.1)
+    optimiser = LevenbergMarquardt() if name == "levenberg_marquardt" else gauss_newton()
+    result = fit([target], parameters, optimiser=None if name == "levenberg_marquardt" else optimiser,
+                 iterations=30, progress=False)
+    assert abs(result.values["mu_ab"] / 0.25 - 1) < 1e-3, result.history
+    assert result.evaluations <= 8, [(h["mu_ab"], h["loss"], h["accepted"]) for h in result.history]
+    assert result.loss == min(h["loss"] for h in result.history) and result.history[0]["accepted"] == 1
+    assert "evaluations" in result.summary()
+
+
 def test_fit_refuses_a_target_whose_pair_list_overflows():
     """A target built with room for 4 pairs (the scene lists ≈ 40): the rollout overflows, and `fit`
     stops before its first iteration, naming the overflow and the remedy; with the default capacity the

@@ -5,11 +5,11 @@
 mu_bb = { initial = 0.45, lower = 0.0, upper = 1.0 }
 
 [optimiser]
-name = "adam"                                 # adam | sgd
-learning_rate = 0.1                           # on the unconstrained θ
-schedule = "cosine"                           # cosine (decay to 0 over the iterations) | constant
-iterations = 30
+name = "levenberg_marquardt"                  # levenberg_marquardt | gauss_newton | adam | sgd
+iterations = 30                               # the most steps (least squares stops earlier by its own rules)
 tolerance = 0.0                               # stop once the loss is below it
+learning_rate = 0.1                           # adam | sgd: on the unconstrained θ
+schedule = "cosine"                           # adam | sgd: cosine (decay to 0 over the iterations) | constant
 
 [gradient]
 mode = "forward"                              # forward | reverse
@@ -49,7 +49,7 @@ import optax
 
 from ..build import build, particle_groups
 from ..scene import SceneError, load_scene
-from .fitting import FitResult, evaluate_observables, fit, theta_of
+from .fitting import FitResult, LevenbergMarquardt, evaluate_observables, fit, gauss_newton, theta_of
 from .gradients import GradientMode, make_mode
 from .parameters import FitParameter
 from .targets import make_target
@@ -58,7 +58,9 @@ from .twin import dry_scene
 TOP = ("parameters", "optimiser", "gradient", "output", "twin", "target")
 TARGET_KEYS = ("scene", "set", "dry", "depth", "depth_sigma", "angle", "angle_sigma", "curve", "curve_sigma",
                "observe", "name")
-OPTIMISERS = {"adam": optax.adam, "sgd": optax.sgd}
+OPTIMISERS = {"levenberg_marquardt": lambda lr: LevenbergMarquardt(), "gauss_newton": lambda lr: gauss_newton(),
+              "adam": optax.adam, "sgd": optax.sgd}
+"""[optimiser] name → the optimiser (a learning rate, given or not, reaches only the optax ones)."""
 
 
 def _fail(key, value, reason):
@@ -120,7 +122,7 @@ def read_calibration(path) -> Calibration:
             raise SceneError(f"calibration parameters.{name}: {err}") from None
     opt = data.get("optimiser", {})
     _keys(opt, ("name", "learning_rate", "schedule", "iterations", "tolerance"), "optimiser")
-    name = opt.get("name", "adam")
+    name = opt.get("name", "levenberg_marquardt")
     if name not in OPTIMISERS:
         _fail("optimiser.name", name, f"valid: {', '.join(OPTIMISERS)}")
     iterations = _number(opt, "iterations", 30, "optimiser", ge=0, integer=True)

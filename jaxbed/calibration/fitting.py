@@ -1,4 +1,5 @@
-"""Gradient-based calibration with optax: fit Params so that simulated outcomes match measured ones.
+"""Gradient-based calibration: fit Params so that simulated outcomes match measured ones, by Levenberg–Marquardt
+(the default) or Gauss–Newton on the residuals' Jacobian, or by an optax first-order optimiser.
 
 The loss of targets k (realizations, scenes) with normalised residuals r_k = (simulated − measured)/σ is
 
@@ -8,6 +9,10 @@ with θ the unconstrained parameters (`FitParameter`). The result is the iterate
 (an optimiser with momentum may pass the minimum and come back); there the Gauss–Newton curvature
 H = Σ J_xᵀ J_x in the physical parameters x gives the covariance H⁻¹ and the quoted uncertainty
 √diag(H⁻¹) — the linearised one of a least-squares fit with the targets' σ.
+
+Every evaluation is a forward run of every target with its tangent (forward mode) or adjoint (reverse mode):
+the unit of cost. A least-squares step needs one evaluation and uses its Jacobian J directly (the curvature
+JᵀJ is free), which is why it arrives in a handful of evaluations where a first-order method takes tens.
 """
 
 from __future__ import annotations
@@ -114,6 +119,46 @@ def _batches(targets, batch: bool):
     return list(groups.values())
 
 
+@dataclasses.dataclass(frozen=True)
+class LevenbergMarquardt:
+    """Levenberg–Marquardt on the unconstrained θ (Levenberg 1944; Marquardt 1963; the diagonal scaling of
+    Moré 1978): from the last accepted point, the step δ solves (JᵀJ + λ D) δ = −Jᵀr with D = diag(JᵀJ)
+    (floored at 10⁻¹² of its largest entry); a step that lowers the loss is accepted and λ shrinks by
+    `decrease`, otherwise it is rejected and λ grows by `increase`. `damping` is λ's start value.
+
+    Stops when an accepted step lowers the loss by less than `loss_rtol` of it, or moves θ by less than
+    `step_rtol` (|θ| + `step_rtol`), or when λ exceeds 10¹⁰ (no step lowers the loss). `damping = 0` with
+    `adaptive = False` is plain Gauss–Newton, whose rejected steps are halved instead (`gauss_newton`)."""
+
+    damping: float = 1e-3
+    increase: float = 4.0
+    decrease: float = 1.0 / 3.0
+    loss_rtol: float = 1e-6
+    step_rtol: float = 1e-6
+    adaptive: bool = True
+
+    name = "levenberg_marquardt"
+
+    def step(self, j, r, lam):
+        """δ (P,) at the accepted point's Jacobian j (R, P) and residuals r (R,), damping λ."""
+        a, g = j.T @ j, j.T @ r
+        d = np.maximum(np.diag(a), 1e-12 * max(float(np.max(np.diag(a))), 1e-300))
+        return -np.linalg.lstsq(a + lam * np.diag(d), g, rcond=None)[0]
+
+    def converged(self, previous_loss, loss, delta, theta) -> bool:
+        small_gain = previous_loss - loss <= self.loss_rtol * previous_loss
+        small_step = np.linalg.norm(delta) <= self.step_rtol * (np.linalg.norm(theta) + self.step_rtol)
+        return bool(small_gain or small_step)
+
+
+def gauss_newton(**kw) -> LevenbergMarquardt:
+    """Undamped Gauss–Newton, δ = −(JᵀJ)⁻¹Jᵀr (least squares), a rejected step halved."""
+    return LevenbergMarquardt(damping=0.0, adaptive=False, **kw)
+
+
+LEAST_SQUARES = ("levenberg_marquardt", "gauss_newton")
+
+
 @dataclasses.dataclass
 class FitResult:
     """Outcome of `fit`: the values of the best iterate (lowest loss) with their Gauss–Newton
@@ -130,9 +175,14 @@ class FitResult:
     wall_s: float
     residuals: np.ndarray
 
+    @property
+    def evaluations(self) -> int:
+        """Forward runs with their derivatives, over every target: the unit of a calibration's cost."""
+        return len(self.history)
+
     def summary(self) -> str:
-        lines = [f"calibration: {self.iterations} iterations, best {self.best_iteration} with loss {self.loss:.4g}, "
-                 f"{self.wall_s:.1f} s"]
+        lines = [f"calibration: {self.evaluations} evaluations (forward + derivative runs), best at evaluation "
+                 f"{self.best_iteration} with loss {self.loss:.4g}, {self.wall_s:.1f} s"]
         for n in self.names:
             lines.append(f"  {n:20s} = {self.values[n]:.5g} ± {self.sigma[n]:.2g}  (Gauss–Newton, 1σ)")
         return "\n".join(lines)
@@ -165,9 +215,10 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
         batch: bool = False, tolerance: float = 0.0, log=None, progress: bool = True, callback=None) -> FitResult:
     """Fit `parameters` (FitParameter, ...) to the measured outcomes of `targets` (Target, ...).
 
-    optimiser  an optax GradientTransformation on θ (default: Adam, learning rate 0.1 with a cosine decay
-               to 0 over `iterations`, which damps the overshoot of the momentum near the minimum)
-    iterations optimiser steps (the loss is evaluated iterations + 1 times, the last for the result)
+    optimiser  `LevenbergMarquardt()` (the default; `gauss_newton()` undamped), or an optax
+               GradientTransformation on θ (e.g. `optax.adam(0.1)`, for many parameters)
+    iterations the most steps (the loss is evaluated at most iterations + 1 times); a least-squares
+               optimiser stops earlier by its own rules (`LevenbergMarquardt.converged`)
     mode       ForwardMode() (default) or ReverseMode(stored_states=...)
     batch      vmap realizations that share a Config (memory × realizations; see `evaluate_batch`)
     tolerance  stop early once the loss is below it
@@ -180,8 +231,10 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     check_capacity(theta, targets, parameters, " at the start values")
     if optimiser is None:
-        optimiser = optax.adam(optax.cosine_decay_schedule(0.1, max(1, iterations)))
-    opt_state = optimiser.init(theta)
+        optimiser = LevenbergMarquardt()
+    least_squares = isinstance(optimiser, LevenbergMarquardt)
+    opt_state = None if least_squares else optimiser.init(theta)
+    accepted_point, lam = None, optimiser.damping if least_squares else 0.0
     groups = _batches(targets, batch)
     stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[_anonymous(targets[i]) for i in g])
                for g in groups if len(g) > 1}
@@ -207,7 +260,8 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
             grad_theta = j_theta.T @ r
             dx_dtheta = np.asarray([float(jax.grad(p.to_physical)(theta[i])) for i, p in enumerate(parameters)])
             x = np.asarray(physical_values(parameters, theta), np.float64)
-            row = {"iteration": it, "loss": loss, "wall_s": time.perf_counter() - start,
+            accepted = not least_squares or accepted_point is None or loss < accepted_point[3]
+            row = {"iteration": it, "loss": loss, "wall_s": time.perf_counter() - start, "accepted": int(accepted),
                    **{p.name: float(x[i]) for i, p in enumerate(parameters)},
                    **{f"dloss/d{p.name}": float(grad_theta[i] / dx_dtheta[i]) for i, p in enumerate(parameters)}}
             history.append(row)
@@ -221,8 +275,27 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
             bar.set_postfix(loss=f"{loss:.3g}", **{p.name: f"{x[i]:.4g}" for i, p in enumerate(parameters)})
             if it == iterations or loss < tolerance:
                 break
-            updates, opt_state = optimiser.update(jnp.asarray(grad_theta, dtype), opt_state, theta)
-            theta = optax.apply_updates(theta, updates)
+            if not least_squares:
+                updates, opt_state = optimiser.update(jnp.asarray(grad_theta, dtype), opt_state, theta)
+                theta = optax.apply_updates(theta, updates)
+                continue
+            theta_np = np.asarray(theta, np.float64)
+            if accepted:
+                previous = accepted_point
+                accepted_point = (theta_np, r, j_theta, loss)
+                if previous is not None and optimiser.converged(previous[3], loss, theta_np - previous[0], theta_np):
+                    break
+                lam *= optimiser.decrease if optimiser.adaptive else 1.0
+                delta = optimiser.step(j_theta, r, lam)
+            else:  # rejected: a more damped (or, Gauss–Newton, a halved) step from the accepted point
+                if optimiser.adaptive:
+                    lam = max(lam, 1e-6) * optimiser.increase
+                    delta = optimiser.step(accepted_point[2], accepted_point[1], lam)
+                else:
+                    delta = 0.5 * (theta_np - accepted_point[0])
+                if lam > 1e10 or np.linalg.norm(delta) <= optimiser.step_rtol * (np.linalg.norm(accepted_point[0]) + optimiser.step_rtol):
+                    break
+            theta = jnp.asarray(accepted_point[0] + delta, dtype)
     finally:
         bar.close()
         if writer:
@@ -244,7 +317,7 @@ class _CsvLog:
     """Append-and-flush CSV log: a fit that stops early keeps every row written so far."""
 
     def __init__(self, path, names):
-        self.columns = ["iteration", "loss", "wall_s", *names, *[f"dloss/d{n}" for n in names]]
+        self.columns = ["iteration", "loss", "wall_s", "accepted", *names, *[f"dloss/d{n}" for n in names]]
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.file = open(path, "w", encoding="utf-8")
         self.file.write(",".join(self.columns) + "\n")
@@ -283,5 +356,5 @@ def finite_difference(target: Target, parameters, x, index: int, step: float):
     return (at(plus) - at(minus)) / (2.0 * step)
 
 
-__all__ = ["FitParameter", "FitResult", "evaluate", "evaluate_observables", "evaluate_residuals", "finite_difference", "fit", "read_log",
+__all__ = ["FitParameter", "FitResult", "LEAST_SQUARES", "LevenbergMarquardt", "evaluate", "gauss_newton", "evaluate_observables", "evaluate_residuals", "finite_difference", "fit", "read_log",
            "theta_of"]
