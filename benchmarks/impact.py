@@ -157,7 +157,7 @@ def run_fall(name: str, cells: float, args) -> dict:
     # paper's Mach number) exceeds δ₀ = 0.1Δ; first contact is the first step with a gap below δ₀, overlap or not
     series = {"step": [], "z": [], "u_z": [], "gap": []}
     max_mach, limit = 0.0, fall_steps(case)
-    contact, record_every, reallocations = None, scene.record_every, 0
+    contact, record_every, reallocations, mach_series = None, scene.record_every, 0, []
     # past contact, on to the scene's first record at or after it (where a record-based Re_i would be read)
     while int(state.step) < limit and (contact is None or int(state.step) < -(-contact // record_every) * record_every):
         tc = time.perf_counter()
@@ -180,7 +180,9 @@ def run_fall(name: str, cells: float, args) -> dict:
         series["z"] += probe["position"][:, 0, 2].tolist()
         series["u_z"] += u_z.tolist()
         series["gap"] += np.where(np.isfinite(gap), gap, NO_NEIGHBOUR).tolist()  # JSON has no inf
-        max_mach = max(max_mach, float(np.asarray(record["fluid"]["max_speed"])[0]) * math.sqrt(3.0))
+        mach = float(np.asarray(record["fluid"]["max_speed"])[0]) * math.sqrt(3.0)
+        max_mach = max(max_mach, mach)
+        mach_series.append((int(state.step), mach))
         hit = np.nonzero(gap < delta0)[0]
         if hit.size and contact is None:
             contact = int(steps[hit[0]])
@@ -201,7 +203,7 @@ def run_fall(name: str, cells: float, args) -> dict:
         "re_lubrication_onset": None if lub is None else float(u[lub] * to_re),
         "re_max": float(u[before].max() * to_re), "record_every": record_every,
         "re_i_first_record": None if at_record is None or at_record >= len(u) else float(u[at_record] * to_re),
-        "max_mach": max_mach, "wall_s": wall, "compile_s": compile_s, "reallocations": reallocations,
+        "max_mach": max_mach, "mach_series": mach_series, "wall_s": wall, "compile_s": compile_s, "reallocations": reallocations,
         "series": {key: v[::args.keep_every] for key, v in series.items()},
     }
 

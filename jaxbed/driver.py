@@ -2,7 +2,8 @@
 
 Between chunks it appends the records to the HDF5 run file and flushes it (so the file is readable
 up to the last finished chunk, even after a crash), checks NaN/Inf, Mach and mass drift, updates the
-progress bar, and honours Ctrl-C by stopping cleanly after the current chunk.
+progress bar, and honours Ctrl-C and SIGTERM by stopping cleanly after the current chunk (a second signal: at
+once, with the last finished chunk), checkpoint and /results written.
 """
 
 from __future__ import annotations
