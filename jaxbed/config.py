@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +13,9 @@ from .fluid.boundary import Boundary, Periodic
 from .fluid.collision import CollisionOperator, Regularized
 from .ibm.kernels import DeltaKernel, Roma3
 from .lattice import D3Q19, VelocitySet
+
+if TYPE_CHECKING:  # annotations only: the contact model builds on Config
+    from .contacts.assemble import ContactConfig
 
 
 SOLID_FRACTION_SAMPLES = 4  # n_sub: sub-samples per cell axis of the solid fractions (scene default)
@@ -96,7 +99,7 @@ class Config:
     precision: str = "float32"
     body_force: bool = False
     particles: ParticleConfig | None = None
-    contacts: object = None
+    contacts: ContactConfig | None = None
     fluid: bool = True
 
     def __post_init__(self):

@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
+
+if TYPE_CHECKING:  # annotations only: these modules build on Params
+    from .contacts.laws import ContactParams
+    from .ibm.forcing import Markers
+    from .particles.rigid import ParticleProperties
 
 
 class Params(eqx.Module):
@@ -21,9 +28,9 @@ class Params(eqx.Module):
     omega: Array
     body_force: Array
     gravity: Array
-    particles: object = None
-    markers: object = None
-    contacts: object = None
+    particles: ParticleProperties | None = None
+    markers: Markers | None = None
+    contacts: ContactParams | None = None
 
     @staticmethod
     def create(tau: float, body_force=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, 0.0), dtype=jnp.float32,

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
 from .config import Config
 from .fluid.equilibrium import equilibrium
+
+if TYPE_CHECKING:  # annotations only: these modules build on State
+    from .contacts.assemble import ContactState
+    from .particles.hydro import Coupling
+    from .particles.rigid import ParticleState
 
 
 class State(eqx.Module):
@@ -27,9 +34,9 @@ class State(eqx.Module):
 
     f: tuple
     step: Array
-    particles: object = None
-    coupling: object = None
-    contacts: object = None
+    particles: ParticleState | None = None
+    coupling: Coupling | None = None
+    contacts: ContactState | None = None
 
 
 def populations(state: State):
