@@ -368,3 +368,18 @@ def test_alien_friction_sweep_reads_depth_and_angle_with_their_slopes(tmp_path):
     assert np.all(np.isfinite(row["depth"] + row["angle"] + row["ad_depth_slope"] + row["ad_angle_slope"]))
     grid_slope = (row["depth"][1] - row["depth"][0]) / 0.05
     assert grid_slope < 0 and all(np.sign(s) == np.sign(grid_slope) for s in row["ad_depth_slope"]), row
+
+
+def test_fit_warnings_name_a_bound_and_an_unidentified_parameter():
+    """`fit_warnings` on a result at a bound and on Jacobians with a zero column and with two proportional
+    columns (rank 1 of 2)."""
+    from jaxbed.calibration.fitting import fit_warnings
+
+    params = (FitParameter("mu_bb", 0.3, 0.0, 1.0), FitParameter("mu_ab", 0.3, 0.0, 1.0))
+    assert fit_warnings(params, np.array([0.3, 0.4]), np.array([[1.0, 0.0], [0.0, 2.0]])) == ()
+    w = fit_warnings(params, np.array([0.9999, 0.4]), np.array([[1.0, 0.0], [0.0, 2.0]]))
+    assert len(w) == 1 and "mu_bb = 0.9999 ended at its upper bound 1" in w[0]
+    w = fit_warnings(params, np.array([0.3, 0.4]), np.array([[1.0, 0.0], [2.0, 0.0]]))
+    assert len(w) == 1 and "mu_ab is not identified" in w[0]
+    w = fit_warnings(params, np.array([0.3, 0.4]), np.array([[1.0, 2.0], [2.0, 4.0]]))
+    assert len(w) == 1 and "rank 1 < 2" in w[0]

@@ -174,6 +174,7 @@ class FitResult:
     best_iteration: int
     wall_s: float
     residuals: np.ndarray
+    warnings: tuple = ()
 
     @property
     def evaluations(self) -> int:
@@ -185,6 +186,7 @@ class FitResult:
                  f"{self.best_iteration} with loss {self.loss:.4g}, {self.wall_s:.1f} s"]
         for n in self.names:
             lines.append(f"  {n:20s} = {self.values[n]:.5g} ± {self.sigma[n]:.2g}  (Gauss–Newton, 1σ)")
+        lines += [f"  warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
 
@@ -310,7 +312,33 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     names = tuple(p.name for p in parameters)
     return FitResult(names, {n: float(x[i]) for i, n in enumerate(names)},
                      {n: float(sigma[i]) for i, n in enumerate(names)}, cov, loss, history, it, it_best,
-                     time.perf_counter() - start, r)
+                     time.perf_counter() - start, r, fit_warnings(parameters, x, j_x))
+
+
+def fit_warnings(parameters, x, j_x, bound_rtol: float = 1e-3, rank_rtol: float = 1e-8) -> tuple[str, ...]:
+    """What the result cannot be trusted for: a value within `bound_rtol` of its box's width from a bound (the
+    fit may want to go past it), and parameters the targets do not identify — a zero column of the Jacobian
+    J_x (R, P), or a direction whose singular value is below `rank_rtol` of the largest (rank-deficient)."""
+    out = []
+    for i, p in enumerate(parameters):
+        if p.lower is None:
+            continue
+        width = (p.upper - p.lower) if p.upper is not None else max(abs(p.lower), abs(float(x[i])), 1.0)
+        for bound, side in ((p.lower, "lower"), (p.upper, "upper")):
+            if bound is not None and abs(float(x[i]) - bound) <= bound_rtol * width:
+                out.append(f"{p.name} = {float(x[i]):.6g} ended at its {side} bound {bound:g}: the best fit may lie "
+                           "beyond it")
+    norms = np.linalg.norm(j_x, axis=0)
+    for i, p in enumerate(parameters):
+        if norms[i] == 0:
+            out.append(f"{p.name} is not identified: no target's residual depends on it (zero Jacobian column); "
+                       "add an observation that does (e.g. the final angle for μ_ab)")
+    singular = np.linalg.svd(j_x, compute_uv=False) if j_x.size else np.zeros(0)
+    rank = int(np.sum(singular > rank_rtol * (singular.max() if singular.size else 0.0)))
+    if singular.size and rank < len(parameters) and not np.any(norms == 0):
+        out.append(f"the Jacobian has rank {rank} < {len(parameters)} parameters: a combination of "
+                   f"{', '.join(p.name for p in parameters)} is not identified by the targets")
+    return tuple(out)
 
 
 class _CsvLog:
