@@ -226,9 +226,12 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
 
     cfg = tmp_path / "cal.toml"
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds"))
-    assert main(["calibrate", str(cfg), "--quiet"]) == 0
+    assert main(["calibrate", str(cfg), "--quiet"]) == 0  # Levenberg–Marquardt: one row per evaluation, at most 3
     assert "mu_bb" in capsys.readouterr().out
-    assert len(read_log(tmp_path / "fit.csv")["loss"]) == 3 and (tmp_path / "fit.png").stat().st_size > 0
+    assert 1 <= len(read_log(tmp_path / "fit.csv")["loss"]) <= 3 and (tmp_path / "fit.png").stat().st_size > 0
+    cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("iterations = 2", 'name = "adam"\niterations = 2'))
+    assert main(["calibrate", str(cfg), "--quiet"]) == 0  # an optax optimiser takes every iteration
+    assert len(read_log(tmp_path / "fit.csv")["loss"]) == 3
     cfg.write_text(CALIBRATION.format(cache=tmp_path / "beds").replace("iterations = 2", "iteration = 2"))
     assert main(["calibrate", str(cfg)]) == 2
     err = capsys.readouterr().err
