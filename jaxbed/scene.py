@@ -622,6 +622,13 @@ def _run(top: dict, dt: float, warnings: list[str], groups: set[str]):
     record_interval = t.number("record_interval", duration / 200.0, gt=0, unit="s")
     field_interval = t.number("field_interval", None, gt=0, unit="s")
     record_every, field_every = every("record_interval", record_interval), every("field_interval", field_interval)
+    near = [k for k in range(max(1, math.ceil(0.75 * record_every)), math.floor(1.25 * record_every) + 1)
+            if n_steps % k == 0]
+    if n_steps % record_every and near:  # a record interval within 25 % that divides the run: the run is kept
+        snapped = min(near, key=lambda k: (abs(k - record_every), k))
+        warnings.append(f"{t.field('record_interval')} = {record_interval:g} s is {record_every} steps, which do not "
+                        f"divide the run's {n_steps}; a record every {snapped} steps")
+        record_every = snapped
     if n_steps % record_every:  # the run ends on a record, and no short tail chunk is compiled for the rest
         rounded = -(-n_steps // record_every) * record_every
         warnings.append(f"run.duration = {duration:g} s is {n_steps} steps, not a whole number of record intervals "

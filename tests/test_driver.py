@@ -45,7 +45,8 @@ def test_run_writes_readable_series_and_results(tmp_path):
 def test_snapshots_land_on_chunk_ends_and_the_run_on_a_record(tmp_path):
     """A field interval of 35 steps over records of 12 becomes 36 (3 records) with a warning, the default chunk
     divides it and never exceeds the run, and every snapshot is written; a duration of 125 steps, not a whole
-    number of records, runs on to the next record (132 steps) with a warning instead of a 5-step tail chunk."""
+    number of records (and no record interval within 25 % divides it), runs on to the next record (132 steps)
+    with a warning instead of a 5-step tail chunk; where one does, the records take it and the run is kept."""
     scene = load_scene("taylor_green", TG_SHORT[:2] + TG_SHORT[3:] + ["run.field_interval=0.0116",
                                                                        "run.duration=0.0416"])
     assert (scene.record_every, scene.field_every, scene.n_steps) == (12, 36, 132)
@@ -57,6 +58,9 @@ def test_snapshots_land_on_chunk_ends_and_the_run_on_a_record(tmp_path):
     run = read_run(tmp_path / "run.h5")
     np.testing.assert_allclose(run["fields"]["time"], scene.units.dt * np.array([0, 36, 72, 108]), rtol=1e-12)
     np.testing.assert_allclose(run["time"][-1], scene.units.dt * 132, rtol=1e-12)
+    kept = load_scene("taylor_green", TG_SHORT[:2] + TG_SHORT[3:] + ["run.duration=0.04", "run.record_interval=0.0043"])
+    assert (kept.n_steps, kept.record_every) == (120, 12)  # 13 steps do not divide 120; 12, within 25 %, do
+    assert any("a record every 12 steps" in w for w in kept.warnings)
     long = load_scene("taylor_green", ["numerics.tau=0.5000001"])
     assert any("3.9e+08 steps" in w for w in long.warnings)
     assert long.run.chunk_steps <= max(long.record_every, 1000)
