@@ -77,18 +77,19 @@ def tracked(state: State, params: Params, config: Config, bodies: tuple[int, ...
 
 def tracked_to_si(records: dict, units: LatticeUnits) -> dict:
     """Stacked lattice tracked series (k, K, ·) to SI: m, m/s, 1, m."""
-    return {"position": units.length_to_si(np.asarray(records["position"], np.float64)),
-            "velocity": units.velocity_to_si(np.asarray(records["velocity"], np.float64)),
-            "quaternion": np.asarray(records["quaternion"], np.float64),
-            "gap": units.length_to_si(np.asarray(records["gap"], np.float64))}
+    return {**_pose_to_si(records, units), "gap": units.length_to_si(np.asarray(records["gap"], np.float64))}
 
 
 def particles_to_si(records: dict, units: LatticeUnits) -> dict:
     """Stacked lattice particle series (k, N, ·) to SI: m, m/s, 1, rad/s."""
+    return {**_pose_to_si(records, units), "omega": np.asarray(records["omega"], np.float64) / units.dt}
+
+
+def _pose_to_si(records: dict, units: LatticeUnits) -> dict:
+    """Position (m), velocity (m/s) and quaternion of stacked lattice records."""
     return {"position": units.length_to_si(np.asarray(records["position"], np.float64)),
             "velocity": units.velocity_to_si(np.asarray(records["velocity"], np.float64)),
-            "quaternion": np.asarray(records["quaternion"], np.float64),
-            "omega": np.asarray(records["omega"], np.float64) / units.dt}
+            "quaternion": np.asarray(records["quaternion"], np.float64)}
 
 
 def to_si(records: dict, units: LatticeUnits, n_cells: int, mass_excess0: float) -> dict:
