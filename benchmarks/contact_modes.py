@@ -23,13 +23,14 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxbed.contacts import ContactParams, dry_simulation, paper_stiffness  # noqa: E402
+from jaxbed.contacts import ContactParams, paper_stiffness
 from jaxbed.contacts.assemble import contact_loads  # noqa: E402
 from jaxbed.fluid.boundary import Periodic  # noqa: E402
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState  # noqa: E402
 from jaxbed.particles import quaternion as quat  # noqa: E402
 from jaxbed.state import State  # noqa: E402
 from jaxbed.step import step  # noqa: E402
+from jaxbed.system import dry_simulation  # noqa: E402
 
 F64 = jnp.float64
 MODES = ("analytic", "marker_pair")

@@ -133,7 +133,7 @@ def run_fall(name: str, cells: float, args) -> dict:
 
     from jaxbed import diagnostics as diag
     from jaxbed.build import build
-    from jaxbed.contacts import overflowed, reallocate, tracked_pair_capacity
+    from jaxbed.contacts import run_chunk, tracked_pair_capacity
     from jaxbed.rollout import rollout
     from jaxbed.scene import load_scene
 
@@ -147,30 +147,27 @@ def run_fall(name: str, cells: float, args) -> dict:
     delta0, delta_d = scene.contact.spring_range, scene.contact.lubrication_range
     every = args.chunk
 
-    def make_chunk(config):
-        capacity = tracked_pair_capacity(params.particles, tracked, config.contacts)
-        probe = partial(diag.tracked, bodies=tracked, capacity=capacity)
-        return jax.jit(lambda s, p: rollout(s, p, config, 1, every, diag.record, probe=probe))
+    compiled = {}  # one jitted chunk per set of capacities (a neighbour-list overflow grows them)
 
-    chunk, t0, compile_s = make_chunk(config), time.perf_counter(), None
+    def chunk(s, p, c):
+        if c not in compiled:
+            probe = partial(diag.tracked, bodies=tracked, capacity=tracked_pair_capacity(p.particles, tracked, c.contacts))
+            compiled[c] = jax.jit(lambda s, p: rollout(s, p, c, 1, every, diag.record, probe=probe))
+        return compiled[c](s, p)
+
+    t0, compile_s = time.perf_counter(), None
     # the gap may jump from above δ₀ to an overlap in one step: the impact speed (≈ 0.11–0.15 Δ per step at the
     # paper's Mach number) exceeds δ₀ = 0.1Δ; first contact is the first step with a gap below δ₀, overlap or not
     series = {"step": [], "z": [], "u_z": [], "gap": []}
     max_mach, limit = 0.0, fall_steps(case)
-    contact, record_every, reallocations, mach_series = None, scene.record_every, 0, []
+    contact, record_every, mach_series = None, scene.record_every, []
     # past contact, on to the scene's first record at or after it (where a record-based Re_i would be read)
     while int(state.step) < limit and (contact is None or int(state.step) < -(-contact // record_every) * record_every):
         tc = time.perf_counter()
-        new, (record, probe) = chunk(state, params)
-        jax.block_until_ready(new.f)
+        config, state, (record, probe) = run_chunk(chunk, state, params, config)
+        jax.block_until_ready(state.f)
         if compile_s is None:
             compile_s = time.perf_counter() - tc
-        if overflowed(new):
-            config, state = reallocate(state, params, config, pairs_needed=int(new.contacts.pairs.count),
-                                       overflowed_state=new)
-            chunk, reallocations = make_chunk(config), reallocations + 1
-            continue
-        state = new
         probe = jax.tree.map(lambda x: np.asarray(x)[0], probe)
         steps = int(state.step) - every + 1 + np.arange(every)
         gap, u_z = probe["gap"][:, 0], probe["velocity"][:, 0, 2]
@@ -203,7 +200,7 @@ def run_fall(name: str, cells: float, args) -> dict:
         "re_lubrication_onset": None if lub is None else float(u[lub] * to_re),
         "re_max": float(u[before].max() * to_re), "record_every": record_every,
         "re_i_first_record": None if at_record is None or at_record >= len(u) else float(u[at_record] * to_re),
-        "max_mach": max_mach, "mach_series": mach_series, "wall_s": wall, "compile_s": compile_s, "reallocations": reallocations,
+        "max_mach": max_mach, "mach_series": mach_series, "wall_s": wall, "compile_s": compile_s, "reallocations": len(compiled) - 1,
         "series": {key: v[::args.keep_every] for key, v in series.items()},
     }
 

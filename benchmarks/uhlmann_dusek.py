@@ -17,9 +17,9 @@ import time
 import numpy as np
 
 from jaxbed.fluid import Regularized
-from jaxbed.particles.single import one_sphere
 from jaxbed.reference import UHLMANN_DUSEK_RE as RE_REFERENCE
 from jaxbed.rollout import run_steps
+from jaxbed.system import one_sphere
 
 
 def run(diameter, tau, ga=144.0, density=1.5, travel=12.0, max_steps=None, chunk=500, height=16.0):

@@ -5,11 +5,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-
 import numpy as np
 
 from .config import Config
-from .contacts import ContactParams, add_contacts, dry_system
+from .contacts import ContactParams
 from .fluid.boundary import make_boundary
 from .fluid.collision import make_collision
 from .fluid.initial import INITIAL_FLOWS
@@ -17,9 +16,9 @@ from .ibm.kernels import make_kernel
 from .lattice import get_lattice
 from .params import Params
 from .particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
-from .particles.coupling import add_particles
 from .scene import Scene, SceneError
 from .state import State, initial_state
+from .system import add_contacts, add_particles, check_compatible, dry_system
 from .units import LatticeUnits
 
 
@@ -56,7 +55,7 @@ def build_particles(scene: Scene, dtype):
 
 def build_config(scene: Scene) -> Config:
     """Static fluid configuration of a scene: lattice, collision object, walls (lattice-unit wall speeds).
-    Particles are added by `build` (`particles.coupling.add_particles`)."""
+    Particles are added by `build` (`system.add_particles`)."""
     n, units = scene.numerics, scene.units
     boundaries = []
     for axis in "xyz":
@@ -113,7 +112,9 @@ def build_dry(scene: Scene) -> Simulation:
     config, params, state = dry_system(fluid_config.shape, props, pstate,
                                        scene.units.acceleration_to_lattice(scene.fluid.gravity),
                                        fluid_config.boundaries, fluid_config.precision)
-    return Simulation(*_with_contacts(scene, config, params, state), scene.units)
+    config, params, state = _with_contacts(scene, config, params, state)
+    check_compatible(config, params)
+    return Simulation(config, params, state, scene.units)
 
 
 def build(scene: Scene) -> Simulation:
@@ -147,4 +148,5 @@ def build(scene: Scene) -> Simulation:
                                               overlap_limit=n.ibm_overlap_limit if len(scene.particles) > 1 else 0.0,
                                               n_sub=[n.solid_fraction_samples_of(g) for g in groups])
         config, params, state = _with_contacts(scene, config, params, state)
+    check_compatible(config, params)
     return Simulation(config, params, state, units)

@@ -3,9 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from pathlib import Path
+
+from .bed import BedPreparationError
+from .calibration.config import run_calibration
+from .config import precision_scope
+from .driver import run_scene
+from .estimate import measure_scale
+from .io import RunFileError, check_complete
+from .metrics import describe_intrusion
+from .plot import plot_run
+from .plots.compare import plot_compare
+from .plots.sweep import PARAMETERS, plot_sweep
+from .scene import SceneError, builtin_scenes, load_scene, preview_scene
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -23,8 +36,6 @@ def _report(report) -> int:
         if key in res:
             print(f"  {key} = {res[key]:+.3e} (against the analytic solution)")
     if "impact_reynolds" in res:
-        from .metrics import describe_intrusion
-
         print("  " + describe_intrusion(res))
     if report.message:
         print(f"  {report.message}", file=sys.stderr)
@@ -57,8 +68,6 @@ def _scene_bytes(scene) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from .scene import builtin_scenes
-
     scenes = builtin_scenes()
     width = max(map(len, scenes), default=0)
     for name, description in scenes.items():
@@ -69,12 +78,8 @@ def cmd_scenes(args) -> int:
 def cmd_show(args) -> int:
     """The resolved scene; a scenario scene (derksen) is previewed without building its bed, with an
     estimate of its run time on this machine (`jaxbed.estimate`; --measure rescales it)."""
-    from .scene import preview_scene
-
     scale = 1.0
     if args.measure:
-        from .estimate import measure_scale
-
         scale = measure_scale()
         print(f"measured: a 64^3 regularized fluid step runs {scale:.3g}x the RESULTS.md time now",
               file=sys.stderr if args.toml else sys.stdout)
@@ -108,8 +113,6 @@ def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | N
             return (f"{a} and {b} are the same file ({named[a]}): the run would overwrite it; give the run file "
                     "and the restart file different paths")
     if "--resume" in paths:
-        from .io import RunFileError, check_complete
-
         if not paths["--resume"].is_file():
             return f"--resume {resume}: no such file"
         try:
@@ -132,10 +135,6 @@ def check_run_paths(scene: str, out: Path | None, checkpoint, resume) -> str | N
 
 
 def cmd_run(args) -> int:
-    from .config import precision_scope
-    from .driver import run_scene
-    from .scene import load_scene, preview_scene
-
     early = check_run_paths(args.scene, Path(args.out) if args.out else None, args.checkpoint, args.resume)
     if early:
         return _error(early)
@@ -158,8 +157,6 @@ def cmd_run(args) -> int:
         sys.stderr.flush()
         os._exit(code)
     if args.plot:
-        from .plot import plot_run
-
         for p in plot_run(out):
             print(f"  plot: {p}")
     return code
@@ -169,10 +166,6 @@ def cmd_demo(args) -> int:
     """The embedded default job: the two analytic fluid scenes, then a miniature Derksen intrusion
     (a short cylinder falling into a 47-sphere bed; the built-in `derksen_mini`, `MINI_CASE`).
     `--quick`: only the Derksen intrusion, 600 steps (to first contact and a little beyond)."""
-    from .driver import run_scene
-    from .plot import plot_run
-    from .scene import load_scene
-
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     mini = [f"run.bed_cache='{(out / 'bed-cache').as_posix()}'"]
@@ -196,10 +189,6 @@ def cmd_demo(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plot import plot_run
-    from .plots.compare import plot_compare
-    from .plots.sweep import PARAMETERS, plot_sweep
-
     missing = [r for r in args.runs if not Path(r).exists()]
     if missing:
         return _error(f"run file {missing[0]} does not exist")
@@ -232,8 +221,6 @@ BENCHMARKS = ("fluid", "coupled", "contacts", "physics", "calibration", "tradeof
 
 
 def cmd_bench(args) -> int:
-    import importlib
-
     if args.what not in BENCHMARKS:
         return _error(f"bench {args.what!r} is not available; valid: {', '.join(BENCHMARKS)}")
     importlib.import_module(f".bench.{args.what}", __package__).main(args.rest)
@@ -244,8 +231,6 @@ def cmd_calibrate(args) -> int:
     """Fit contact parameters to measured outcomes (a calibration TOML file; `jaxbed.calibration.config`)."""
     if not Path(args.config).exists():
         return _error(f"calibration file {args.config} does not exist")
-    from .calibration.config import run_calibration
-    from .config import precision_scope
 
     try:
         with precision_scope("float64"):  # gradients and fits in float64 (float32 scenes keep their dtype)
@@ -323,10 +308,6 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .bed import BedPreparationError
-    from .io import RunFileError
-    from .scene import SceneError
-
     args = parser().parse_args(argv)
     try:
         return args.func(args)

@@ -4,34 +4,16 @@ from __future__ import annotations
 
 import contextlib
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from .contacts.assemble import ContactConfig
 from .fluid.boundary import Boundary, Periodic
 from .fluid.collision import CollisionOperator, Regularized
 from .ibm.kernels import DeltaKernel, Roma3
 from .lattice import D3Q19, VelocitySet
-
-if TYPE_CHECKING:  # annotations only: the contact model builds on Config
-    from .contacts.assemble import ContactConfig
-
-
-SOLID_FRACTION_SAMPLES = 4  # n_sub: sub-samples per cell axis of the solid fractions (scene default)
-
-
-class SolidGroup(NamedTuple):
-    """Particles whose solid fractions are evaluated together (static): their `indices` (None = all),
-    the `box` of cells per axis around each, whether the group holds cylinders, the sub-samples
-    `n_sub` per cell axis and the `shell` capacity (cells sub-sampled per particle, those nearest the
-    surface; None = the whole box; `particles.solid_fraction`)."""
-
-    indices: tuple | None
-    box: int
-    has_cylinders: bool
-    n_sub: int = SOLID_FRACTION_SAMPLES
-    shell: int | None = None
+from .particles.solid_fraction import SOLID_FRACTION_SAMPLES, SolidGroup
 
 
 @dataclass(frozen=True)
@@ -56,7 +38,7 @@ class ParticleConfig:
                     along periodic axes: without walls to carry it, the net weight would otherwise
                     accelerate the whole periodic box and settling would never reach a terminal velocity
     virtual_mass    C_V ≥ 0 of the virtual-mass stabilisation of light particles (Schwarz, Kempe &
-                    Fröhlich 2015, J. Comput. Phys. 281; `particles.coupling.stabilised_loads`); 0 = off,
+                    Fröhlich 2015, J. Comput. Phys. 281; `particles.hydro.stabilised_loads`); 0 = off,
                     1 cancels the explicit internal-fluid lag (benchmarks/RESULTS.md)
     """
 

@@ -12,19 +12,21 @@ import dataclasses
 import signal
 import threading
 import time
+import tomllib
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
+import h5py
 import jax
 import numpy as np
 from tqdm.auto import tqdm
 
 from . import diagnostics as diag
-from .build import Simulation, build
-from .contacts import initial_contacts, overflowed, reallocate, tracked_pair_capacity
 from . import metrics
+from .build import Simulation, build
+from .contacts import CapacityOverflow, ChunkAbandoned, initial_contacts, run_chunk, tracked_pair_capacity
 from .io import RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
 from .rollout import rollout
 from .scenarios.analytic import evaluate
@@ -139,8 +141,6 @@ def _fingerprint(scene: Scene) -> str:
 def _flat_physics(toml_text: str) -> dict:
     """{dotted key: value} of a resolved scene's TOML without what a resumed run may change: the [run]
     table (duration, records, chunking, ...), the name and the description."""
-    import tomllib
-
     out = {}
 
     def walk(prefix, node):
@@ -176,7 +176,6 @@ def _resume_capacity(path, state, params, config):
     """(Config, State template) with the neighbour capacities the checkpoint was written with."""
     if config.contacts is None:
         return config, state
-    import h5py
 
     with h5py.File(path, "r") as f:
         capacity = f.attrs.get("pair_capacity")
@@ -305,27 +304,27 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     try:
         for n_records, every in _chunk_plan(scene, start):
             previous = state
-            for _ in range(8):  # a chunk that overflowed the neighbour list is re-run with more room
-                key = (config, n_records, every)
+
+            def chunk(s, p, c):
+                nonlocal compile_s
+                key = (c, n_records, every)
                 if key not in compiled:
                     tc = time.perf_counter()
-                    compiled[key] = _chunk.lower(previous, params, config=config, n_records=n_records,
-                                                 save_every=every, tracked=tracked,
-                                                 capacity=capacity).compile()
+                    compiled[key] = _chunk.lower(s, p, config=c, n_records=n_records, save_every=every,
+                                                 tracked=tracked, capacity=capacity).compile()
                     compile_s += time.perf_counter() - tc
-                state, records = compiled[key](previous, params)
-                abandoned = not _wait((state, records), interrupted)
-                if abandoned or not overflowed(state):
-                    break
-                config, previous = reallocate(previous, params, config,
-                                              pairs_needed=int(state.contacts.pairs.count), overflowed_state=state)
-            else:
-                raise diag.InstabilityError(f"step {int(previous.step)}: the neighbour list or the marker-pair "
-                                            "capacities still overflow after 8 enlargements", int(previous.step))
-            if abandoned:
+                return compiled[key](s, p)
+
+            try:  # a chunk that overflowed the neighbour list is re-run with more room
+                config, state, records = run_chunk(chunk, previous, params, config, max_tries=8,
+                                                   wait=lambda *out: _wait(out, interrupted))
+            except CapacityOverflow as err:
+                raise diag.InstabilityError(str(err), err.step) from None
+            except ChunkAbandoned:
                 state = previous
                 status, message = "interrupted", (f"stopped at once by a second signal at step {int(state.step)} "
                                                   "(the chunk in flight was discarded)")
+                abandoned = True
                 break
             records = jax.tree.map(np.asarray, records)
             step = int(state.step)

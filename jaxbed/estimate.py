@@ -33,6 +33,16 @@ import math
 import time
 from dataclasses import dataclass
 
+import jax
+import numpy as np
+from jax import lax
+
+from .config import Config
+from .fluid.collision import make_collision
+from .params import Params
+from .state import initial_state
+from .step import step
+
 SIZES = (64, 96, 128)
 FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, medians of 5
     ("bgk", "float32"): (49.4, 35.3, 27.9),
@@ -140,16 +150,6 @@ def measure_scale(collision: str = "regularized", size: int = 64, steps: int = 2
     Compile time is excluded; the median of `repeats` runs is used. The table figure is the 64³ row of
     the collision operator (TRT: regularized), so a factor above 1 means the machine is slower (busier)
     now than in RESULTS.md."""
-    import jax
-    import numpy as np
-    from jax import lax
-
-    from .config import Config
-    from .fluid.collision import make_collision
-    from .params import Params
-    from .state import initial_state
-    from .step import step
-
     config = Config((size, size, size), collision=make_collision(collision), precision="float32")
     params, state = Params.create(0.6), initial_state(config)
     run = jax.jit(lambda s, p: lax.scan(lambda s, _: (step(s, p, config), None), s, None, length=steps)[0].f)

@@ -16,12 +16,15 @@ All inputs in one consistent unit system (SI from a run file, or lattice units):
 from __future__ import annotations
 
 import math
-
+import tomllib
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .bed.metrics import surface_height
+from .contacts.geometry import sphere_cylinder
 
 
 @dataclass(frozen=True)
@@ -101,11 +104,6 @@ def outcome(times, z, velocity, quaternions, gaps, *, d_a, d_b, nu, z_bs, contac
 def bed_gaps(alien_positions, alien_quaternions, radius, half_length, bed_positions, bed_radius, lateral=None):
     """Smallest surface gap (T,) between the alien cylinder (T, 3), (T, 4) and bed spheres (T, N, 3),
     per record (exact geometry); `lateral` (L_x, L_y) applies the minimum image on periodic x, y."""
-    import jax
-    import jax.numpy as jnp
-
-    from .contacts.geometry import sphere_cylinder
-
     period = None if lateral is None else jnp.asarray([lateral[0], lateral[1], np.inf])
 
     def one(xc, qc, xb):
@@ -141,7 +139,6 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
     if "lattice_viscosity" in attrs:
         nu = float(attrs["lattice_viscosity"]) * dx**2 / float(attrs["dt"])
     else:  # a dry run: no lattice fluid, Re_i with the scene's (nominal) liquid viscosity
-        import tomllib
 
         nu = float(tomllib.loads(str(attrs["scene"]))["fluid"]["viscosity"])
     dense, tracked = None, run.get("tracked")

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
-if TYPE_CHECKING:  # annotations only: these modules build on Params
-    from .contacts.laws import ContactParams
-    from .ibm.forcing import Markers
-    from .particles.rigid import ParticleProperties
+from .contacts.laws import ContactParams
+from .ibm.forcing import Markers
+from .particles.rigid import ParticleProperties
 
 
 class Params(eqx.Module):

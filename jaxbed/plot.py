@@ -6,6 +6,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from matplotlib.patches import Circle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from .io import check_complete, read_run
@@ -88,8 +89,6 @@ def _outlines(ax, run: dict, axis: str, level: float, record: int = -1):
     series, static = run.get("series_particles"), run.get("particles")
     if not series or not static:
         return
-    from matplotlib.patches import Circle
-
     pos = np.asarray(series["position"])[record]
     quat = np.asarray(series["quaternion"])[record]
     a = "xyz".index(axis)

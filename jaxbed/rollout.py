@@ -19,6 +19,7 @@ import jax
 from jax import lax
 
 from .config import Config
+from .fluid.adjoint import reverse_mode_operator
 from .params import Params
 from .state import State
 from .step import step
@@ -44,7 +45,7 @@ def _reverse_mode_config(config: Config, hand_adjoint: bool) -> Config:
     """`config` with its collision's hand-written reverse-mode adjoint (`fluid.adjoint`), if asked and it has one."""
     if not hand_adjoint or not config.fluid:
         return config
-    collision = config.collision.for_reverse_mode()
+    collision = reverse_mode_operator(config.collision)
     return config if collision is config.collision else dataclasses.replace(config, collision=collision)
 
 

@@ -15,10 +15,18 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from pathlib import Path
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from . import stability_limits
+from .config import SOLID_FRACTION_SAMPLES
+from .contacts.laws import paper_stiffness
+from .ibm.forcing import IBM_OVERLAP_LIMIT
+from .ibm.markers import MARKER_RETRACTION
+from .reference import settling_reynolds
 from .scene_schema import (
     CONTACT_MODES,
     CONTACT_PAIRINGS,
@@ -35,19 +43,14 @@ from .scene_schema import (
     fail,
     format_value,
 )
-from .config import SOLID_FRACTION_SAMPLES
-from .ibm.forcing import IBM_OVERLAP_LIMIT
-from .ibm.markers import MARKER_RETRACTION
-from .reference import settling_reynolds
 from .units import LatticeUnits
 
-__all__ = ["Scene", "SceneError", "load_scene", "preview_scene", "builtin_scenes", "apply_overrides",
-           "settling_speed"]
+__all__ = ["Scene", "SceneError", "Scenario", "load_scene", "preview_scene", "builtin_scenes", "apply_overrides",
+           "register_scenario", "scenarios", "settling_speed"]
 
 AXES = ("x", "y", "z")
 BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
 WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
-SCENARIOS = ("generic", "derksen")
 LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}
 DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
 
@@ -119,8 +122,6 @@ class Scene:
         (N/m) converted or the weight rule of DESIGN §1: 0.6 δ₀ compression under the net weight of one
         particle of the most numerous group, from that particle's own shape and volume (a sphere's
         (π/6) d³, a cylinder's (π/4) d² ℓ; `contacts.paper_stiffness`, the bed preparation's rule)."""
-        from .contacts.laws import paper_stiffness
-
         c, units = self.contact, self.units
         if c.stiffness != "weight_rule":
             return c.stiffness_factor * units.stiffness_to_lattice(c.stiffness)
@@ -335,22 +336,72 @@ def load_scene(source, overrides=()) -> Scene:
 
 def preview_scene(source, overrides=(), scale: float = 1.0):
     """Like `load_scene`, but a scenario scene is validated and counted without being built (no bed):
-    a generic scene gives its `Scene`, a derksen scene a `scenarios.derksen_file.DerksenPreview`
-    (both have `summary()` and `to_toml()`). `scale` rescales the derksen run-time estimate."""
+    a generic scene gives its `Scene`, a scenario scene its plug-in's preview (for derksen a
+    `scenarios.derksen_file.DerksenPreview`); both have `summary()` and `to_toml()`. `scale` rescales
+    the scenario's run-time estimate."""
     data, default_name = _read_source(source)
     data = apply_overrides(data, overrides)
-    if _scenario(data) == "derksen":
-        from .scenarios.derksen_file import preview, read_spec
-
-        return preview(read_spec(data, default_name), scale)
+    plugin = _scenario(data)
+    if plugin is not None:
+        return plugin.preview(plugin.read(data, default_name), scale)
     return resolve_scene(data, default_name)
 
 
-def _scenario(data) -> str:
-    scenario = data.get("scenario", "generic") if isinstance(data, dict) else "generic"
-    if scenario not in SCENARIOS:
-        fail("scenario", scenario, f"scenario {scenario!r} is not available; valid: {', '.join(SCENARIOS)}")
-    return scenario
+# ------------------------------------------------------------------------------ scenario plug-ins
+class Scenario(NamedTuple):
+    """A scenario plug-in: a family of scenes described by its own keys, built into a generic scene.
+
+    A scene file selects it with `scenario = "<name>"`; everything else in that file is the plug-in's.
+
+    name      the value of the scene's `scenario` key
+    read      (data: dict, default_name: str) -> spec: validate the scenario's keys (raise SceneError
+              naming field, value and valid range) without building anything costly
+    preview   (spec, scale: float) -> an object with `summary()` and `to_toml()` (`jaxbed show`)
+    resolve   (spec) -> Scene: the generic scene it stands for (a prepared bed included)
+
+    Register one with `register_scenario`, or from another package through the entry-point group
+    "jaxbed.scenarios" (an entry point naming a `Scenario`), which is read the first time a scene
+    names a scenario that is not registered.
+    """
+
+    name: str
+    read: Callable[[dict, str], Any]
+    preview: Callable[[Any, float], Any]
+    resolve: Callable[[Any], Any]
+
+
+_PLUGINS: dict[str, Scenario] = {}
+
+
+def register_scenario(scenario: Scenario) -> None:
+    """Make `scenario = "<scenario.name>"` scenes resolvable (a second registration replaces the first)."""
+    if scenario.name == "generic" or not re.fullmatch(r"[a-z][a-z0-9_]*", scenario.name):
+        raise ValueError(f"scenario name {scenario.name!r}: use lower-case letters, digits and _ (not 'generic')")
+    _PLUGINS[scenario.name] = scenario
+
+
+def scenarios() -> tuple[str, ...]:
+    """The scenario names a scene may give: "generic" and every registered plug-in."""
+    _load_entry_points()
+    return ("generic", *sorted(_PLUGINS))
+
+
+def _load_entry_points() -> None:
+    for point in entry_points(group="jaxbed.scenarios"):
+        if point.name not in _PLUGINS:
+            register_scenario(point.load())
+
+
+def _scenario(data) -> Scenario | None:
+    """The plug-in of a scene dict, None for a generic scene."""
+    name = data.get("scenario", "generic") if isinstance(data, dict) else "generic"
+    if name == "generic":
+        return None
+    if name not in _PLUGINS:
+        _load_entry_points()
+    if name not in _PLUGINS:
+        fail("scenario", name, f"scenario {name!r} is not available; valid: {', '.join(scenarios())}")
+    return _PLUGINS[name]
 
 
 # ------------------------------------------------------------------------------ sections
@@ -797,12 +848,11 @@ def _check_placement(particles, size, boundaries) -> None:
 def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
     """Validate a scene dict (after overrides) and resolve it; raises SceneError.
 
-    A derksen scene (`scenario = "derksen"`) is built into its generic scene first — bed included
-    (`scenarios.derksen_file.resolve`; minutes at full size the first time, then cached)."""
-    if _scenario(data) == "derksen":
-        from .scenarios.derksen_file import read_spec, resolve
-
-        return resolve(read_spec(data, default_name))
+    A scenario scene (`scenario = "derksen"`, `Scenario`) is built into its generic scene by its
+    plug-in first — for derksen the bed included (minutes at full size the first time, then cached)."""
+    plugin = _scenario(data)
+    if plugin is not None:
+        return plugin.resolve(plugin.read(data, default_name))
     top = Table(data, "", TOP_KEYS)
     scenario = top.string("scenario", "generic")
     name, description = top.string("name", default_name), top.string("description", "")
@@ -857,6 +907,5 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
         units=units, shape=shape, tau=tau, nu_lattice=None if tau is None else (tau - 0.5) / 3.0,
         n_steps=n_steps, record_every=record_every, field_every=field_every, velocity_scale=velocity,
         velocity_source=source, mach=mach, warnings=tuple(warnings), raw=data)
-    from . import stability_limits  # the measured stability map (`jaxbed bench stability`)
 
     return dataclasses.replace(scene, warnings=scene.warnings + stability_limits.check(scene))

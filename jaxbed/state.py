@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import equinox as eqx
 import jax.numpy as jnp
 from jax import Array
 
 from .config import Config
+from .contacts.assemble import ContactState
 from .fluid.equilibrium import equilibrium
-
-if TYPE_CHECKING:  # annotations only: these modules build on State
-    from .contacts.assemble import ContactState
-    from .particles.hydro import Coupling
-    from .particles.rigid import ParticleState
+from .particles.hydro import Coupling
+from .particles.rigid import ParticleState
 
 
 class State(eqx.Module):

@@ -10,16 +10,28 @@ import numpy as np
 import optax
 import pytest
 
-from jaxbed.calibration import (FitParameter, ForwardMode, ReverseMode, apply_parameter, current_value, evaluate,
-                                finite_difference, fit, make_target, read_log, theta_of, tilt_degrees)
+from jaxbed.calibration import (
+    FitParameter,
+    ForwardMode,
+    ReverseMode,
+    apply_parameter,
+    current_value,
+    evaluate,
+    finite_difference,
+    fit,
+    make_target,
+    read_log,
+    theta_of,
+    tilt_degrees,
+)
 from jaxbed.config import Config
-from jaxbed.contacts import ContactParams, add_contacts, dry_simulation
-from jaxbed.fluid import FreeSlip, Periodic, TRT
+from jaxbed.contacts import ContactParams
+from jaxbed.fluid import TRT, FreeSlip, Periodic
 from jaxbed.params import Params
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
 from jaxbed.particles import quaternion as quat
-from jaxbed.particles.coupling import add_particles
 from jaxbed.state import initial_state
+from jaxbed.system import add_contacts, add_particles, dry_simulation
 
 jax.config.update("jax_enable_x64", True)
 F64 = jnp.float64
@@ -169,7 +181,11 @@ def test_least_squares_fit_arrives_in_a_handful_of_evaluations(name):
     μ_ab = 0.25 from 0.45 in at most 8 evaluations (Adam above takes up to 30 for 1 %), stopped by its own
     rule (not the iteration cap); every row is logged with whether its step was accepted, the best is the
     lowest loss."""
-    from jaxbed.calibration import LevenbergMarquardt, evaluate_observables, gauss_newton
+    from jaxbed.calibration import (
+        LevenbergMarquardt,
+        evaluate_observables,
+        gauss_newton,
+    )
 
     parameters = (FitParameter("mu_ab", 0.45, 0.0, 1.0),)
     probe = make_target(_dry(), GROUPS, 150, depth=0.0, depth_sigma=1.0)

@@ -8,12 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed.contacts import ContactParams, NeighbourGrid, build_pairs, dry_simulation, remap
+from jaxbed.contacts import ContactParams, NeighbourGrid, build_pairs, remap
 from jaxbed.contacts.assemble import contact_loads
 from jaxbed.fluid.boundary import FreeSlip
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
 from jaxbed.rollout import rollout
 from jaxbed.step import step
+from jaxbed.system import dry_simulation
 
 F64 = jnp.float64
 
@@ -460,7 +461,7 @@ def test_smoothed_onset_collision_rebounds_and_differentiates():
     """Head-on collision (no lubrication, e = 1 for the hard law) with contact_width = 0.01: the rebound
     speed stays within 1 % of the approach speed, and d(separation after 300 steps)/dk — through the
     contact time π√(m*/k) — matches finite differences."""
-    from jaxbed.contacts.setup import dry_simulation as dry
+    from jaxbed.system import dry_simulation as dry
 
     props = ParticleProperties.create([SPHERE, SPHERE], 8.0, density=2.0, dtype=F64)
     ps = ParticleState.create([[12.0, 16.0, 16.0], [20.5, 16.0, 16.0]], velocity=[[0.01, 0, 0], [-0.01, 0, 0]],
@@ -542,7 +543,7 @@ def test_large_cylinder_rims_give_the_gap_of_its_full_template():
 def test_templates_of_unequal_cylinders():
     """Equal cylinders keep one full template; a bed of short cylinders with one long cylinder gets the bed's
     full template and the long one's rims, padded (weight 0) to one length; two long ones are refused."""
-    from jaxbed.contacts.setup import cylinder_templates
+    from jaxbed.contacts.geometry import cylinder_templates
 
     equal = ParticleProperties.create([CYLINDER] * 3, 6.0, 6.0, 2.0, dtype=F64)
     markers, weights, shapes = cylinder_templates(equal, 0.6)
@@ -595,8 +596,9 @@ def test_restitution_coefficient_gives_the_analytic_rebound(e):
     for the continuous-time model; the explicit step's error is within 2 % here (the contact lasts ≈ 47–67
     steps). e = 1 (the paper's) compiles no dashpot and rebounds elastically (0.1 %)."""
     import jaxbed
-    from jaxbed.contacts import ContactParams, dry_simulation
+    from jaxbed.contacts import ContactParams
     from jaxbed.particles import SPHERE, ParticleProperties, ParticleState
+    from jaxbed.system import dry_simulation
 
     cp = ContactParams.create(stiffness=1.2, friction=0.0, restitution=e, dtype="float64")
     props = ParticleProperties.create([SPHERE], 8.0, density=2.0, dtype="float64")

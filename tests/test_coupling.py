@@ -12,10 +12,11 @@ import pytest
 from jaxbed.fluid import BGK, TRT, NoSlip, Periodic, Regularized
 from jaxbed.params import Params
 from jaxbed.particles import ParticleProperties
-from jaxbed.particles.single import one_sphere
 from jaxbed.reference import sangani_acrivos_k as sangani_acrivos
 from jaxbed.rollout import advance, run_steps
 from jaxbed.step import macroscopic, step, streamed_fields
+from jaxbed.system import one_sphere
+
 
 def test_sangani_acrivos_check_values():
     """The series reproduces the check values quoted in VALIDATION.md."""
@@ -136,8 +137,7 @@ def test_virtual_mass_leaves_a_stable_spin_down_unchanged():
 def test_stabilised_loads_solve_the_virtual_mass_equation():
     """F̃ = (F + c F̃_prev)/(1 + c) is (1 + c) m a = F + c m a_prev with m a_prev = F̃_prev; a constant load
     is a fixed point, and the relaxation towards it is geometric with factor c/(1 + c)."""
-    from jaxbed.particles.coupling import stabilised_loads
-    from jaxbed.particles.hydro import Coupling
+    from jaxbed.particles.hydro import Coupling, stabilised_loads
 
     density = jnp.asarray([1.05, 2.0])
     load = jnp.asarray([[1.0, -2.0, 0.5], [0.0, 3.0, 1.0]])
@@ -285,8 +285,8 @@ def _cluster_flow(overlap_limit, iterations=1, steps=300, tau=1.0, g=1e-5):
     periodic 24 × 16 × 16 box: (largest |u| over the run, mean u_x at the end), lattice units, float64."""
     from jaxbed.config import Config
     from jaxbed.particles import ParticleState
-    from jaxbed.particles.coupling import add_particles
     from jaxbed.state import initial_state
+    from jaxbed.system import add_particles
 
     shape, d = (24, 16, 16), 6.0
     config = Config(shape, collision=Regularized(), body_force=True, precision="float64")
@@ -329,10 +329,14 @@ def test_coupled_rollout_gradient_with_the_overlap_limit_acting():
 
     from jaxbed.config import Config
     from jaxbed.ibm import build_stencil
-    from jaxbed.ibm.forcing import forcing_row_sums, marker_kinematics, overlap_relaxation
+    from jaxbed.ibm.forcing import (
+        forcing_row_sums,
+        marker_kinematics,
+        overlap_relaxation,
+    )
     from jaxbed.particles import ParticleState
-    from jaxbed.particles.coupling import add_particles
     from jaxbed.state import initial_state
+    from jaxbed.system import add_particles
 
     shape, d = (20, 20, 20), 6.0
     config = Config(shape, collision=Regularized(), body_force=True, precision="float64")

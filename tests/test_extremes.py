@@ -12,24 +12,23 @@ import dataclasses
 import math
 
 import equinox as eqx
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxbed.config import Config
-from jaxbed.contacts import ContactParams, add_contacts, dry_simulation, paper_stiffness
+from jaxbed.contacts import ContactParams, paper_stiffness
 from jaxbed.contacts.assemble import contact_loads
 from jaxbed.fluid import NoSlip, Periodic, Regularized
 from jaxbed.fluid.boundary import FreeSlip
 from jaxbed.params import Params
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
-from jaxbed.particles.coupling import add_particles
 from jaxbed.particles.rigid import kinetic_energy as body_energy
 from jaxbed.rollout import advance, rollout, run_steps
 from jaxbed.state import initial_state
 from jaxbed.step import kinetic_energy, macroscopic, mass_excess
+from jaxbed.system import add_contacts, add_particles, dry_simulation
 
 from .flows import taylor_green_3d
 

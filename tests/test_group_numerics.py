@@ -11,22 +11,45 @@ import pytest
 
 from jaxbed.config import Config
 from jaxbed.fluid.boundary import FreeSlip, Periodic
-from jaxbed.ibm.forcing import Markers, direct_forcing, forcing_row_sums, overlap_relaxation
+from jaxbed.ibm.forcing import (
+    Markers,
+    direct_forcing,
+    forcing_row_sums,
+    overlap_relaxation,
+)
 from jaxbed.ibm.kernels import Roma3
 from jaxbed.ibm.markers import MARKER_RETRACTION
 from jaxbed.ibm.transfer import build_stencil, interpolate, spread
 from jaxbed.params import Params
-from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState, quaternion
-from jaxbed.particles.coupling import _internal, add_particles
-from jaxbed.particles.hydro import internal_momentum
-from jaxbed.particles.solid_fraction import (saturation_distance, shell_capacity, signed_distance,
-                                             solid_fraction_stencil, stencil_box)
+from jaxbed.particles import (
+    CYLINDER,
+    SPHERE,
+    ParticleProperties,
+    ParticleState,
+    quaternion,
+)
+from jaxbed.particles.hydro import internal_momenta, internal_momentum
+from jaxbed.particles.solid_fraction import (
+    saturation_distance,
+    shell_capacity,
+    signed_distance,
+    solid_fraction_stencil,
+    stencil_box,
+)
 from jaxbed.scene import SceneError, load_scene
 from jaxbed.state import initial_state
+from jaxbed.system import add_particles
 
 SHAPE = (20, 18, 16)
 PERIODIC = (Periodic(),) * 3
 
+
+
+def _internal(rho, u, particles, params, config):
+    """Internal-fluid momenta (N, 3) of every particle group of `config`, from ρ and u."""
+    pc = config.particles
+    return internal_momenta(rho[None] * u, particles, params.particles, pc.groups(), pc.n_particles, config.shape,
+                            config.periodic)
 
 def _random_unit_quaternions(rng, n):
     q = rng.normal(size=(n, 4))

@@ -11,13 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbed.contacts import ContactParams, bounding_radius, build_pairs, dry_simulation, run_chunk
+from jaxbed.contacts import ContactParams, bounding_radius, build_pairs, run_chunk
 from jaxbed.contacts.assemble import carry_over, contact_loads
 from jaxbed.contacts.marker_pairs import contact_template
 from jaxbed.fluid.boundary import FreeSlip, Periodic
 from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState
 from jaxbed.rollout import rollout
 from jaxbed.step import step
+from jaxbed.system import dry_simulation
 
 F64 = jnp.float64
 MODE = dict(mode="marker_pair")

@@ -9,10 +9,23 @@ import numpy as np
 from jaxbed.config import Config
 from jaxbed.fluid.boundary import FreeSlip, Periodic
 from jaxbed.params import Params
-from jaxbed.particles import CYLINDER, SPHERE, ParticleProperties, ParticleState, quaternion
-from jaxbed.particles.coupling import _internal, add_particles
+from jaxbed.particles import (
+    CYLINDER,
+    SPHERE,
+    ParticleProperties,
+    ParticleState,
+    quaternion,
+)
+from jaxbed.particles.hydro import internal_momenta
 from jaxbed.state import initial_state
+from jaxbed.system import add_particles
 
+
+def _internal(rho, u, particles, params, config):
+    """Internal-fluid momenta (N, 3) of every particle group of `config`, from ρ and u."""
+    pc = config.particles
+    return internal_momenta(rho[None] * u, particles, params.particles, pc.groups(), pc.n_particles, config.shape,
+                            config.periodic)
 
 def test_grouped_internal_momentum_equals_one_box_for_all():
     rng = np.random.default_rng(0)
@@ -42,8 +55,8 @@ def test_fixed_particles_skip_internal_momentum():
     (zero), the free ones' equals the all-evaluated reference, and a coupled step moves the free
     bodies exactly as when the fixed ones' internal momentum is evaluated (it only entered their own,
     discarded, Newton–Euler update)."""
-    from jaxbed.particles.coupling import attach_particles
     from jaxbed.rollout import run_steps
+    from jaxbed.system import attach_particles
 
     rng = np.random.default_rng(1)
     shape = (24, 24, 24)

@@ -36,9 +36,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..contacts import ContactParams, dry_simulation, paper_stiffness, run_chunk
+from ..config import Config
+from ..contacts import ContactParams, paper_stiffness, run_chunk
+from ..fluid import FreeSlip, Periodic
+from ..fluid.collision import make_collision
+from ..params import Params
 from ..particles.rigid import CYLINDER, SPHERE, ParticleProperties, ParticleState
+from ..state import initial_state
 from ..step import step
+from ..system import add_contacts, add_particles, dry_simulation
 from .metrics import bulk_packing_fraction, coordination_number, surface_height
 from .packing import (
     cylinder_bed_sphere_diameter,
@@ -180,14 +186,6 @@ def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, c
     per diameter with the regularized operator at ρ_b/ρ = 1.1 (`jaxbed bench stability`).
     Raises RuntimeError with the step number if the bodies' state becomes non-finite.
     """
-    from ..config import Config
-    from ..contacts import add_contacts
-    from ..fluid import FreeSlip, Periodic
-    from ..fluid.collision import make_collision
-    from ..params import Params
-    from ..particles.coupling import add_particles
-    from ..state import initial_state
-
     t0 = time.perf_counter()
     g = _gravity_vector(gravity, "settle_wet")
     g_mag = float(np.linalg.norm(g))

@@ -32,8 +32,24 @@ import argparse
 import platform
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 
+from ..calibration import (
+    TWIN_CASE,
+    FitParameter,
+    ForwardMode,
+    ReverseMode,
+    evaluate_observables,
+    fit,
+    theta_of,
+    twin_targets,
+)
+from ..calibration.fitting import target_residuals
+from ..rollout import CheckpointedChunks
+from ..scenarios.derksen_file import default_bed_cache
 from .coupled import interleaved_ms
 from .output import publish
 
@@ -42,9 +58,6 @@ MU_TRUE, MU_START = 0.25, 0.45
 
 
 def _targets(seeds, steps, width=0.0, dry=True, cache=None, names=("mu_bb",)):
-    from ..calibration import TWIN_CASE, FitParameter, twin_targets
-    from ..scenarios.derksen_file import default_bed_cache
-
     params = tuple(FitParameter(n, MU_START, 0.0, 1.0) for n in names)
     targets, measured = twin_targets(TWIN_CASE, params, [MU_TRUE] * len(names), seeds=seeds, n_steps=steps, dry=dry,
                                      cache_dir=cache or default_bed_cache(), overrides=[f"contact.friction_width={width}"])
@@ -54,11 +67,6 @@ def _targets(seeds, steps, width=0.0, dry=True, cache=None, names=("mu_bb",)):
 def _with_slope(observe, params, values, index: int):
     """(observe(θ) at the physical `values`, its forward-mode derivative with respect to values[index] in
     physical units, as floats): one `jax.jvp` along θ's `index` axis, divided by dx/dθ of that parameter."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..calibration import theta_of
-
     th = theta_of(params, values)
     out, tangent = jax.jvp(observe, (th,), (jnp.zeros_like(th).at[index].set(1.0),))
     scale = float(jax.grad(params[index].to_physical)(th[index]))
@@ -67,8 +75,6 @@ def _with_slope(observe, params, values, index: int):
 
 
 def sweep(seeds, steps, widths, cache) -> list:
-    from ..calibration import evaluate_observables
-
     rows = []
     for w in widths:
         params, targets, _ = _targets(seeds, steps, w, cache=cache)
@@ -91,10 +97,6 @@ def sweep(seeds, steps, widths, cache) -> list:
 def sweep_alien(seeds, steps, cache, grid=MU_GRID) -> list:
     """Is μ_ab identifiable? Depth s and final angle Ψ against μ_ab at μ_bb = MU_TRUE, with their
     forward-mode slopes ds/dμ_ab, dΨ/dμ_ab (hard law) at each point, per bed realization."""
-    import jax
-
-    from ..calibration import evaluate_observables
-
     params, targets, _ = _targets(seeds, steps, cache=cache, names=("mu_bb", "mu_ab"))
     rows = []
     for seed, tg in zip(seeds, targets):
@@ -114,10 +116,6 @@ def sweep_alien(seeds, steps, cache, grid=MU_GRID) -> list:
 
 
 def twin(seeds, steps, cache, iterations=30) -> dict:
-    import optax
-
-    from ..calibration import fit
-
     params, targets, measured = _targets(seeds, steps, cache=cache)
     result = fit(targets, params, optimiser=optax.adam(optax.cosine_decay_schedule(0.1, iterations)),
                  iterations=iterations, progress=False)
@@ -134,8 +132,6 @@ def twin(seeds, steps, cache, iterations=30) -> dict:
 
 def _compiled(fn, *args):
     """`fn(*args)` compiled ahead of time: (callable, compile time (s), XLA temporary bytes)."""
-    import jax
-
     lowered = jax.jit(fn).lower(*args)
     t = time.perf_counter()
     compiled = lowered.compile()
@@ -150,12 +146,6 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
     """Rows of time and temporary memory of every case against the forward run; with several parameters
     `names` the gradient cases give all their derivatives at once, and `time_ratio_per_parameter` divides
     their time ratio by the number of parameters (the issue's "time per parameter")."""
-    import jax
-
-    from ..calibration import ForwardMode, ReverseMode, theta_of
-    from ..calibration.fitting import target_residuals
-    from ..rollout import CheckpointedChunks
-
     rows = []
     for dry, steps in [(d, n) for d, n in ((True, steps_dry), (False, steps_wet)) if ("dry" if d else "wet") in scenes]:
         params, targets, _ = _targets((0,), steps, dry=dry, cache=cache, names=names)
@@ -241,8 +231,6 @@ def markdown(report) -> str:
 
 
 def main(argv=None) -> dict:
-    import jax
-
     p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
     p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"],
                    choices=["sweep", "sweep_alien", "twin", "cost"])
@@ -266,8 +254,6 @@ def main(argv=None) -> dict:
 
 
 def _run(args) -> dict:
-    import jax
-
     t0 = time.perf_counter()
     report = {"benchmark": "calibration", "device": str(jax.devices()[0]), "jax": jax.__version__,
               "python": platform.python_version(), "dtype": "float64", "steps": args.steps}

@@ -37,8 +37,33 @@ import math
 import platform
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
+from ..bed.packing import box_for, grow_packing
+from ..config import Config
+from ..contacts import (
+    ContactParams,
+    bounding_radius,
+    build_pairs,
+    contact_loads,
+    overflowed,
+    paper_stiffness,
+    reallocate,
+    remap,
+    update_neighbours,
+)
+from ..contacts.neighbours import minimum_image
+from ..fluid import Regularized
+from ..fluid.boundary import FreeSlip, Periodic
+from ..params import Params
+from ..particles import ParticleProperties, ParticleState
+from ..rollout import advance
+from ..state import initial_state
+from ..step import step
+from ..system import add_contacts, add_particles, dry_simulation
 from .output import publish
 
 D_BED = 4.0  # sphere diameter, lattice units
@@ -52,8 +77,6 @@ COUPLED_SHAPE = (64, 64, 112)
 
 def _compile(fn, args):
     """(AOT-compiled jit of fn for these arguments, compile seconds)."""
-    import jax
-
     t = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     return compiled, time.perf_counter() - t
@@ -63,8 +86,6 @@ def _measure(cases, repeats) -> dict:
     """Median ms per step of each case {name: (compiled, args, steps)}: one warm-up call each, then
     `repeats` rounds in which every case is timed once (interleaved, so drifts of a shared machine's
     speed hit all cases alike); each call forced with `block_until_ready`."""
-    import jax
-
     for fn, args, _ in cases.values():
         jax.block_until_ready(fn(*args))
     times = {name: [] for name in cases}
@@ -82,11 +103,6 @@ def _contact_stage(cc, steps, fluid: bool):
     The positions are nudged by 10⁻¹² × the contact force each iteration (far below float32
     resolution) so that the loop body depends on its carry and nothing is hoisted out of the scan.
     """
-    import jax.numpy as jnp
-    from jax import lax
-
-    from ..contacts import contact_loads, update_neighbours
-
     def run(s, p):
         nu = p.nu_lattice if fluid else None
 
@@ -104,8 +120,6 @@ def _contact_stage(cc, steps, fluid: bool):
 
 def _rebuild(cc):
     """(positions, radii, ContactState) -> the rebuild branch of `update_neighbours`: pairs + spring remap."""
-    from ..contacts import build_pairs, remap
-
     def run(x, r, c):
         pairs = build_pairs(x, r, cc.grid)
         return pairs, (remap(c.spring, c.pairs, pairs) if cc.friction else None)
@@ -121,8 +135,6 @@ def packing(n, diameter=D_BED, phi=PHI, lateral=None, kind="grow", seed=0, max_s
     the gap (ordered, so its contact counts differ), also the fallback when growth does not converge
     within `max_seconds` (recorded in the info).
     """
-    from ..bed.packing import box_for, grow_packing
-
     if lateral is None:
         side = (n * math.pi * diameter**3 / 6.0 / phi) ** (1 / 3)
         lateral = max(4.0, round(side / diameter)) * diameter
@@ -176,16 +188,12 @@ def _fcc(n, d, box, phi, rng):
 
 
 def _contact_params(dtype):
-    from ..contacts import ContactParams, paper_stiffness
-
     k = paper_stiffness(D_BED, DENSITY, GRAVITY)
     return ContactParams.create(k, friction=FRICTION, viscosity=(TAU - 0.5) / 3.0, dtype=dtype)
 
 
 def _fit_capacity(state, params, config):
     """Grow the neighbour capacities until the initial pair list fits; returns (config, state, growths)."""
-    from ..contacts import overflowed, reallocate
-
     grown = 0
     while overflowed(state):
         config, state = reallocate(state, params, config)
@@ -195,10 +203,6 @@ def _fit_capacity(state, params, config):
 
 def pair_counts(state, params, config) -> dict:
     """Listed pairs, pair slots, and sphere pairs with gap < δ₀ / < δ_d, plus sphere–wall gaps < δ₀."""
-    import jax.numpy as jnp
-
-    from ..contacts.neighbours import minimum_image
-
     cc, cp, p = config.contacts, params.contacts, state.particles
     pairs = state.contacts.pairs
     valid = np.asarray(pairs.valid)
@@ -218,12 +222,6 @@ def pair_counts(state, params, config) -> dict:
 
 def dry_case(n, steps, repeats, friction=True, lubrication=True, kind="grow", bed=None) -> dict:
     """Timings and pair counts of the dry step of n packed spheres (module docstring)."""
-    import jax.numpy as jnp
-
-    from ..contacts import bounding_radius, build_pairs, dry_simulation
-    from ..particles import ParticleProperties, ParticleState
-    from ..rollout import advance
-
     pos, shape, info = bed if bed is not None else packing(n, kind=kind)
     props = ParticleProperties.create([0] * n, D_BED, density=DENSITY)
     ps = ParticleState.create(jnp.asarray(pos, jnp.float32))
@@ -267,19 +265,6 @@ def dry_case(n, steps, repeats, friction=True, lubrication=True, kind="grow", be
 
 def coupled_case(n, steps, repeats, kind="grow") -> dict:
     """Fluid-only, fluid + IBM and full (with contacts) step of a bed of n spheres in 64×64×112."""
-    import jax.numpy as jnp
-    from jax import lax
-
-    from ..config import Config
-    from ..contacts import add_contacts
-    from ..fluid import Regularized
-    from ..fluid.boundary import FreeSlip, Periodic
-    from ..params import Params
-    from ..particles import ParticleProperties, ParticleState
-    from ..particles.coupling import add_particles
-    from ..state import initial_state
-    from ..step import step
-
     pos, _, info = packing(n, lateral=COUPLED_SHAPE[0], kind=kind)
     if pos[:, 2].max() + 0.5 * D_BED > COUPLED_SHAPE[2]:
         raise ValueError(f"a bed of {n} spheres is taller than the {COUPLED_SHAPE} domain")
@@ -349,8 +334,6 @@ def markdown(report) -> str:
 
 
 def main(argv=None) -> dict:
-    import jax
-
     p = argparse.ArgumentParser(prog="jaxbed bench contacts", description=__doc__.split("\n\n")[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[1000, 5000, 20000], help="dry-run sphere counts")
     p.add_argument("--steps", type=int, default=5, help="steps per timed call")

@@ -18,13 +18,28 @@ import argparse
 import json
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from jax import lax
+
+from ..config import Config
+from ..fluid import Regularized
+from ..params import Params
+from ..particles import ParticleProperties, ParticleState
+from ..state import initial_state
+from ..step import (
+    hydrodynamic_loads,
+    immersed_boundary_force,
+    move_bodies,
+    step,
+    streamed_fields,
+)
+from ..system import add_particles
 
 
 def interleaved_ms(calls, steps, repeats):
     """ms per step of each (fn, args) in `calls`, timed in turn within every repeat: (repeats, len(calls))."""
-    import jax
-
     for fn, args in calls:
         jax.block_until_ready(fn(*args))
     times = np.empty((repeats, len(calls)))
@@ -37,18 +52,6 @@ def interleaved_ms(calls, steps, repeats):
 
 
 def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0, n_sub=4):
-    import jax
-    import jax.numpy as jnp
-    from jax import lax
-
-    from ..config import Config
-    from ..fluid import Regularized
-    from ..params import Params
-    from ..particles import ParticleProperties, ParticleState
-    from ..particles.coupling import add_particles, particle_stage
-    from ..state import initial_state
-    from ..step import step, streamed_fields
-
     shape = (n_cells,) * 3
     base = Config(shape, collision=Regularized())
     params = Params.create(0.6, gravity=(0.0, 0.0, -1e-5))
@@ -79,7 +82,9 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
 
     def stage(s, p):
         def body(carry, _):  # the carry changes every iteration, so nothing is hoisted out of the loop
-            field, _, moved, coupling, _ = particle_stage(drho, u, carry, p, config)
+            field, marker_force, arm = immersed_boundary_force(drho, u, carry, p, config)
+            coupling = hydrodynamic_loads(drho, u, field, marker_force, arm, carry, p, config)
+            moved, _ = move_bodies(carry, coupling.force, coupling.torque, p, config)
             return type(carry)(carry.f, carry.step, moved, coupling), jnp.sum(field)
 
         return lax.scan(body, s, None, length=steps)[1]
@@ -93,8 +98,6 @@ def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0
 
 
 def main(argv=None) -> dict:
-    import jax
-
     p = argparse.ArgumentParser(prog="jaxbed bench coupled", description=__doc__.split("\n\n")[0])
     p.add_argument("--size", type=int, default=64)
     p.add_argument("--counts", type=int, nargs="+", default=[0, 1, 10, 100, 1000])

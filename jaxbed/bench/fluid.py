@@ -22,7 +22,17 @@ import subprocess
 import sys
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+from jax import lax
+
+from ..config import Config
+from ..fluid.collision import make_collision
+from ..lattice import D3Q19 as L
+from ..params import Params
+from ..state import initial_state
+from ..step import step
 
 
 def memory_bandwidth(gib: float = 1.0, repeats: int = 7) -> dict:
@@ -40,10 +50,6 @@ def memory_bandwidth(gib: float = 1.0, repeats: int = 7) -> dict:
 
 def _plain_bgk_step(f, omega):
     """Baseline: collide (BGK, unrolled moments) then stream with jnp.roll, raw populations."""
-    import jax.numpy as jnp
-
-    from ..lattice import D3Q19 as L
-
     c, w = L.c, L.w
     rho = sum(f[q] for q in range(L.q))
     u = [sum(int(c[q, a]) * f[q] for q in range(L.q) if c[q, a]) / rho for a in range(3)]
@@ -62,8 +68,6 @@ def _plain_bgk_step(f, omega):
 
 def _time_case(fn, args, n_cells, repeats, target_s=1.0):
     """(compile_s, median MLUPS, all MLUPS, steps) of `fn(*args, n_steps)`, n_steps chosen for ≈ target_s."""
-    import jax
-
     compiled = jax.jit(fn, static_argnums=2).lower(*args, 1).compile()
     jax.block_until_ready(compiled(*args))
     t1 = time.perf_counter()
@@ -84,16 +88,6 @@ def _time_case(fn, args, n_cells, repeats, target_s=1.0):
 
 
 def _worker(args) -> list[dict]:
-    import jax
-    import jax.numpy as jnp
-    from jax import lax
-
-    from ..config import Config
-    from ..fluid.collision import make_collision
-    from ..params import Params
-    from ..state import initial_state
-    from ..step import step
-
     results = []
     for n in args.sizes:
         shape = (n, n, n)

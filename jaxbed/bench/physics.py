@@ -35,10 +35,16 @@ import dataclasses
 import platform
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ..build import build
+from ..particles import SPHERE
+from ..rollout import advance
+from ..scene import load_scene
+from ..system import add_contacts, add_particles, dry_system
 from .contacts import _compile, _measure
-
 from .output import publish
 
 WET = ("all_on", "no_lubrication", "no_friction", "sphere_alien", "sphere_alien_cyl_code", "fixed_evaluated",
@@ -55,8 +61,6 @@ def _strip(config, state):
 def _recontact(config, params, state, contact_params, grid, lubrication, friction):
     """Contacts (re-)added with the given flags; skin, pair and cell capacities from the scene's
     neighbour `grid` (the same pair slots in every variant), walls from `config.contacts`."""
-    from ..contacts import add_contacts
-
     walls = None if config.contacts is None else config.contacts.walls
     config = dataclasses.replace(config, contacts=None)
     state = dataclasses.replace(state, contacts=None)
@@ -66,10 +70,6 @@ def _recontact(config, params, state, contact_params, grid, lubrication, frictio
 
 def _sphere_alien(props, bodies):
     """(props, bodies) with every cylinder replaced by a sphere of its diameter (identity orientation)."""
-    import jax.numpy as jnp
-
-    from ..particles import SPHERE
-
     kind = jnp.full_like(props.kind, SPHERE)
     props = dataclasses.replace(props, kind=kind, length=jnp.zeros_like(props.length))
     bodies = dataclasses.replace(bodies, quaternion=jnp.zeros_like(bodies.quaternion).at[:, 0].set(1.0))
@@ -89,9 +89,6 @@ def _force_cylinder_code(config):
 
 def variants(sim, scene):
     """{name: (config, params, state)} of the wet and dry variants (module docstring)."""
-    from ..contacts import dry_system
-    from ..particles.coupling import add_particles
-
     config, params, state = sim.config, sim.params, sim.state
     cc, pc, n = config.contacts, config.particles, scene.numerics
     cp, grid = params.contacts, cc.grid
@@ -143,12 +140,6 @@ def describe(config) -> dict:
 
 
 def run(scene_name="derksen_mini", steps=5, dry_steps=50, repeats=5) -> dict:
-    import jax
-
-    from ..build import build
-    from ..rollout import advance
-    from ..scene import load_scene
-
     scene = load_scene(scene_name)
     sim = build(scene)
     cases, rows = {}, {}

@@ -29,8 +29,18 @@ import platform
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from ..bed.metrics import max_overlap
+from ..config import precision_scope
+from ..driver import run_scene
+from ..io import RunFileError, read_run
+from ..metrics import lowest_point_depth
+from ..plot import plot_run
+from ..plots.derksen import domain_of, scene_of
+from ..plots.sweep import plot_sweep, run_parameter
+from ..scene import load_scene, preview_scene
 from .output import publish
 
 SCENE = "reduced_base_case"
@@ -107,8 +117,6 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
     """`--set` overrides of `reduced_base_case` for one case and bed realization. A horizontal case of
     density ratio γ gets Ar = Ar₀ (γ − 1)/(γ₀ − 1) from the base Ar₀ (the scene's own, or the variant's) and
     the scene's γ₀ (same g and ν)."""
-    from ..scene import preview_scene
-
     spec = CASES[case]
     out = [f"derksen.orientation='{spec['orientation']}'", f"run.seed={seed}", f"run.bed_cache='{cache.as_posix()}'"]
     base = preview_scene(SCENE).spec.case
@@ -144,12 +152,6 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     """The row of a finished run file (status "completed" or "failed", with the failure's message), or None
     when there is none to read (absent, unreadable, interrupted or paused). γ, μ_bb and μ_ab are read from
     the run's resolved scene, the wall time from its /results; a failed run's outcome is left out."""
-    from ..bed.metrics import max_overlap
-    from ..io import RunFileError, read_run
-    from ..metrics import lowest_point_depth
-    from ..plots.derksen import domain_of, scene_of
-    from ..plots.sweep import run_parameter
-
     if not path.exists():
         return None
     try:
@@ -209,11 +211,6 @@ def run_file(out_dir: Path, case: str, seed: int, variant: Variant = Variant()) 
 def run_case(case: str, seed: int, steps: int | None, out_dir: Path, progress: bool = True,
              variant: Variant = Variant()) -> dict:
     """Run (or read) one case and realization; returns its summary row (a failed run: status, message)."""
-    from ..config import precision_scope
-    from ..driver import run_scene
-    from ..plot import plot_run
-    from ..scene import load_scene
-
     path = run_file(out_dir, case, seed, variant)
     tags = dataclasses.asdict(variant)
     row = _summary(path, case, seed)
@@ -268,8 +265,6 @@ def markdown(report: dict) -> str:
 
 
 def main(argv=None) -> dict:
-    import jax
-
     p = argparse.ArgumentParser(prog="jaxbed bench reproduction", description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="bed realizations of every case")
@@ -322,7 +317,6 @@ def main(argv=None) -> dict:
     report = {"benchmark": "reproduction", "scene": SCENE, "device": str(jax.devices()[0]), "jax": jax.__version__,
               "python": platform.python_version(), "runs": rows, "realizations": realizations,
               "wall_s": time.perf_counter() - t0, "plots": []}
-    from ..plots.sweep import plot_sweep
 
     for parameter, cases in (("mu_bb", ("mu15", "mu25", "mu50")), ("gamma", ("gamma2", "gamma4", "gamma6"))):
         files = [r["file"] for r in rows if "depth_db" in r and r["case"] in cases]

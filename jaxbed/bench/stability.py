@@ -53,12 +53,27 @@ its limits are in `jaxbed/stability_limits.py` with this benchmark's figures.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import platform
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ..config import Config
+from ..contacts import ContactParams, paper_stiffness
+from ..fluid import initial
+from ..fluid.collision import make_collision
+from ..params import Params
+from ..particles import SPHERE, ParticleProperties, ParticleState
+from ..particles.rigid import kinetic_energy as body_kinetic_energy
+from ..rollout import rollout
+from ..stability_limits import steps_per_contact
+from ..state import initial_state
+from ..step import kinetic_energy, macroscopic
+from ..system import dry_simulation, one_sphere
 from .output import publish
 
 TAUS = (0.5005, 0.501, 0.505, 0.51, 0.52, 0.53, 0.6, 0.8, 1.0)
@@ -98,12 +113,6 @@ def _finite(*arrays) -> bool:
 def _fluid_runner(config, n_records, every, fields=False):
     """Jitted (state, params) → (energy, max|u|) every `every` steps, with the velocity field too if
     `fields`."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..rollout import rollout
-    from ..step import kinetic_energy, macroscopic
-
     def save(s, p, c):
         _, u = macroscopic(s, p, c)
         return (kinetic_energy(s, p, c), jnp.max(jnp.abs(u))) + ((u,) if fields else ())
@@ -119,13 +128,6 @@ def fluid_steps(n: int) -> int:
 def fluid_map(operators, sizes, taus=TAUS, machs=MACHS, steps=None) -> list[dict]:
     """One row per (operator, n, τ, Mach): stable, reason, error (2D TG), energy ratio (3D TG).
     `steps` overrides `fluid_steps(n)` (tests)."""
-    from ..config import Config
-    from ..fluid import initial
-    from ..fluid.collision import make_collision
-    from ..params import Params
-    from ..state import initial_state
-    from ..step import kinetic_energy
-
     rows = []
     for name in operators:
         for n in sizes:
@@ -181,11 +183,6 @@ def particle_steps(d: float, nu: float = (PARTICLE_TAU - 0.5) / 3) -> int:
 
 def _particle_runner(config, n_records, every):
     """Jitted (state, params) → the sphere's vertical velocity and speed every `every` steps."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..rollout import rollout
-
     def save(s, p, c):
         v = s.particles.velocity[0]
         return v[2], jnp.sqrt(jnp.sum(v * v))
@@ -197,13 +194,6 @@ def particle_map(operators, diameters, densities=DENSITIES, steps=None, virtual_
     """One row per (operator, d, ρ_p/ρ): stable, reason, terminal Re, error vs the reference ratio.
     `steps` overrides `particle_steps(d)` (tests); `virtual_mass` is C_V of the light-particle
     stabilisation (`ParticleConfig.virtual_mass`, 0 = off)."""
-    import dataclasses
-
-    import jax.numpy as jnp
-
-    from ..fluid.collision import make_collision
-    from ..particles.single import one_sphere
-
     nu = (PARTICLE_TAU - 0.5) / 3
     rows = []
     for name in operators:
@@ -290,15 +280,6 @@ def _bed_start(d: float, seed: int = 0):
 def contact_map(diameters, frictions=FRICTIONS, scales=STIFFNESS_SCALES, duration=300.0) -> list[dict]:
     """One row per (d, μ, k/k_paper): stable, reason, deepest overlap/δ₀, steps per contact.
     `duration`: run length in t_g."""
-    import jax
-    import jax.numpy as jnp
-
-    from ..contacts import ContactParams, dry_simulation, paper_stiffness
-    from ..particles import SPHERE, ParticleProperties, ParticleState
-    from ..particles.rigid import kinetic_energy
-    from ..rollout import rollout
-    from ..stability_limits import steps_per_contact
-
     rows = []
     for d in diameters:
         g = bed_gravity(d)
@@ -321,7 +302,7 @@ def contact_map(diameters, frictions=FRICTIONS, scales=STIFFNESS_SCALES, duratio
                                                        gravity=(0.0, 0.0, -g), friction=mu > 0)
                 if runner is None:  # one compilation per friction setting: k is a traced parameter
                     def save(s, p, c):
-                        trans, rot = kinetic_energy(s.particles, p.particles)
+                        trans, rot = body_kinetic_energy(s.particles, p.particles)
                         return jnp.sum(trans + rot), s.particles.position
                     runner = jax.jit(lambda s, p, c=config: rollout(s, p, c, n_records, steps // n_records, save))
                 final, (energy, x) = runner(state, params)
@@ -437,7 +418,7 @@ def plot(report, path):
     """Fluid stability maps (τ − ½ against Mach; a row per resolution, a column per operator; colour =
     2D Taylor–Green error, × = unstable) and, in the last column, the particle map (ρ_p/ρ per operator
     and d)."""
-    import matplotlib
+    import matplotlib  # lazy: pyplot with the Agg backend, for this benchmark's PNG only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -531,8 +512,6 @@ def main(argv=None) -> dict:
     ap.add_argument("--virtual-mass", type=float, default=0.0, metavar="C_V",
                     help="particle part: the light-particle stabilisation C_V (ParticleConfig.virtual_mass; 0 = off)")
     args = ap.parse_args(argv)
-
-    import jax
 
     pick = (lambda sizes: sizes[:1]) if args.quick else (lambda sizes: sizes)
     t0 = time.perf_counter()

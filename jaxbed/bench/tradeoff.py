@@ -52,16 +52,30 @@ import json
 import math
 import platform
 import re
+import resource
 import statistics
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from .. import scenarios
+from ..config import precision_scope
+from ..driver import run_scene
+from ..fluid.collision import make_collision
+from ..ibm.kernels import make_kernel
+from ..reference import sangani_acrivos_k
+from ..rollout import advance
+from ..scenarios.derksen_file import default_bed_cache
+from ..scene import load_scene
+from ..step import macroscopic
+from ..system import one_sphere
 from .contacts import _compile
 from .output import publish
-from ..reference import sangani_acrivos_k
 
 SANGANI_ACRIVOS_K = round(sangani_acrivos_k(0.5), 3)  # 2.842: K at d/L = 0.5, simple-cubic array
 DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # issue 7 acceptance for the recommended Derksen setting
@@ -146,8 +160,6 @@ def _peak_rss_mib() -> float:
         with open("/proc/self/status") as fh:
             return int(re.search(r"VmHWM:\s+(\d+)", fh.read()).group(1)) / 1024
     except (OSError, AttributeError):
-        import resource
-
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -159,10 +171,6 @@ def timed_chunks(config, params, state, steps: int, chunks: int, observe):
     sum), steps, chunks_run, xla_mib (the compiled chunk's
     temp + argument bytes, MiB). Stops early, with info["finite"] False, when an observation is not finite.
     """
-    import jax
-
-    from ..rollout import advance
-
     k = max(1, steps // chunks)
     compiled, compile_s = _compile(lambda s, p: advance(s, p, config, k), (state, params))
     mem = compiled.memory_analysis()
@@ -181,9 +189,6 @@ def timed_chunks(config, params, state, steps: int, chunks: int, observe):
 
 
 def _objects(s: dict):
-    from ..fluid.collision import make_collision
-    from ..ibm.kernels import make_kernel
-
     return make_collision(s["collision"]), make_kernel(s["kernel"])
 
 
@@ -195,11 +200,6 @@ def array_drag(s: dict) -> dict:
     K = F/(6π ν a U) with a = d/2, U the box-mean velocity and F the x-force the sphere exerts on the fluid.
     `balance` = F/(g L³) − 1 is zero at steady state (the drag carries the body force on the box).
     """
-    import jax.numpy as jnp
-
-    from ..particles.single import one_sphere
-    from ..step import macroscopic
-
     d, tau, g = float(s["d"]), 1.0, 1e-6
     box, nu = int(round(2 * d)), (tau - 0.5) / 3.0
     collision, kernel = _objects(s)
@@ -226,8 +226,6 @@ def settling_reynolds(s: dict, galileo: float = 25.0, density: float = 1.5, nu4:
     by a uniform force on the fluid (`ParticleConfig.balance_weight`), so the box does not accelerate.
     `drift` = relative change of Re over the last 20 % of the run (small: close to terminal).
     """
-    from ..particles.single import one_sphere
-
     d = float(s["d"])
     nu = nu4 * d / 4.0
     tau, g = 3.0 * nu + 0.5, (galileo * nu) ** 2 / ((density - 1.0) * d**3)
@@ -250,9 +248,6 @@ def derksen_outcome(s: dict, horizon: float, bed_cache, repeats: int = 1) -> dic
     """Depth s = (z_bs − z_a)/d_b and angle Ψ (deg) of `derksen_mini` at t = horizon (s), with
     `cells_per_db`, `precision`, `collision` and the lateral size `lateral` (d_b) of `s`, run by
     `jaxbed.driver.run_scene` (bed prepared once per resolution and size, cached in `bed_cache`)."""
-    from ..driver import run_scene
-    from ..scene import load_scene
-
     lat = float(s["lateral"])
     overrides = [f"numerics.cells_per_db={s['cells_per_db']}", f"numerics.precision='{s['precision']}'",
                  f"numerics.collision='{s['collision']}'", f"derksen.domain_db=[{lat}, {lat}, 8.0]",
@@ -282,10 +277,6 @@ def derksen_outcome(s: dict, horizon: float, bed_cache, repeats: int = 1) -> dic
 def _derksen_mini() -> dict:
     """The built-in `derksen_mini` scene as a dict, without its `run.steps` (the horizon is given as
     `run.duration`, the same physical time at every resolution)."""
-    import tomllib
-
-    from .. import scenarios
-
     data = tomllib.loads((Path(scenarios.__file__).parent / "derksen_mini.toml").read_text())
     data["run"].pop("steps", None)
     return data
@@ -298,11 +289,6 @@ def run(problems=("stokes", "settling", "derksen"), mode="full", budget=None, ho
     """The report: every case of `_plan(mode)` for the chosen problems (module docstring); with
     `only_knobs`, the default setting and the cases of those knobs only (no reference run: `change`
     against the default is filled in, `error` only where the reference ran)."""
-    import jax
-
-    from ..config import precision_scope
-    from ..scenarios.derksen_file import default_bed_cache
-
     bed_cache = bed_cache or default_bed_cache()
     plan = _plan(mode)
     for problem, values in (overrides or {}).items():  # e.g. {"stokes": {"d": [4, 8]}}
@@ -449,7 +435,7 @@ def plot(report, path) -> str:
     """Pareto plot: error against run time, log axes, one panel per problem, one marker/colour per knob;
     the Pareto front (no case both faster and more accurate) as a line. Unstable and reference cases
     (error NaN or 0) cannot be placed on log axes and are listed in the panel instead."""
-    import matplotlib
+    import matplotlib  # lazy: pyplot with the Agg backend, for this benchmark's PNG only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

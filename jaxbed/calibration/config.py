@@ -49,9 +49,17 @@ import optax
 
 from ..build import build, particle_groups
 from ..scene import SceneError, load_scene
-from .fitting import FitResult, LevenbergMarquardt, evaluate_observables, fit, gauss_newton, theta_of
+from .fitting import (
+    FitResult,
+    LevenbergMarquardt,
+    evaluate_observables,
+    fit,
+    gauss_newton,
+    theta_of,
+)
 from .gradients import GradientMode, make_mode
 from .parameters import FitParameter
+from .report import plot_history
 from .targets import make_target
 from .twin import dry_scene
 
@@ -229,8 +237,6 @@ def run_calibration(path, progress: bool = True) -> FitResult:
     result = fit(targets, cal.parameters, optimiser=cal.optimiser, iterations=cal.iterations, mode=cal.mode,
                  batch=cal.batch, tolerance=cal.tolerance, log=cal.log, progress=progress)
     if cal.plot is not None:
-        from .report import plot_history
-
         plot_history(result, cal.plot)
     return result
 

@@ -28,6 +28,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
+from ..system import check_compatible
 from .gradients import ForwardMode, GradientMode
 from .parameters import FitParameter, apply_parameter
 from .targets import Target, residuals, simulated
@@ -92,6 +93,17 @@ def evaluate_residuals(theta, target: Target, parameters: tuple):
 def evaluate_observables(theta, target: Target, parameters: tuple):
     """The simulated observables {depth, angle[, curve]} of one target at θ, jitted."""
     return _observables_jit(theta, _anonymous(target), tuple(parameters))
+
+
+def check_structure(theta, targets, parameters: tuple) -> None:
+    """Raise ValueError if the fitted values at θ no longer fit a target's static Config (e.g. a
+    lubrication range beyond its neighbour grid's reach: `system.check_compatible`). Host-side, cheap."""
+    for i, target in enumerate(targets):
+        try:
+            check_compatible(target.config, fitted_params(theta, target, parameters))
+        except ValueError as err:
+            x = np.asarray(physical_values(parameters, theta)).tolist()
+            raise ValueError(f"fit: target {target.name or i!r} at the values {x}: {err}") from None
 
 
 def check_capacity(theta, targets, parameters: tuple, where: str = "") -> None:
@@ -245,6 +257,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     bar = tqdm(total=iterations + 1, unit="eval", disable=not progress, dynamic_ncols=True, desc="calibrate")
     try:
         for it in range(iterations + 1):
+            check_structure(theta, targets, parameters)
             r_all, j_all = [], []
             for g in groups:
                 if len(g) == 1:

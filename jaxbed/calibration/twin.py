@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 
 from ..build import build, particle_groups
+from ..scenarios.derksen import DerksenCase, derksen_scene
 from ..scene import load_scene
 from .fitting import evaluate_observables, theta_of
 from .targets import make_target
@@ -36,8 +37,6 @@ def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: 
     """Targets of a twin experiment: for each bed realization (seed), the outcomes simulated at
     `true_values` of `parameters`, used as the measurement. `overrides`: scene `--set` strings
     (e.g. "contact.friction_width=0.1"). Returns (targets, measured values)."""
-    from ..scenarios.derksen import DerksenCase, derksen_scene
-
     parameters = tuple(parameters)
     sigma = sigma or {"depth": 0.05, "angle": 2.0}
     targets, measured = [], []

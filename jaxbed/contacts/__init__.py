@@ -14,22 +14,20 @@ from .assemble import (
 )
 from .laws import ContactParams, paper_stiffness
 from .neighbours import NeighbourGrid, PairList, build_pairs, remap
-from .realloc import overflowed, reallocate, run_chunk
-from .setup import add_contacts, dry_simulation, dry_system
+from .realloc import CapacityOverflow, ChunkAbandoned, overflowed, reallocate, run_chunk
 
 __all__ = [
+    "CapacityOverflow",
+    "ChunkAbandoned",
     "ContactConfig",
     "ContactParams",
     "ContactState",
     "NeighbourGrid",
-    "add_contacts",
     "PairList",
     "bounding_radius",
     "build_pairs",
     "contact_loads",
     "damping_loads",
-    "dry_simulation",
-    "dry_system",
     "geometry",
     "initial_contacts",
     "nearest_gaps",

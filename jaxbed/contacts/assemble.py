@@ -51,7 +51,7 @@ class ContactConfig:
     support_width   λ over which a cylinder's contact point is spread over its near-deepest surface
                     (`geometry.cylinder_cylinder`, `geometry.cylinder_plane`); 0: the deepest point alone
     cylinder_shapes ((radius, half-length), …) of the K cylinder marker templates in
-                    `ContactParams.cylinder_markers` (`setup.cylinder_templates`); () or one: a single template
+                    `ContactParams.cylinder_markers` (`geometry.cylinder_templates`); () or one: a single template
     mode            "analytic" | "marker_pair" (module docstring)
     markers         `marker_pairs.MarkerPairConfig` of the marker-pair mode, else None
     damped          compile the normal dashpot of a restitution coefficient e < 1 (`ContactParams.damping_ratio`)

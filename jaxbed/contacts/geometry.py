@@ -22,6 +22,7 @@ import numpy as np
 
 from ..ibm.markers import cylinder_markers
 from ..particles import quaternion as quat
+from ..particles.rigid import CYLINDER, ParticleProperties
 from ..particles.solid_fraction import _safe_sqrt
 
 NORMAL_SOFTNESS = 1.0 / 12.0
@@ -197,7 +198,7 @@ def cylinder_contact_markers(radius: float, half_length: float, spacing: float =
 
 def cylinder_rim_markers(radius: float, half_length: float, spacing: float = 0.6) -> np.ndarray:
     """The two rims (edge circles) of `cylinder_contact_markers`, (M_rim, 3): the template of a cylinder
-    much larger than the one it touches (`jaxbed.contacts.setup`). Against a smaller cylinder's full
+    much larger than the one it touches (`cylinder_templates`). Against a smaller cylinder's full
     template the larger body's faces are found by the smaller one's markers inside it; only its edges
     need markers of their own."""
     pts = cylinder_contact_markers(radius, half_length, spacing)
@@ -262,3 +263,32 @@ def cylinder_cylinder(x1, q1, r1, h1, x2, q2, r2, h2, markers1, markers2, width:
         point = (a1 @ p12 + a2 @ p21) / (jnp.sum(a1) + jnp.sum(a2))  # the deepest has w = 1
         return gap, _unit_or(e2 @ n21 - e1 @ n12, normal), point
     return gap, normal, jnp.where(on1, p12[i], p21[j])
+
+
+def cylinder_templates(props: ParticleProperties, spacing: float):
+    """Contact marker templates of the cylinder shapes: (markers (K, M, 3), weights (K, M), shapes ((r, h), …)).
+
+    One template per distinct (diameter, length). The most numerous shape (a bed's) and any shape with no
+    more markers than it get their full surface (`geometry.cylinder_contact_markers`); a larger one — the
+    alien cylinder over a bed of short cylinders — gets its two rims only (`geometry.cylinder_rim_markers`):
+    its faces are found by the smaller body's markers inside it, so the pair costs what two bed cylinders
+    cost. Two such large bodies could touch face to face unseen: more than one is an error. Templates are
+    padded to one length M with copies of their first marker, weight 0.
+    """
+    cyl = np.asarray(props.kind) == CYLINDER
+    d, ell = np.asarray(props.diameter, np.float64)[cyl], np.asarray(props.length, np.float64)[cyl]
+    shapes, counts = np.unique(np.round(np.stack([d, ell], axis=1), 9), axis=0, return_counts=True)
+    full = [cylinder_contact_markers(0.5 * s[0], 0.5 * s[1], spacing) for s in shapes]
+    cap = len(full[int(np.argmax(counts))])
+    large = [k for k in range(len(shapes)) if len(full[k]) > cap]
+    if sum(int(counts[k]) for k in large) > 1:
+        raise ValueError("cylinder–cylinder contacts: more than one cylinder larger than the most numerous shape "
+                         f"(d, l) = {tuple(shapes[int(np.argmax(counts))])}: "
+                         f"{ {tuple(shapes[k]): int(counts[k]) for k in large} }; contacts between two large "
+                         "cylinders are not implemented")
+    templates = [cylinder_rim_markers(0.5 * s[0], 0.5 * s[1], spacing) if k in large else full[k]
+                 for k, s in enumerate(shapes)]
+    m = max(len(t) for t in templates)
+    markers = np.stack([np.concatenate([t, np.repeat(t[:1], m - len(t), axis=0)]) for t in templates])
+    weights = np.stack([np.arange(m) < len(t) for t in templates]).astype(np.float64)
+    return markers, weights, tuple((0.5 * float(s[0]), 0.5 * float(s[1])) for s in shapes)

@@ -53,16 +53,35 @@ def overflowed(state) -> bool:
         markers is not None and int(jax.device_get(markers.overflow)) != 0)
 
 
-def run_chunk(chunk, state, params, config, max_tries: int = 6):
-    """`chunk(state, params, config) -> (state, output)`, re-run with larger capacities on overflow.
+class CapacityOverflow(RuntimeError):
+    """The neighbour list or a marker-pair capacity still overflowed after the allowed enlargements;
+    `step` is the step the chunk started from."""
 
-    Returns (config, state, output); the returned config carries the capacities that sufficed.
+    def __init__(self, message: str, step: int):
+        super().__init__(message)
+        self.step = step
+
+
+class ChunkAbandoned(Exception):
+    """`run_chunk`'s `wait` asked to stop: the chunk in flight was left unread."""
+
+
+def run_chunk(chunk, state, params, config, max_tries: int = 6, wait=None):
+    """`chunk(state, params, config) -> (state, output)`, re-run from `state` with larger capacities on overflow.
+
+    Returns (config, state, output); the returned config carries the capacities that sufficed (so a
+    caller that caches compiled chunks by config compiles once per enlargement). `wait(state, output)`,
+    if given, blocks until the chunk's results are ready and returns False to abandon it
+    (`ChunkAbandoned` is raised; the caller keeps `state`). Raises `CapacityOverflow` after `max_tries`.
     """
     for _ in range(max_tries):
         new_state, output = chunk(state, params, config)
+        if wait is not None and not wait(new_state, output):
+            raise ChunkAbandoned()
         if not overflowed(new_state):
             return config, new_state, output
         config, state = reallocate(state, params, config, pairs_needed=int(new_state.contacts.pairs.count),
                                    overflowed_state=new_state)
-    raise RuntimeError(f"neighbour list or marker-pair capacities still overflow after {max_tries} enlargements "
-                       f"(capacity {config.contacts.grid.capacity} pairs, {config.contacts.grid.cell_capacity} per cell)")
+    raise CapacityOverflow(f"step {int(state.step)}: the neighbour list or the marker-pair capacities still "
+                           f"overflow after {max_tries} enlargements (capacity {config.contacts.grid.capacity} "
+                           f"pairs, {config.contacts.grid.cell_capacity} per cell)", int(state.step))

@@ -20,7 +20,7 @@ sums over the Q arrays (no per-direction array is kept). With ρ = 1 + δρ, K =
     ω̄    = Σ_x [ −(B − c_s² A₀ I) : Π^neq/(2c_s⁴) − ½ ((F·A − u·F A₀)/c_s² + u·B·F/c_s⁴) + F·A/(2c_s²) ]
 
 (the force terms only with a force). A `jax.custom_vjp` cannot be differentiated in forward mode,
-so the operator is used by the reverse-mode rollout policies only (`CollisionOperator.for_reverse_mode`);
+so the operator is used by the reverse-mode rollout policies only (`reverse_mode_operator`);
 the forward run and forward mode keep `Regularized`. The test suite holds the two gradients equal.
 """
 
@@ -33,7 +33,12 @@ import jax
 import jax.numpy as jnp
 
 from ..lattice import CS2, VelocitySet
-from .collision import STRESS_PAIRS, Regularized, nonequilibrium_stress, regularized_post
+from .collision import (
+    STRESS_PAIRS,
+    Regularized,
+    nonequilibrium_stress,
+    regularized_post,
+)
 from .forcing import dot3
 
 
@@ -128,5 +133,11 @@ class RegularizedAdjoint(Regularized):
     def __call__(self, f, drho, u, force, omega, lattice):
         return _collide(lattice, f, drho, u, force, omega)
 
-    def for_reverse_mode(self):
-        return self
+
+def reverse_mode_operator(collision):
+    """The collision operator with a memory-lean hand-written reverse-mode adjoint where one exists
+    (`Regularized` → `RegularizedAdjoint`), the operator itself otherwise. Used by the checkpointed
+    rollout policies."""
+    if isinstance(collision, Regularized) and not isinstance(collision, RegularizedAdjoint):
+        return RegularizedAdjoint()
+    return collision

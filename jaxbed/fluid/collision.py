@@ -33,11 +33,6 @@ class CollisionOperator(abc.ABC):
     def __call__(self, f, drho, u, force, omega, lattice: VelocitySet):
         """Post-collision populations, a tuple of Q arrays (nx, ny, nz)."""
 
-    def for_reverse_mode(self) -> "CollisionOperator":
-        """The same operator with a memory-lean hand-written reverse-mode adjoint where one exists
-        (`fluid.adjoint`); itself otherwise. Used by the checkpointed rollout policies."""
-        return self
-
 
 def _common(u, force):
     usq = dot3(u, u)
@@ -126,10 +121,6 @@ class Regularized(CollisionOperator):
         pi = jax.lax.optimization_barrier(nonequilibrium_stress(f, drho, u, lattice))
         return regularized_post(pi, drho, u, force, omega, lattice)
 
-    def for_reverse_mode(self) -> CollisionOperator:
-        from .adjoint import RegularizedAdjoint
-
-        return RegularizedAdjoint()
 
 
 STRESS_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))

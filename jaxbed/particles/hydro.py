@@ -15,6 +15,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from .solid_fraction import solid_fraction_stencil
@@ -65,3 +66,42 @@ def internal_momentum(momentum, position, quaternion, props, shape, box: int, pe
     l_int = jnp.stack([jnp.sum(arm[(c + 1) % 3] * weighted[(c + 2) % 3] - arm[(c + 2) % 3] * weighted[(c + 1) % 3],
                                axis=1) for c in range(3)], axis=-1)  # Σ φ (x − x_p) × ρu
     return p_int, l_int
+
+
+def internal_momenta(momentum, particles, props, groups, n_particles: int, shape, periodic):
+    """`internal_momentum` of every particle, (N, 3) each, evaluated group by group.
+
+    `groups` are the static `solid_fraction.SolidGroup`s (`ParticleConfig.groups()`): each evaluates its
+    members with its own box, sub-sampling and shell; particles in no group (fixed ones) get zeros.
+    """
+    p_int = jnp.zeros_like(particles.position)
+    l_int = jnp.zeros_like(particles.position)
+    for g in groups:
+        if g.indices is not None and not g.indices:  # every particle fixed
+            continue
+        whole = g.indices is None or g.indices == tuple(range(n_particles))
+        idx = slice(None) if whole else np.asarray(g.indices, np.int32)
+        members = props if whole else jax.tree.map(lambda a: a[idx], props)
+        p_g, l_g = internal_momentum(momentum, particles.position[idx], particles.quaternion[idx], members,
+                                     shape, g.box, periodic, g.n_sub, g.has_cylinders, g.shell)
+        if whole:
+            return p_g, l_g
+        p_int, l_int = p_int.at[idx].set(p_g), l_int.at[idx].set(l_g)
+    return p_int, l_int
+
+
+def stabilised_loads(force, torque, coupling: Coupling, density, virtual_mass: float):
+    """Hydrodynamic force and torque (N, 3) after the virtual-mass stabilisation, with c = C_V ρ/ρ_p (N,).
+
+    Schwarz, Kempe & Fröhlich (2015, J. Comput. Phys. 281) add a virtual mass c·m to both sides of the
+    equation of motion with the right-hand acceleration taken explicitly. Here it acts on the part a_h
+    that the hydrodynamic load drives (m a = m a_h + F_contact + F_gravity): (1 + c) m a_hⁿ = F_hⁿ + c m a_hⁿ⁻¹.
+    With m a_hⁿ⁻¹ = F̃ⁿ⁻¹, the hydrodynamic load applied in the last step, the applied load is
+    F̃ⁿ = (F_hⁿ + c F̃ⁿ⁻¹)/(1 + c), and for the rotation T̃ⁿ = (T_hⁿ + c T̃ⁿ⁻¹)/(1 + c) (c I added to the
+    inertia; T̃ⁿ⁻¹ is the hydrodynamic share of Lⁿ − Lⁿ⁻¹ in `rigid.integrate`). A steady load is
+    applied unchanged; the explicit internal-fluid term ≈ −(ρ/ρ_p) m a_hⁿ⁻¹ that destabilises light
+    particles is offset by c m a_hⁿ⁻¹, fully at C_V = 1. Contact loads and gravity are not filtered.
+    `coupling.force`/`.torque` hold F̃, T̃ of the last step.
+    """
+    c = (virtual_mass / density)[:, None]
+    return (force + c * coupling.force) / (1.0 + c), (torque + c * coupling.torque) / (1.0 + c)

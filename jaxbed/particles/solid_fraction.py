@@ -24,9 +24,11 @@ box's cells (11 %), a d = 6 sphere 329 of 8³ (64 %, where the selection costs m
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import quaternion as quat
 from .rigid import CYLINDER, ParticleProperties
@@ -66,6 +68,22 @@ def smooth_heaviside(s, width):
     """H_w(s): 0 for s ≤ −w, 1 for s ≥ w, C¹ cubic smoothstep between; H_w(s) + H_w(−s) = 1."""
     t = jnp.clip(0.5 + 0.5 * s / width, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
+
+
+SOLID_FRACTION_SAMPLES = 4  # n_sub: sub-samples per cell axis of the solid fractions (scene default)
+
+
+class SolidGroup(NamedTuple):
+    """Particles whose solid fractions are evaluated together (static): their `indices` (None = all),
+    the `box` of cells per axis around each, whether the group holds cylinders, the sub-samples
+    `n_sub` per cell axis and the `shell` capacity (cells sub-sampled per particle, those nearest the
+    surface; None = the whole box; `solid_fraction_stencil`)."""
+
+    indices: tuple | None
+    box: int
+    has_cylinders: bool
+    n_sub: int = SOLID_FRACTION_SAMPLES
+    shell: int | None = None
 
 
 def stencil_box(props: ParticleProperties) -> int:
@@ -251,3 +269,28 @@ def solid_fraction_field(index, phi, shape):
     """Scatter stencils into a (nx, ny, nz) field Σ_p φ_p (overlaps add; clamped cells carry φ = 0)."""
     n = shape[0] * shape[1] * shape[2]
     return jnp.zeros(n, phi.dtype).at[index.reshape(-1)].add(phi.reshape(-1)).reshape(shape)
+
+
+def solid_groups(props: ParticleProperties, n_sub=SOLID_FRACTION_SAMPLES) -> tuple:
+    """Static solid-fraction groups (`SolidGroup`, ...) of ParticleProperties: free particles of one
+    kind, one box size and one sub-sampling `n_sub` (one number, or one per particle), each with the
+    shell capacity of its largest member where sub-sampling only the cells near the surface pays
+    (`shell_or_box`: long cylinders, not small spheres).
+
+    Fixed particles belong to no group: they never move, so their internal-fluid momentum (which
+    only enters their own, unused, Newton–Euler update) is not evaluated; their hydrodynamic force is
+    the marker reaction alone. With every particle fixed the result is one empty group.
+    """
+    kinds = np.asarray(props.kind)
+    free = ~np.asarray(props.fixed, bool)
+    samples = np.broadcast_to(np.asarray(n_sub, int), kinds.shape)
+    d, ell = np.asarray(props.diameter, np.float64), np.asarray(props.length, np.float64)
+    boxes = np.array([particle_box(k, di, li) for k, di, li in zip(kinds.tolist(), d, ell)], int)
+    keys = sorted(set(zip(kinds[free].tolist(), boxes[free].tolist(), samples[free].tolist())))
+    groups = []
+    for k, b, n in keys:
+        members = np.nonzero(free & (kinds == k) & (boxes == b) & (samples == n))[0]
+        shells = [shell_or_box(k, d[i], ell[i], n, b) for i in members]
+        shell = None if None in shells else max(shells)
+        groups.append(SolidGroup(tuple(int(i) for i in members), int(b), bool(k == CYLINDER), int(n), shell))
+    return tuple(groups) or (SolidGroup((), 1, False, int(samples.max(initial=SOLID_FRACTION_SAMPLES))),)

@@ -22,8 +22,16 @@ from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
+from ..bed.metrics import surface_height
+from ..metrics import bed_gaps, first_contact_index, tilt_angle_deg
 from .figure import Figure
-from .shapes import cylinder_projection, cylinder_section_field, min_image, periodic_shifts, wrap
+from .shapes import (
+    cylinder_projection,
+    cylinder_section_field,
+    min_image,
+    periodic_shifts,
+    wrap,
+)
 
 ALIEN_COLOUR = "tab:red"
 _MM = FuncFormatter(lambda v, _: f"{v * 1e3:.3g}")
@@ -71,9 +79,6 @@ def alien_history(run: dict) -> dict:
     first-contact time and index (NaN/None if never), u_i = |u_za| at first contact (m/s; the
     largest |u_za| when it never touches, flagged by contact=False), rest time and outcome (s, Ψ∞).
     """
-    from ..bed.metrics import surface_height
-    from ..metrics import bed_gaps, first_contact_index, tilt_angle_deg
-
     if not is_derksen(run):
         raise ValueError("not a Derksen run: the particle groups must include 'alien' and 'bed'")
     parts, series, res = run["particles"], run["series_particles"], run.get("results") or {}

@@ -17,6 +17,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from ..bed import prepare_bed
+from ..scene import SceneError, settling_speed
+
 WATER_DENSITY = 1000.0  # kg/m³
 WATER_VISCOSITY = 1e-6  # m²/s
 G = 9.81  # m/s²
@@ -105,8 +108,6 @@ STIFFNESS_SCALINGS = ("lattice", "paper_resolution")
 
 
 def _fail(field, value, reason):
-    from ..scene import SceneError
-
     section = "numerics" if field in NUMERICS_FIELDS else "derksen"
     raise SceneError(f"{section}.{field} = {value!r}: {reason}")
 
@@ -229,8 +230,6 @@ def impact_speed_bound(c: DerksenCase) -> float:
     the Schiller–Naumann terminal speed of a sphere of the cylinder's volume (the generic estimate,
     which alone gives Mach 0.45 at the base case against the paper's impact Mach ≈ 0.19).
     """
-    from ..scene import settling_speed
-
     fig = lattice_figures(c)
     d_a = fig["d_a_si"]
     h = c.gap_db * c.size_ratio * d_a
@@ -276,8 +275,6 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
 def derksen_bed(c: DerksenCase, *, seed: int = 0, cache_dir=None, progress: bool = False):
     """The case's bed (`jaxbed.bed.PreparedBed`, lattice units), prepared by `jaxbed.bed.prepare_bed` at the
     case's resolution and gravity or loaded from `cache_dir`."""
-    from ..bed import prepare_bed
-
     fig = lattice_figures(c)
     height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
     return prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,

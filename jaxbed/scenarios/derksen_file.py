@@ -45,11 +45,34 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..estimate import (BASIS, IBM_SECONDS_PER_MARKER, SECONDS_PER_SUB_SAMPLE, format_bytes, format_seconds,
-                        memory_bytes, step_cost)
+from ..bed import equal_volume_cylinder_diameter
+from ..estimate import (
+    BASIS,
+    IBM_SECONDS_PER_MARKER,
+    SECONDS_PER_SUB_SAMPLE,
+    format_bytes,
+    format_seconds,
+    memory_bytes,
+    step_cost,
+)
+from ..ibm.markers import marker_count
+from ..particles.rigid import CYLINDER, SPHERE
+from ..particles.solid_fraction import sub_samples
+from ..scene import LATTICE_Q, Scenario, resolve_scene
 from ..scene_schema import SceneError, Table, dumps, fail, format_value
-from .derksen import (NUMERICS_FIELDS, PAPER_CELLS_PER_DB, WATER_DENSITY, DerksenCase, base_duration, lattice_figures,
-                      scene_dict)
+from ..stability_limits import check, steps_per_contact
+from .derksen import (
+    NUMERICS_FIELDS,
+    PAPER_CELLS_PER_DB,
+    WATER_DENSITY,
+    DerksenCase,
+    base_duration,
+    bed_particle_count,
+    derksen_scene,
+    lattice_figures,
+    scene_dict,
+    stiffness_factor,
+)
 
 DERKSEN_TOP_KEYS = ("name", "description", "scenario", "derksen", "numerics", "run")
 DERKSEN_KEYS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.name not in NUMERICS_FIELDS)
@@ -165,8 +188,6 @@ def _finish(spec: DerksenSpec, data: dict) -> dict:
 
 def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
     """The full generic scene dict: builds (or loads from `spec.bed_cache`) the bed — minutes at full size."""
-    from .derksen import derksen_scene
-
     data = derksen_scene(spec.case, seed=spec.seed, cache_dir=spec.bed_cache, duration=spec.duration,
                          records=spec.records, progress=progress)
     return _finish(spec, data)
@@ -174,8 +195,6 @@ def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
 
 def resolve(spec: DerksenSpec, progress: bool = False):
     """The runnable `Scene` (generic, bed included); says on stderr that the bed is being prepared."""
-    from ..scene import resolve_scene
-
     print(f"jaxbed: derksen scene {spec.name!r}: preparing the bed ({preview(spec).n_bed} particles; built once, "
           f"then loaded from {spec.bed_cache})", file=sys.stderr, flush=True)
     return resolve_scene(generic_data(spec, progress), spec.name)
@@ -188,8 +207,6 @@ def _skeleton(spec: DerksenSpec) -> dict:
     rep = {"shape": "sphere", "diameter": d_b * dx, "density": c.bed_density * WATER_DENSITY,
            "position": [d_b * dx, d_b * dx, d_b * dx], "fixed": True, "group": "bed"}
     if c.bed_shape == "cylinder":
-        from ..bed import equal_volume_cylinder_diameter
-
         d_c = equal_volume_cylinder_diameter(d_b)
         rep.update(diameter=d_c * dx, length=d_c * dx, shape="cylinder")
     data = scene_dict(c, [rep], c.bed_depth_db * d_b, duration=spec.duration, records=spec.records)
@@ -230,8 +247,6 @@ class DerksenPreview:
         scene), plus those of a reduced resolution, each with the setting that fixes it: τ close to ½, a light
         bed at small τ − ½ without the virtual mass, a contact spring that lets a load overlap more of d_b
         than at the paper's 16 cells per d_b, and springs resolved by too few time steps."""
-        from ..stability_limits import check
-
         c, s, out = self.spec.case, self.skeleton, list(self.skeleton.warnings)
         out += [w for w in check(s, free=s.particles) if w not in out]
         tau = s.tau
@@ -256,9 +271,6 @@ class DerksenPreview:
         """The weight-rule springs at this resolution: the overlap one bed-particle weight W_b causes, in
         units of d_b, against the paper's 0.6 δ₀ = 0.06 Δx at 16 cells per d_b (= 0.00375 d_b); and the
         bed–bed contact frequency ω_c = √(k/m*), m* = m_b/2, against the leapfrog's accuracy ω_c Δt ≲ 0.3."""
-        from ..stability_limits import steps_per_contact
-        from .derksen import stiffness_factor
-
         c, s, out = self.spec.case, self.skeleton, []
         delta0 = s.contact.spring_range  # δ₀ in cells
         overlap = 0.6 * delta0 / (stiffness_factor(c) * c.cells_per_db)  # per W_b, in d_b
@@ -303,9 +315,6 @@ class DerksenPreview:
     def sub_samples(self) -> int:
         """Solid-fraction sub-points per step, every bed particle counted as free (an upper bound: the
         bed's bottom layer is fixed and evaluates none)."""
-        from ..particles.rigid import CYLINDER, SPHERE
-        from ..particles.solid_fraction import sub_samples
-
         s, fig, n = self.skeleton, self.spec.figures, self.skeleton.numerics
         bed = s.particles[0]
         kind = CYLINDER if bed.shape == "cylinder" else SPHERE
@@ -319,8 +328,6 @@ class DerksenPreview:
                          s.numerics.precision, scale=self.scale, sub_samples=self.sub_samples)
 
     def memory(self) -> dict:
-        from ..scene import LATTICE_Q
-
         s = self.skeleton
         return memory_bytes(s.n_cells, LATTICE_Q[s.numerics.lattice], self.n_markers, self.n_particles,
                             s.numerics.precision)
@@ -387,10 +394,6 @@ class DerksenPreview:
 
 def preview(spec: DerksenSpec, scale: float = 1.0) -> DerksenPreview:
     """Validate and count without building the bed (fast: no JAX, no settling)."""
-    from ..ibm.markers import marker_count
-    from ..scene import resolve_scene
-    from .derksen import bed_particle_count
-
     skeleton = resolve_scene(_skeleton(spec), spec.name)
     c, fig, n = spec.case, spec.figures, skeleton.numerics
     bed = skeleton.particles[0]
@@ -399,3 +402,7 @@ def preview(spec: DerksenSpec, scale: float = 1.0) -> DerksenPreview:
     alien = marker_count("cylinder", fig["d_a"], fig["length_a"], spacing=n.marker_spacing_of("alien"),
                          retraction=n.marker_retraction)
     return DerksenPreview(spec, skeleton, bed_particle_count(c), bed_markers, alien, scale)
+
+
+SCENARIO = Scenario("derksen", read_spec, preview, resolve)
+"""The derksen scene family as a plug-in of the scene layer (`scene.register_scenario`)."""
