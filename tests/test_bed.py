@@ -126,6 +126,53 @@ def test_grow_packing_uniform_rule_small():
     check_packing(res, 60, 1.0, 0.35, 0.005)
 
 
+JAMMED_SEEDS = (3, 4, 5)  # 85 spheres of the derksen_twin bed: growth jammed with a caged sphere before
+
+
+def _twin_growth(seed):
+    """The derksen_twin bed's growth: 85 spheres of d_b + 0.4 δ₀ = 6.04 cells in 24 × 24 cells, φ = 0.6."""
+    return grow_packing(85, 6.04, lateral=(24.0, 24.0), target_phi=0.60, seed=seed)
+
+
+@pytest.mark.parametrize("seed", JAMMED_SEEDS)
+def test_a_jammed_growth_is_unjammed_and_reaches_the_target_diameter(seed):
+    """Seeds that jammed with one sphere caged at 0.91 of the target now converge: the caged sphere is
+    moved to a roomier hole or the top wall rises (by at most 5 %, so φ ≥ 0.6/1.05), nothing overlaps."""
+    res = _twin_growth(seed)
+    assert res.converged, (res.iterations, res.max_overlap)
+    assert res.relocations >= 1 or res.height_growth > 0
+    assert 0.0 <= res.height_growth <= 0.05 + 1e-12
+    check_packing(res, 85, 6.04, 0.60, 0.6 * 0.05)
+    assert res.phi == pytest.approx(0.60 / (1.0 + res.height_growth), rel=1e-9)
+
+
+def test_growth_that_never_jams_is_unchanged():
+    """Seeds 0 and 7 of the twin bed converged before the jam handling existed; they take no
+    relocation and no wall rise, so the beds built from them (and cached) stay the same."""
+    for seed in (0, 7):
+        res = _twin_growth(seed)
+        assert res.converged and res.relocations == 0 and res.height_growth == 0.0
+
+
+def test_without_room_to_rise_a_jammed_growth_is_reported_not_converged():
+    """max_height_growth = 0 forbids the rise: the jammed seed stops at max_iter, not converged, at a
+    diameter below the target (prepare_bed then refuses it with a message)."""
+    res = grow_packing(85, 6.04, lateral=(24.0, 24.0), target_phi=0.60, seed=3, max_height_growth=0.0,
+                       max_iter=12_000)
+    assert not res.converged and res.height_growth == 0.0
+    assert res.phi < 0.60
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, lateral", [(47, 24.0), (85, 24.0), (303, 48.0), (606, 48.0)])
+def test_every_seed_of_the_small_builtin_beds_grows(n, lateral):
+    """20 seeds of each built-in bed size below the paper's (derksen_mini, derksen_twin,
+    reduced_base_case, reduced_deep_bed at 6 cells per d_b) reach φ = 0.6 (≈ 10 min in all)."""
+    failed = [seed for seed in range(20)
+              if not grow_packing(n, 6.04, lateral=(lateral, lateral), target_phi=0.60, seed=seed).converged]
+    assert not failed, f"{n} spheres: growth did not converge for seeds {failed}"
+
+
 @pytest.mark.slow
 def test_grow_packing_paper_bed_size():
     """The paper's bed: 4850 spheres, 16 × 16 d_b lateral, φ = 0.60 (≈ 10 s)."""

@@ -17,8 +17,22 @@ e = 1 and μ = 0 (Lubachevsky & Stillinger 1990, J. Stat. Phys. 60, 561; the pro
    ("uniform", the literal reading, which is far too slow for 10³ spheres: see `grow_packing`).
    Either way growth never creates an overlap; the kinetic energy is rescaled to its initial value;
 
-cycling until every diameter has reached the target, then an overlap-relaxation pass. It is not
-event-driven: collisions are resolved once per step on a Verlet pair list, so a step can leave small
+cycling until every diameter has reached the target, then an overlap-relaxation pass.
+
+Jams. In a small box the growth can jam before the target: one or a few spheres end up caged by
+neighbours already at the target diameter (rattlers), and no step lets them grow (85 spheres in
+4 × 4 d_b at φ = 0.6: 6 of seeds 0–9 jammed, the caged sphere at 0.91 of the target, and one more
+reached it with overlaps it could not relax). When the smallest diameter has not grown by 2·10⁻⁴ of
+the target over `stall_steps` steps, each caged sphere is moved, at its present size, into the largest hole of the packing if one is roomier than its cage (the
+best of `hole_samples` random points, measured to the other surfaces and the walls); otherwise — the
+usual case in a dense packing — the top wall rises by 0.5 % of the height, and the gas rearranges in
+the room made. A packing that reaches the target but whose overlaps the relaxation cannot remove
+(frustrated, just above its jamming density) gets the same 0.5 % rises. The rises are bounded by
+`max_height_growth` of the height (beyond it the packing is reported as not converged); φ in
+`PackingResult` is the fraction reached, target_phi/(1 + height_growth).
+The bed is settled under gravity afterwards, so the top wall does not shape the bed.
+
+It is not event-driven: collisions are resolved once per step on a Verlet pair list, so a step can leave small
 overlaps that later steps and the final pass remove. The compression rate is set by how far a sphere
 travels per step (`step_fraction`): slow compression (much travel) lets the bed crystallise from the
 walls (Q6 ≈ 0.3 measured at step_fraction = 0.05), the default 0.005 gives a random packing.
@@ -60,7 +74,7 @@ __all__ = [
 
 
 def _check_box(box, periodic):
-    box = np.asarray(box, dtype=np.float64)
+    box = np.array(box, dtype=np.float64)  # a copy: the growth may raise the top wall
     if box.shape != (3,) or np.any(box <= 0):
         raise ValueError(f"box must be three positive lengths (Lx, Ly, Lz), got {box!r}")
     periodic = tuple(bool(p) for p in periodic)
@@ -120,7 +134,8 @@ class PackingResult:
     `bulk_packing_fraction` chooses (walls lower φ near them); iterations growth steps taken;
     max_overlap largest pair or wall overlap divided by the diameter (after the relaxation pass);
     converged whether every sphere reached the target diameter with max_overlap ≤ overlap_tol;
-    seconds wall-clock time.
+    seconds wall-clock time; relocations caged spheres moved into holes; height_growth the relative
+    rise of the top wall (module docstring, "Jams").
     """
 
     positions: np.ndarray
@@ -132,6 +147,23 @@ class PackingResult:
     max_overlap: float
     converged: bool
     seconds: float
+    relocations: int = 0
+    height_growth: float = 0.0
+
+
+def _largest_hole(pos, dia, box, per, moving: int, rng, samples: int):
+    """(centre (3,), radius, radius of the cage it sits in now) of the largest sphere that fits among
+    the others and the walls, searched over `samples` random points (the sphere `moving` left out)."""
+    others = np.delete(np.arange(len(pos)), moving)
+    points = np.vstack([pos[moving][None], rng.random((samples, 3)) * box])
+    k = min(8, len(others))
+    dist, idx = _tree(pos[others], box, per, 0.0).query(np.where(per, np.mod(points, box), points), k=k)
+    dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
+    clearance = np.min(dist - 0.5 * dia[others][idx], axis=1)
+    for a in np.flatnonzero(~per):
+        clearance = np.minimum(clearance, np.minimum(points[:, a], box[a] - points[:, a]))
+    best = 1 + int(np.argmax(clearance[1:]))
+    return points[best], float(clearance[best]), float(clearance[0])
 
 
 def _relax_overlaps(pos, d, box, per, tol, max_iter=2000):
@@ -167,7 +199,8 @@ def _scatter3(index, values, n):
 
 def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, False), seed=0,
                  growth="per_sphere", max_iter=200_000, lateral=None, start_phi=0.08, skin=0.3,
-                 step_fraction=0.005, overlap_tol=1e-4, max_seconds=None) -> PackingResult:
+                 step_fraction=0.005, overlap_tol=1e-4, max_seconds=None, stall_steps=4000,
+                 hole_samples=20000, max_height_growth=0.05) -> PackingResult:
     """Grow n equal spheres to solid fraction `target_phi` by a hard-sphere gas (module docstring).
 
     n, diameter: number and final diameter (lattice units) of the spheres.
@@ -187,6 +220,7 @@ def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, F
       travels per step.
     overlap_tol: the final relaxation pass brings the largest overlap below overlap_tol·d.
     max_iter, max_seconds: stop early (converged = False; diameter = the smallest one reached).
+    stall_steps, hole_samples, max_height_growth: the handling of jams (module docstring, "Jams").
     """
     t0 = time.perf_counter()
     if growth not in ("per_sphere", "uniform"):
@@ -221,11 +255,32 @@ def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, F
         return dx, np.sqrt(np.einsum("ij,ij->i", dx, dx))
 
     i, j, pos_ref, dmax_ref = build(pos, dia)
-    it = 0
+    it, relocations, height0 = 0, 0, float(box[2])
+    top = 2 if not per[2] else None  # the wall that rises to unjam (none in a fully periodic box)
+    last_min = dia.min()
+
+    def rise():
+        """Raise the top wall by 0.5 % of the height; False once max_height_growth is used up."""
+        if top is None or box[top] * 1.005 > height0 * (1.0 + max_height_growth) + 1e-12:
+            return False
+        box[top] *= 1.005
+        return True
+
     while it < max_iter and dia.min() < d_target:
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             break
         it += 1
+        if it % stall_steps == 0:
+            if dia.min() - last_min < 2e-4 * d_target:  # jammed: move the caged spheres into holes
+                for k in np.argsort(dia)[: max(1, int(np.sum(dia < d_target)))][:5]:
+                    centre, radius, cage = _largest_hole(pos, dia, box, per, int(k), rng, hole_samples)
+                    if radius > max(cage, 0.5 * dia[k]) + 1e-3 * d_target:  # a roomier hole than its cage
+                        pos[k], relocations = centre, relocations + 1
+                    elif not rise():
+                        break
+                pos = np.where(per, np.mod(pos, box), pos)
+                i, j, pos_ref, dmax_ref = build(pos, dia)
+            last_min = dia.min()
         r = 0.5 * dia
         pos += vel * dt
         for a in walls:  # specular reflection from the walls
@@ -275,6 +330,8 @@ def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, F
     d_reached = float(dia.min())
     pos = np.where(per, np.mod(pos, box), pos)
     pos, worst = _relax_overlaps(pos, d_reached, box, per, overlap_tol)
+    while d_reached >= d_target and worst > overlap_tol and rise():  # frustrated: a little more room
+        pos, worst = _relax_overlaps(pos, d_reached, box, per, overlap_tol)
     pos = np.where(per, np.mod(pos, box), pos)
     scale = diameter / d_reached
     pos, box_out = pos * scale, box * scale
@@ -285,7 +342,7 @@ def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, F
         phi_bulk = float("nan")
     converged = bool(d_reached >= d_target and worst <= overlap_tol)
     return PackingResult(pos, float(diameter), box_out, float(phi), float(phi_bulk), it, float(worst),
-                         converged, time.perf_counter() - t0)
+                         converged, time.perf_counter() - t0, relocations, float(box[2] / height0 - 1.0))
 
 
 def fixed_bottom_layer(positions, diameter, thickness: float = 1.5, bottom=None) -> np.ndarray:

@@ -386,8 +386,9 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
     if not packing.converged:
         raise BedPreparationError(
             f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} in a "
-            f"{lx:g}×{ly:g} box after {packing.iterations} steps (max overlap {packing.max_overlap:.1e} d); thin "
-            "boxes jam early: try another seed (run.seed), a lower phi or a smaller lateral size")
+            f"{lx:g}×{ly:g} box after {packing.iterations} steps (max overlap {packing.max_overlap:.1e} d, "
+            f"{packing.relocations} caged spheres moved, top wall raised {100 * packing.height_growth:.1f} %); "
+            "try another seed (run.seed) or a lower phi")
     pos = np.array(packing.positions)
     nz = packing.box[2] + 2.0 * d_b if height_db is None else height_db * d_b
     nz = int(math.ceil(nz - 1e-9))
