@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+import jaxbed.scenarios.derksen as derksen_module
+from jaxbed.bed import BedPreparationError
 from jaxbed.cli import main
 from jaxbed.metrics import outcome, rest_index, tilt_angle_deg
 from jaxbed.scenarios.derksen import DerksenCase, bed_particle_count, lattice_figures
@@ -81,7 +83,13 @@ def test_gradient_of_depth_through_the_tiny_derksen_run(tmp_path):
     """d s/dμ_bb by forward mode through the same 600 coupled steps (float32): finite. Slow only (≈ 2 min);
     CI checks coupled gradients against finite differences in `test_calibration.py`."""
     from jaxbed.build import build, particle_groups
-    from jaxbed.calibration import FitParameter, ForwardMode, evaluate, make_target, theta_of
+    from jaxbed.calibration import (
+        FitParameter,
+        ForwardMode,
+        evaluate,
+        make_target,
+        theta_of,
+    )
     from jaxbed.scene import load_scene
 
     scene = load_scene("derksen_mini", [f"run.bed_cache='{tmp_path.as_posix()}'", "run.steps=600", "run.records=6"])
@@ -112,12 +120,10 @@ def test_dry_derksen_run_writes_its_outcome(tmp_path):
 def test_a_bed_that_cannot_be_prepared_is_an_error_line(tmp_path, monkeypatch, capsys):
     """`jaxbed run` reports a failed bed preparation (here a jammed growth) as one error line with the
     advice of the message, not a traceback."""
-    import jaxbed.bed
-
     def jammed(*args, **kwargs):
-        raise jaxbed.bed.BedPreparationError("prepare_bed: grow_packing did not reach phi = 0.6 (test)")
+        raise BedPreparationError("prepare_bed: grow_packing did not reach phi = 0.6 (test)")
 
-    monkeypatch.setattr(jaxbed.bed, "prepare_bed", jammed)
+    monkeypatch.setattr(derksen_module, "prepare_bed", jammed)  # where the scenario looks it up
     code = main(["run", "derksen_mini", "--set", f"run.bed_cache={tmp_path}", "--out", str(tmp_path / "r.h5")])
     assert code != 0 and "grow_packing did not reach phi = 0.6 (test)" in capsys.readouterr().err
     assert not (tmp_path / "r.h5").exists()

@@ -1,4 +1,4 @@
-"""Calibration benchmark (issue 6): is the gradient informative, does a twin fit recover μ, what it costs.
+"""Calibration benchmark: is the gradient informative, does a twin fit recover μ, what it costs.
 
     jaxbed bench calibration [--parts sweep sweep_alien twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
                              [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]

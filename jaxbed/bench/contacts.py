@@ -25,7 +25,7 @@ Coupled part (`--skip-coupled` leaves it out): a bed of `--bed-spheres` spheres 
 d_b high) in a 64×64×112 domain (16·16·28 d_b), D3Q19 regularized, float32, periodic x, y, free-slip
 walls in z: the fluid-only step (the baseline), fluid + IBM (particles without contacts), the full
 step (with contacts) and the contact stage alone on the bed. Contact share = contact stage / fluid
-step (issue target ≤ 0.5); (full − fluid+IBM) / fluid is reported too, but on a shared CPU it is
+step (target ≤ 0.5); (full − fluid+IBM) / fluid is reported too, but on a shared CPU it is
 the difference of two large, noisy numbers.
 """
 

@@ -1,4 +1,4 @@
-"""Reduced-scale reproduction of Derksen's trends (issue 5): depth s and final angle Ψ∞ of the vertical
+"""Reduced-scale reproduction of Derksen's trends: depth s and final angle Ψ∞ of the vertical
 cylinder for the paper's friction pairs (μ_bb, μ_ab) = (0.15, 0.15), (0.25, 0.25), (0.5, 0.25) and of the
 horizontal cylinder for γ = 2, 4, 6 (and at γ = 4 for μ = 0.15 and 0.5, where the paper finds
 s(0.15) ≈ 5 s(0.5)), with several bed realizations of one case.

@@ -42,7 +42,7 @@ resident set size of the process during the case (Linux VmHWM, reset before each
 compiled chunk's XLA `memory_analysis()` temp + argument bytes. A case that produces NaN/Inf (or that
 the driver stops) is reported `unstable`, never dropped. Knobs the code does not have are listed as
 `not available`. The "recommended CPU setting" is the cheapest derksen case whose depth is within 15 %
-of the finest run's, with its time ratio (issue 7 acceptance: ≤ 1/10).
+of the finest run's, with its time ratio (the target: ≤ 1/10).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ from .contacts import _compile
 from .output import publish
 
 SANGANI_ACRIVOS_K = round(sangani_acrivos_k(0.5), 3)  # 2.842: K at d/L = 0.5, simple-cubic array
-DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # issue 7 acceptance for the recommended Derksen setting
+DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # what the recommended Derksen setting must meet
 
 NOT_AVAILABLE = []  # knobs the code lacks: {"problem", "knob", "value", "reason"}
 # the bed's coupling resolution, "marker spacing (cells)/solid-fraction sub-samples per cell axis": the
@@ -362,7 +362,7 @@ def _errors(rows):
 
 def recommend(rows, tolerance=DEPTH_TOLERANCE, ratio=TIME_RATIO) -> dict:
     """The cheapest stable derksen case (not the reference) whose depth error is within `tolerance`,
-    its time ratio to the reference run, and whether it meets `ratio` (issue 7 acceptance)."""
+    its time ratio to the reference run, and whether it meets `ratio`."""
     ref = next((r for r in rows if r["problem"] == "derksen" and r.get("is_reference") and r.get("status") == "ok"), None)
     if ref is None:
         return {"setting": None, "note": "the reference (finest) derksen run did not complete"}

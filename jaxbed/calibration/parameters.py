@@ -6,7 +6,7 @@ A fitted value x lives in a box (lower, upper); the optimiser works on an uncons
     x = lower + softplus(θ)              lower bound only  (e.g. μ ≥ 0, k > 0)
     x = θ                                no bounds
 
-so that every iterate is physical (positivity by a transform, issue 6).
+so that every iterate is physical (positivity by a transform).
 
 Names (lattice units where a unit applies; groups are the scene's particle groups, "wall" the walls):
 

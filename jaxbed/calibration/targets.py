@@ -10,7 +10,7 @@ Observables of the alien cylinder (lattice units inside, outcomes in the paper's
 z_bs (the mean centre height of the 10 highest free bed particles) and d_b are taken from the initial
 bed and held fixed, so s depends on the parameters only through z_a(T). The neighbour lists are
 integer data rebuilt inside the step: derivatives pass through the contact geometry, never through
-the pair list (the "lists outside differentiation" of issue 6).
+the pair list (integer data kept outside differentiation).
 """
 
 from __future__ import annotations
