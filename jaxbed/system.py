@@ -34,9 +34,10 @@ from .state import State, initial_state
 from .step import streamed_fields
 
 
-def add_particles(config, params, state, props, particles, *, kernel=None, iterations: int = 1,
-                  spacing=0.6, retraction: float = MARKER_RETRACTION, virtual_mass: float = 0.0,
-                  overlap_limit: float = 0.0, n_sub=SOLID_FRACTION_SAMPLES):
+def add_particles(config: Config, params: Params, state: State, props: ParticleProperties, particles: ParticleState,
+                  *, kernel=None, iterations: int = 1, spacing=0.6, retraction: float = MARKER_RETRACTION,
+                  virtual_mass: float = 0.0, overlap_limit: float = 0.0,
+                  n_sub=SOLID_FRACTION_SAMPLES) -> tuple[Config, Params, State]:
     """(Config, Params, State) of a fluid simulation with rigid particles added (lattice units).
 
     `props` (ParticleProperties) and `particles` (ParticleState) describe the bodies; the static
@@ -59,7 +60,7 @@ def add_particles(config, params, state, props, particles, *, kernel=None, itera
     return config, params, attach_particles(state, particles, params, config)
 
 
-def attach_particles(state, particles, params, config):
+def attach_particles(state: State, particles: ParticleState, params: Params, config: Config) -> State:
     """The fluid State with particles added (and the coupling memory initialised from its fields)."""
     if not config.particles.has_cylinders and bool(np.any(np.asarray(params.particles.kind) == CYLINDER)):
         raise ValueError("ParticleConfig.has_cylinders = False, but the particles include cylinders; set it True")
@@ -67,7 +68,7 @@ def attach_particles(state, particles, params, config):
     return type(state)(state.f, state.step, particles, initial_coupling(drho, u, particles, params, config))
 
 
-def initial_coupling(drho, u, particles, params, config) -> Coupling:
+def initial_coupling(drho, u, particles: ParticleState, params: Params, config: Config) -> Coupling:
     """Coupling memory for a state whose fluid fields are (δρ, u): internal momenta, zero loads."""
     pc = config.particles
     p_int, l_int = internal_momenta((1.0 + drho)[None] * u, particles, params.particles, pc.groups(),
