@@ -75,7 +75,7 @@ def build_config(scene: Scene) -> Config:
 
 def contact_params(scene: Scene, props: ParticleProperties, dtype) -> ContactParams:
     """Lattice-unit contact coefficients of a scene: μ per group pair and with the walls, stiffness
-    (explicit, or the weight rule of DESIGN §1 applied to a particle of the most numerous group)."""
+    (explicit, or the weight rule of docs/design.md §1 applied to a particle of the most numerous group)."""
     c, units = scene.contact, scene.units
     groups = particle_groups(scene)
     mu = [[c.friction_between(a, b) for b in groups] for a in groups]

@@ -119,7 +119,7 @@ class Scene:
 
     def contact_stiffness(self) -> float:
         """Normal spring stiffness in lattice units, contact.stiffness_factor times either contact.stiffness
-        (N/m) converted or the weight rule of DESIGN §1: 0.6 δ₀ compression under the net weight of one
+        (N/m) converted or the weight rule of docs/design.md §1: 0.6 δ₀ compression under the net weight of one
         particle of the most numerous group, from that particle's own shape and volume (a sphere's
         (π/6) d³, a cylinder's (π/4) d² ℓ; `contacts.paper_stiffness`, the bed preparation's rule)."""
         c, units = self.contact, self.units
@@ -908,4 +908,6 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
         n_steps=n_steps, record_every=record_every, field_every=field_every, velocity_scale=velocity,
         velocity_source=source, mach=mach, warnings=tuple(warnings), raw=data)
 
+    if contact.enabled and particles:
+        scene.contact_stiffness()  # the weight rule needs a net weight: refused here, not after building
     return dataclasses.replace(scene, warnings=scene.warnings + stability_limits.check(scene))

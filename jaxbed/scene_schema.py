@@ -131,7 +131,7 @@ CONTACT_PAIRINGS = ("all", "nearest")
 class ContactSpec:
     """Contact model: `enabled` (default: whether the scene has a [contact] table), Coulomb friction μ
     for every pair, per-group-pair overrides keyed "a-b" (symmetric; "wall" is the domain walls),
-    lubrication on/off, normal stiffness in N/m or "weight_rule" (DESIGN §1) with its prefactor choice
+    lubrication on/off, normal stiffness in N/m or "weight_rule" (docs/design.md §1) with its prefactor choice
     "text" (the net weight of the particle's own volume: π/6 d³ a sphere, π/4 d²ℓ a cylinder) or "formula"
     ((2/3) d_e³, d_e the volume-equivalent diameter), a factor on either k (default 1); spring range δ₀ and
     lubrication range δ_d (cells), the neighbour-list skin (cells), velocity damping for dry runs (1/s), the Coulomb smoothing width

@@ -121,3 +121,13 @@ def test_driver_reruns_a_chunk_after_overflow(tmp_path, monkeypatch):
     report = run_scene(scene, tmp_path / "run.h5", progress=False)
     assert report.ok, report.message
     assert report.state.contacts.pairs.i.shape[0] >= 2 and not bool(report.state.contacts.pairs.overflow)
+
+
+def test_the_weight_rule_without_a_net_weight_is_refused_when_the_scene_resolves():
+    """A neutrally buoyant particle (ρ_p = ρ) has no net weight to set the weight-rule stiffness: the scene
+    is refused by load_scene (milliseconds, before anything is built), naming the fix."""
+    with pytest.raises(SceneError, match=r"weight_rule' needs a net weight.*density ratio = 1; give contact.stiffness"):
+        load_scene("settling_sphere", ["particle[0].density=1000.0", "contact.friction=0.1"])
+    scene = load_scene("settling_sphere", ["particle[0].density=1000.0", "contact.friction=0.1",
+                                           "contact.stiffness=0.05"])
+    assert scene.contact_stiffness() > 0

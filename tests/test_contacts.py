@@ -138,7 +138,7 @@ def test_lubrication_deceleration_follows_the_analytic_law():
 
 def test_lubrication_coefficient_of_sphere_cylinder_pairs_uses_the_cylinder_diameter():
     """Spheres (d = 4) approaching the end face and the side of a fixed cylinder (d_c = 8, ℓ = 6) at
-    δ = 0.5 feel kⁿ(1/δ − 1/δ_d)|Δuⁿ| with the paper's kⁿ = (3/8)πρν d_c² (DESIGN §2), a sphere of d = 8
+    δ = 0.5 feel kⁿ(1/δ − 1/δ_d)|Δuⁿ| with the paper's kⁿ = (3/8)πρν d_c² (docs/design.md §2), a sphere of d = 8
     the harmonic sphere–sphere value 6πρν (a₁a₂/(a₁ + a₂))²; two cylinders take the larger diameter."""
     from jaxbed.contacts.laws import lubrication_radius
 

@@ -18,9 +18,9 @@ def test_base_case_lattice_figures_match_the_paper():
     assert fig["d_a"] == 32.0 and fig["length_a"] == 128.0
     assert math.isclose(fig["nu"], 0.01, rel_tol=1e-12) and math.isclose(fig["tau"], 0.53, rel_tol=1e-12)
     assert fig["shape"] == (256, 256, 448) and fig["nodes"] == 256 * 256 * 448
-    assert math.isclose(fig["gravity"], 1.1e5 * 0.01**2 / 32**3, rel_tol=1e-12)  # 3.357e-4 (DESIGN: ≈ 3.36e-4)
+    assert math.isclose(fig["gravity"], 1.1e5 * 0.01**2 / 32**3, rel_tol=1e-12)  # 3.357e-4 (docs/design.md: ≈ 3.36e-4)
     assert abs(bed_particle_count(DerksenCase()) - 4850) <= 1
-    assert math.isclose(fig["d_a_si"], 2.24e-3, rel_tol=0.01)  # Ar with water and g = 9.81 (DESIGN §1)
+    assert math.isclose(fig["d_a_si"], 2.24e-3, rel_tol=0.01)  # Ar with water and g = 9.81 (docs/design.md §1)
     assert math.isclose(fig["dt"] * 1e-6 / fig["dx"] ** 2, 0.01, rel_tol=1e-12)  # ν_lattice = ν dt/dx²
 
 

@@ -53,7 +53,7 @@ def test_builtin_previews_match_the_paper(name):
     c, s = p.spec.case, p.skeleton
     assert s.tau == pytest.approx(0.53, rel=1e-12) and s.nu_lattice == pytest.approx(0.01, rel=1e-12)
     assert s.shape == tuple(round(16 * v) for v in c.domain_db)
-    assert s.units.dx == pytest.approx(0.5 * 2.24e-3 / 16, rel=0.01)  # d_a = 2.24 mm from Ar (DESIGN §1)
+    assert s.units.dx == pytest.approx(0.5 * 2.24e-3 / 16, rel=0.01)  # d_a = 2.24 mm from Ar (docs/design.md §1)
     alien = s.particles[-1]
     assert alien.group == "alien" and alien.diameter / s.units.dx == pytest.approx(32)
     assert alien.length / alien.diameter == pytest.approx(4.0)
