@@ -60,9 +60,8 @@ def test_dry_scene_runs_a_head_on_collision(tmp_path):
 def test_contacts_are_off_without_a_contact_table_and_weight_rule_needs_weight():
     wet = load_scene("jaxbed/scenarios/settling_sphere.toml")
     assert not wet.contact.enabled and build(wet).config.contacts is None
-    scene = load_scene(DRY, overrides=["contact.stiffness=weight_rule"])
-    with pytest.raises(SceneError, match="weight_rule"):
-        build(scene)
+    with pytest.raises(SceneError, match="weight_rule"):  # no gravity, no net weight: refused as it resolves
+        load_scene(DRY, overrides=["contact.stiffness=weight_rule"])
     with pytest.raises(SceneError, match="lubrication_range"):
         load_scene(DRY, overrides=["contact.lubrication_range=0.05"])
 
