@@ -10,9 +10,10 @@ from matplotlib.patches import Circle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from .io import check_complete, read_run
-from .plots.derksen import is_derksen, plot_derksen
+from .plots.derksen import is_derksen, plot_derksen, scene_of
 from .plots.figure import Figure
 from .plots.shapes import cylinder_section_field
+from .scenarios.analytic import poiseuille_setup, poiseuille_velocity
 
 
 def plot_diagnostics(run: dict, path) -> Path:
@@ -156,6 +157,45 @@ def velocity_slice_figure(run: dict, axis: str = "y", velocity=None) -> Figure |
     return fig
 
 
+def poiseuille_figure(run: dict, velocity=None) -> Figure | None:
+    """The flow-direction velocity of the last snapshot (or of `velocity`, (nz, ny, nx, 3) m/s), averaged
+    over the planes parallel to the walls, against the plane Poiseuille profile u(z) = g z (H − z)/(2ν)
+    (`scenarios.analytic`), with the relative L2 error; None unless the scene is a body-force-driven
+    channel between no-slip walls with a snapshot."""
+    scene = scene_of(run)
+    setup = poiseuille_setup(scene)
+    fields = run.get("fields")
+    if setup is None or (velocity is None and not (fields and fields.get("velocity") is not None
+                                                    and len(fields["time"]))):
+        return None
+    flow, wall, g = setup
+    u = np.asarray(fields["velocity"][-1] if velocity is None else velocity)[..., flow]  # (nz, ny, nx)
+    grid_axis = {0: 2, 1: 1, 2: 0}  # lattice axis → axis of the (nz, ny, nx) array
+    profile = u.mean(axis=tuple(grid_axis[a] for a in range(3) if a != wall))
+    dx, nu = float(run["attrs"]["dx"]), float(scene["fluid"]["viscosity"])
+    height = profile.size * dx
+    z = (np.arange(profile.size) + 0.5) * dx
+    fine = np.linspace(0.0, height, 200)
+    exact = poiseuille_velocity(z, g, height, nu)
+    error = float(np.linalg.norm(profile - exact) / np.linalg.norm(exact))
+    fig = Figure(figsize=(5, 4), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(poiseuille_velocity(fine, g, height, nu) * 1e3, fine * 1e3, "k-", lw=1, label="g z (H − z)/(2ν)")
+    ax.plot(profile * 1e3, z * 1e3, "o", ms=3.5, label="lattice (node centres)")
+    t_field = float(fields["time"][-1]) if fields and len(fields["time"]) else float("nan")
+    ax.set(xlabel=f"u_{'xyz'[flow]} (mm/s)", ylabel=f"{'xyz'[wall]} (mm)",
+           title=f"Poiseuille profile at t = {t_field:.4g} s: L2 error {error:.2e}")
+    ax.legend(loc="lower right", fontsize=8)
+    return fig
+
+
+def _slice_axis(run: dict) -> str:
+    """The mid-plane a velocity slice is taken on: normal to z for a flow in the x–y plane (the
+    Taylor–Green vortex), normal to y otherwise (a settling body, a channel's cross-section)."""
+    initial = scene_of(run).get("fluid", {}).get("initial", {})
+    return "z" if initial.get("kind") == "taylor_green" else "y"
+
+
 def _last_snapshot(run_path):
     """The last velocity snapshot (nz, ny, nx, 3) of a run file, or None (reads only that one)."""
     check_complete(run_path)
@@ -181,7 +221,13 @@ def plot_run(run_path, out_dir=None, times=None) -> list[Path]:
         made.append(particles_path)
     snapshot = _last_snapshot(run_path)
     if snapshot is not None:
-        made.append(plot_velocity_slice(run, out_dir / f"{stem}_velocity.png", velocity=snapshot))
+        made.append(plot_velocity_slice(run, out_dir / f"{stem}_velocity.png", axis=_slice_axis(run),
+                                        velocity=snapshot))
+        profile = poiseuille_figure(run, velocity=snapshot)
+        if profile is not None:
+            path = out_dir / f"{stem}_profile.png"
+            profile.savefig(path, dpi=120)
+            made.append(path)
     if is_derksen(run):
         made += plot_derksen(run, out_dir, stem, run_path=run_path, times=times)
     return made

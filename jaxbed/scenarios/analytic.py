@@ -25,6 +25,24 @@ def taylor_green_decay(scene, series) -> dict:
     return {"decay_rate": measured, "decay_rate_analytic": expected, "decay_rate_error": measured / expected - 1}
 
 
+def poiseuille_velocity(z, acceleration: float, height: float, viscosity: float):
+    """Plane Poiseuille profile u(z) = g z (H − z)/(2ν) between no-slip walls at z = 0 and H (SI)."""
+    z = np.asarray(z, float)
+    return acceleration * z * (height - z) / (2.0 * viscosity)
+
+
+def poiseuille_setup(scene: dict):
+    """(flow axis, wall axis, g) of a resolved scene dict driven by a body force along one periodic axis
+    between no-slip walls on one other axis; None for any other scene."""
+    fluid, boundaries = scene.get("fluid", {}), scene.get("domain", {}).get("boundaries", {})
+    g = np.asarray(fluid.get("body_force", (0.0, 0.0, 0.0)), float)
+    if not np.any(g) or np.count_nonzero(g) != 1:
+        return None
+    flow = int(np.flatnonzero(g)[0])
+    walls = [a for a in range(3) if boundaries.get("xyz"[a]) == "no_slip" and a != flow]
+    return (flow, walls[0], float(g[flow])) if len(walls) == 1 else None
+
+
 def poiseuille_profile(scene, sim, state) -> dict:
     """Relative L2 error of the final velocity profile against the parabola (and the peak speeds, m/s)."""
     g = np.asarray(scene.fluid.body_force, float)
@@ -40,7 +58,7 @@ def poiseuille_profile(scene, sim, state) -> dict:
     profile = u.mean(axis=others)
     height = scene.domain_size[wall]
     z = (np.arange(scene.shape[wall]) + 0.5) * units.dx
-    exact = g[flow_axis] * z * (height - z) / (2 * scene.fluid.viscosity)
+    exact = poiseuille_velocity(z, g[flow_axis], height, scene.fluid.viscosity)
     return {"profile_error": float(np.linalg.norm(profile - exact) / np.linalg.norm(exact)),
             "max_velocity": float(profile.max()), "max_velocity_analytic": float(exact.max())}
 
