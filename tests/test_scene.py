@@ -144,7 +144,8 @@ def test_wall_group_reserved_and_friction_pairs():
     pairs = {"bed-alien": 0.5}
     raises(scene(("contact.friction_pairs", pairs), particles=[SPHERE]), "contact.friction_pairs.bed-alien", "0.5")
     alien = {**SPHERE, "group": "alien", "position": [5e-4, 5e-4, 1.5e-3]}
-    s = load_scene(scene(("contact.friction_pairs", {**pairs, "wall-bed": 0.1}), particles=[SPHERE, alien]))
+    s = load_scene(scene(("contact.friction_pairs", {**pairs, "wall-bed": 0.1}), ("contact.stiffness", 3e-4),
+                         particles=[SPHERE, alien]))  # no gravity here, so no weight rule: a stiffness in N/m
     assert s.contact.friction_between("alien", "bed") == 0.5 and s.contact.friction_between("bed", "wall") == 0.1
     assert s.contact.friction_between("bed", "bed") == 0.25
 
@@ -352,7 +353,7 @@ def test_a_cylinder_that_can_touch_a_neighbour_through_two_periodic_images_is_wa
                              {"shape": "sphere", "diameter": d_sphere, "density": 1100.0,
                               "position": [0.04, 0.04, 0.02]}]}
         if contact:
-            data["contact"] = {"friction": 0.25}
+            data["contact"] = {"friction": 0.25, "stiffness": 1e-3}  # N/m: no gravity, so no weight rule
         return [w for w in load_scene(data).warnings if "two of its periodic" in w]
 
     assert scene(0.01) == []
