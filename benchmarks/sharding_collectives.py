@@ -26,6 +26,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from jaxbed.bench.output import publish
 from jaxbed.config import Config
 from jaxbed.fluid import FreeSlip, Periodic, Regularized
 from jaxbed.params import Params
@@ -115,11 +116,7 @@ def main(argv=None) -> dict:
     shape = (32, 16, 16) if a.quick else (64, 32, 32)
     rows = [measure(m, shape, spheres=n) for m, n in cases if int(np.prod(m)) <= available]
     result = {"backend": jax.default_backend(), "devices_available": available, "jax": jax.__version__, "rows": rows}
-    print(json.dumps(result, indent=1))
-    if a.out:
-        with open(a.out, "w") as fh:
-            json.dump(result, fh, indent=1)
-    return result
+    return publish(result, json.dumps(result, indent=1), a.out)
 
 
 if __name__ == "__main__":
