@@ -359,6 +359,39 @@ def test_an_overflow_grows_only_the_capacity_that_ran_short_and_never_past_the_t
     grown = mc.grown(mp.SELECTION | mp.BIG_MARKERS | mp.WALL)
     assert grown.markers_per_pair == 60 and grown.big_markers == (135, 60) and grown.wall_markers == 60
     assert grown.active_capacity == 100 and grown.big_capacity == 64
+    needed = [0] * 6
+    needed[mp.NEED_BIG_PARTNERS], needed[mp.NEED_K] = 400, 55  # an overflowed run needed 400 partners
+    grown = mc.grown(mp.BIG_PARTNERS | mp.SELECTION, needed)
+    assert grown.big_capacity == 500 and grown.markers_per_pair == 60  # 1.25 × 400; 1.5 × 50 capped at 60
+
+
+def test_one_enlargement_suffices_when_the_selection_grows_to_what_the_overflowed_step_needed():
+    """Two touching spheres with K = 4 markers kept per pair, far fewer than lie within r_c of the partner:
+    the host grows K to 1.25 × the count the overflowed step recorded, counted here independently from the
+    template, so the chunk runs twice in all (not once per factor 1.5)."""
+    from jaxbed.contacts import marker_pairs as mp
+
+    d = 6.0
+    props = ParticleProperties.create([SPHERE, SPHERE], d, density=1.5, dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 8.0], [8.0, 8.0, 8.0 + d + 0.02]], dtype=F64)
+    cp = ContactParams.create(stiffness=1.0, friction=0.3, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 24), props, ps, cp, precision="float64",
+                                           boundaries=(Periodic(),) * 3, walls=(), markers_per_pair=4, **MODE)
+    mc = config.contacts.markers
+    points, _, _ = mp.contact_template(SPHERE, d, d, mc.spacing)
+    gap_to_partner = np.abs(np.linalg.norm(points - np.array([0.0, 0.0, d + 0.02]), axis=1) - 0.5 * d)
+    within = int(np.sum(gap_to_partner < mc.selection_radius))
+    assert within > 4 * 1.5 ** 2  # growth by the factor alone would need several re-runs
+    calls = []
+
+    def chunk(s, p, c):
+        calls.append(c.contacts.markers.markers_per_pair)
+        return jax.jit(lambda s: step(s, p, c))(s), None
+
+    config2, state2, _ = run_chunk(chunk, state, params, config)
+    assert len(calls) == 2 and not bool(state2.contacts.markers.overflow)
+    assert int(state2.contacts.markers.needed[mp.NEED_K]) == within
+    assert config2.contacts.markers.markers_per_pair == min(math.ceil(1.25 * within), mc.limits[0])
 
 
 def test_a_marker_pair_run_resumes_bit_identically_with_its_spring_history(tmp_path):

@@ -370,7 +370,8 @@ def _body(p: ParticleState, props: ParticleProperties, i, x=None):
 def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, cp, config: ContactConfig,
                  ka: int, kb: int):
     """One body pair by markers: (force on a, torque on a, torque on b (about their centres), new index
-    (a's (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow). ta, tb = (points, normals, mask)
+    (a's (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow, markers of a and of b within r_c of the
+    other body (0 where `use` is False)). ta, tb = (points, normals, mask)
     body-frame templates; `old_index`, `old_spring` as returned last step.
 
     The ka markers of a nearest to b's surface and the kb of b nearest to a's are kept, and all ka×kb pairs
@@ -380,9 +381,9 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
     xa, qa, va, wa, kinda, ra, ha = body_a
     xb, qb, vb, wb, kindb, rb, hb = body_b
     cyl = config.has_cylinders
-    ia, sa = mp._select(ta[0], ta[1], ta[2], (xa, qa), (xb, qb, kindb, rb, hb), ka, cyl)
-    ib, sb = mp._select(tb[0], tb[1], tb[2], (xb, qb), (xa, qa, kinda, ra, ha), kb, cyl)
     rc = mc.selection_radius
+    ia, sa, na_in = mp._select(ta[0], ta[1], ta[2], (xa, qa), (xb, qb, kindb, rb, hb), ka, cyl, rc)
+    ib, sb, nb_in = mp._select(tb[0], tb[1], tb[2], (xb, qb), (xa, qa, kinda, ra, ha), kb, cyl, rc)
     used_a, used_b = use & (sa < rc), use & (sb < rc)  # markers that can be in range of the other body
     rot_a, rot_b = quat.to_matrix(qa), quat.to_matrix(qb)
     pa, pb = xa + ta[0][ia] @ rot_a.T, xb + tb[0][ib] @ rot_b.T
@@ -405,7 +406,7 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
     torque_a = jnp.sum(jnp.cross(point - xa, force), axis=(0, 1))
     torque_b = -jnp.sum(jnp.cross(point - xb, force), axis=(0, 1))
     overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))  # complete when each side's last kept marker lies beyond r_c
-    return total, torque_a, torque_b, index, spring, overflow
+    return total, torque_a, torque_b, index, spring, overflow, jnp.where(use, na_in, 0), jnp.where(use, nb_in, 0)
 
 
 def _pair_coefficients(props: ParticleProperties, cp: ContactParams, nu, i, j, config: ContactConfig):
@@ -448,7 +449,8 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     (slots,) = jnp.nonzero(active, size=min(capacity, n_pairs), fill_value=n_pairs)
     live = slots < n_pairs
     s_ = jnp.minimum(slots, n_pairs - 1)
-    f, t_a, t_b, (ia, ib), spr, over = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_], old_spring[s_], live)
+    f, t_a, t_b, (ia, ib), spr, over, need_a, need_b = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_],
+                                                                             old_spring[s_], live)
     f, t_a, t_b = (jnp.where(live[:, None], v, 0.0) for v in (f, t_a, t_b))
     index = (-jnp.ones_like(ms.index)).at[slots].set(jnp.stack([ia, ib], axis=1), mode="drop")
     spring = jnp.zeros_like(old_spring).at[slots].set(spr, mode="drop") if config.friction else None
@@ -456,6 +458,8 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     total_torque = jax.ops.segment_sum(t_a, a[s_], n) + jax.ops.segment_sum(t_b, b[s_], n)
     overflow = (ms.overflow | jnp.where(jnp.any(over), mp.SELECTION, 0)
                 | jnp.where(jnp.sum(active) > slots.shape[0], mp.ACTIVE, 0))
+    needed = (ms.needed.at[mp.NEED_K].max(jnp.max(jnp.maximum(need_a, need_b), initial=0))
+              .at[mp.NEED_ACTIVE].max(jnp.sum(active).astype(jnp.int32)))
 
     partner, big_index, big_spring = ms.big_partner, ms.big_index, ms.big_spring
     if mc.big:  # the big body's pairs, with its own template (A = the big body), memory keyed by partner
@@ -487,7 +491,8 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
             return _marker_pair(big_t, _body(p, props, bb), template(tm.shape_of[oi]), _body(p, props, oi, xo),
                                 idx, spr, use, k_lub, mu, cp, config, kb, ko)
 
-        fb, tab, tob, big_index, big_spring, ob = jax.vmap(big_pair)(other, x_other, old_idx, old_big, live)
+        fb, tab, tob, big_index, big_spring, ob, need_big, need_other = jax.vmap(big_pair)(other, x_other, old_idx,
+                                                                                        old_big, live)
         fb = jnp.where(live[:, None], fb, 0.0)
         total_force = total_force.at[bb].add(jnp.sum(fb, axis=0)).at[other].add(-fb)
         total_torque = (total_torque.at[bb].add(jnp.sum(jnp.where(live[:, None], tab, 0.0), axis=0))
@@ -495,21 +500,25 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
         partner = new_partner
         overflow = (overflow | jnp.where(jnp.any(ob), mp.BIG_MARKERS, 0)
                     | jnp.where(jnp.sum(mine) > mc.big_capacity, mp.BIG_PARTNERS, 0))
+        needed = (needed.at[mp.NEED_BIG_PARTNERS].max(jnp.sum(mine).astype(jnp.int32))
+                  .at[mp.NEED_K_BIG].max(jnp.max(need_big, initial=0))
+                  .at[mp.NEED_K_OTHER].max(jnp.max(need_other, initial=0)))
 
     wall_index, wall_spring = ms.wall_index, ms.wall_spring
     if config.walls:
-        f_w, t_w, wall_index, wall_spring, over_w = _marker_wall_loads(p, props, cp, ms, config, nu)
+        f_w, t_w, wall_index, wall_spring, over_w, need_w = _marker_wall_loads(p, props, cp, ms, config, nu)
         total_force, total_torque = total_force + f_w, total_torque + t_w
         overflow = overflow | jnp.where(over_w, mp.WALL, 0)
+        needed = needed.at[mp.NEED_WALL].max(need_w)
     markers = mp.MarkerPairState(index, spring if config.friction else None, wall_index, wall_spring, partner,
-                                 big_index, big_spring if config.friction else None, overflow)
+                                 big_index, big_spring if config.friction else None, overflow, needed)
     return total_force, total_torque, ContactState(pairs, None, None, state.rebuilds, markers)
 
 
 def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu):
     """Loads of every body's markers against every wall (walls as marker continua): (force (N, 3),
-    torque (N, 3), wall_index (N, W, K_wall), wall_spring (N, W, K_wall, 3) or None, overflow). Fixed bodies
-    are left out (their loads are never used)."""
+    torque (N, 3), wall_index (N, W, K_wall), wall_spring (N, W, K_wall, 3) or None, overflow, the largest
+    number of a body's markers within reach of a wall). Fixed bodies are left out (their loads are never used)."""
     mc, tm = config.markers, cp.marker_templates
     k = mc.wall_markers
     n, dtype = props.n, p.position.dtype
@@ -544,27 +553,30 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
         total = jnp.sum(force, axis=0)
         torque = jnp.sum(jnp.cross(point - x, force), axis=0)
         over = (jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach) & ~props.fixed[i]
-        return total, torque, new_idx, spring, over
+        need = jnp.where(props.fixed[i], 0, jnp.sum((mask > 0) & (jax.lax.stop_gradient(height) < reach)))
+        return total, torque, new_idx, spring, over, need.astype(jnp.int32)
 
     force = jnp.zeros((n, 3), dtype)
     torque = jnp.zeros((n, 3), dtype)
-    idx_out, spr_out, overflow = [], [], jnp.zeros((), bool)
+    idx_out, spr_out, overflow, needed = [], [], jnp.zeros((), bool), jnp.zeros((), jnp.int32)
     big = tuple(config.markers.big)
     for kw, wall in enumerate(config.walls):
         bodies = jnp.arange(n)
-        f_k, t_k, i_k, s_k, o_k = jax.vmap(
+        f_k, t_k, i_k, s_k, o_k, n_k = jax.vmap(
             lambda i, t, io, so: one(tm.points[t], tm.normals[t], tm.mask[t], tm.density[t], i, wall, io, so)
         )(bodies, tm.shape_of, ms.wall_index[:, kw], olds[:, kw])
         for which, bb in enumerate(big):
             ones = jnp.ones(tm.big_points[which].shape[0], dtype)
-            fb, tb, ib, sb, ob = one(tm.big_points[which], tm.big_normals[which], ones, tm.big_density[which], bb,
-                                     wall, ms.wall_index[bb, kw], olds[bb, kw])
+            fb, tb, ib, sb, ob, nb = one(tm.big_points[which], tm.big_normals[which], ones, tm.big_density[which],
+                                         bb, wall, ms.wall_index[bb, kw], olds[bb, kw])
             f_k, t_k, i_k, o_k = f_k.at[bb].set(fb), t_k.at[bb].set(tb), i_k.at[bb].set(ib), o_k.at[bb].set(ob)
+            n_k = n_k.at[bb].set(nb)
             if config.friction:
                 s_k = s_k.at[bb].set(sb)
         force, torque = force + f_k, torque + t_k
         idx_out.append(i_k)
         spr_out.append(s_k)
         overflow = overflow | jnp.any(o_k)
+        needed = jnp.maximum(needed, jnp.max(n_k))
     wall_spring = jnp.stack(spr_out, axis=1) if config.friction else None
-    return force, torque, jnp.stack(idx_out, axis=1), wall_spring, overflow
+    return force, torque, jnp.stack(idx_out, axis=1), wall_spring, overflow, needed

@@ -71,6 +71,9 @@ BIG_PARTNERS = 4  # partners of the big body (big_capacity)
 BIG_MARKERS = 8  # markers kept per pair of the big body (big_markers)
 WALL = 16  # markers kept against a wall (wall_markers)
 
+# entries of `MarkerPairState.needed`: the largest count each capacity had to hold since the last host rebuild
+NEED_K, NEED_ACTIVE, NEED_BIG_PARTNERS, NEED_K_BIG, NEED_K_OTHER, NEED_WALL = range(6)
+
 
 # ------------------------------------------------------------------------------------------ templates
 def contact_template(kind: int, diameter: float, length: float, spacing: float):
@@ -180,17 +183,26 @@ class MarkerPairConfig:
         if not self.lateral_range > 0:
             raise ValueError(f"contact.lateral_range = {self.lateral_range}; must be > 0 cells")
 
-    def grown(self, overflow: int, factor: float = 1.5) -> MarkerPairConfig:
-        """The capacities whose bits are set in `overflow` enlarged by `factor` (marker counts at most the
-        template's)."""
-        up = lambda v, bit, cap=1 << 30: min(int(math.ceil(v * factor)), cap) if overflow & bit else v  # noqa: E731
+    def grown(self, overflow: int, needed=None, factor: float = 1.5, margin: float = 1.25) -> MarkerPairConfig:
+        """The capacities whose bits are set in `overflow` enlarged to at least `factor` × their size and
+        `margin` × the count `needed` records for them (`MarkerPairState.needed`; marker counts at most the
+        template's). Growing to what the overflowed run needed makes one re-run of a chunk enough unless the
+        contacts keep spreading after it."""
+        need = [0] * 6 if needed is None else [int(v) for v in needed]
+
+        def up(v, bit, slot, cap=1 << 30):
+            if not overflow & bit:
+                return v
+            return min(max(int(math.ceil(v * factor)), int(math.ceil(margin * need[slot]))), cap)
+
         m_ord, m_big = self.limits
         kb, ko = self.big_markers
-        return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair, SELECTION, m_ord),
-                                   active_capacity=up(self.active_capacity, ACTIVE),
-                                   big_markers=(up(kb, BIG_MARKERS, m_big), up(ko, BIG_MARKERS, m_ord)),
-                                   big_capacity=up(self.big_capacity, BIG_PARTNERS),
-                                   wall_markers=up(self.wall_markers, WALL, max(m_ord, m_big)))
+        return dataclasses.replace(self, markers_per_pair=up(self.markers_per_pair, SELECTION, NEED_K, m_ord),
+                                   active_capacity=up(self.active_capacity, ACTIVE, NEED_ACTIVE),
+                                   big_markers=(up(kb, BIG_MARKERS, NEED_K_BIG, m_big),
+                                                up(ko, BIG_MARKERS, NEED_K_OTHER, m_ord)),
+                                   big_capacity=up(self.big_capacity, BIG_PARTNERS, NEED_BIG_PARTNERS),
+                                   wall_markers=up(self.wall_markers, WALL, NEED_WALL, max(m_ord, m_big)))
 
 
 def _count_near(points, centre, radius, reach):
@@ -244,6 +256,10 @@ class MarkerPairState(eqx.Module):
     big_spring   (C, K_big, K_other, 3), or None
     overflow     int32 bits (SELECTION, ACTIVE, BIG_PARTNERS, BIG_MARKERS, WALL) of the capacities that ran short,
                  so that markers or pairs within range were missed (sticky until the host grows those)
+    needed       (6,) int32, the largest count each capacity had to hold since the last host rebuild (entries
+                 NEED_K … NEED_WALL: markers of a body within r_c of its partner, active body pairs, partners
+                 of the big body, markers of the big body and of its partner within r_c, markers within reach
+                 of a wall), whether or not it fitted: what the host grows an overflowed capacity to
     """
 
     index: Array
@@ -254,6 +270,7 @@ class MarkerPairState(eqx.Module):
     big_index: tuple | None
     big_spring: Array | None
     overflow: Array
+    needed: Array
 
 
 def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig, friction: bool,
@@ -270,7 +287,8 @@ def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPa
         partner = jnp.full((c,), n_bodies, jnp.int32)
         big_index = (-jnp.ones((c, kb), jnp.int32), -jnp.ones((c, ko), jnp.int32))
         big_spring = jnp.zeros((c, kb, ko, 3), dtype) if friction else None
-    return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), jnp.int32))
+    return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), jnp.int32),
+                           jnp.zeros((6,), jnp.int32))
 
 
 def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig,
@@ -291,7 +309,7 @@ def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, m
     return MarkerPairState(put(new.index, state.index), put(new.spring, state.spring),
                            put(new.wall_index, state.wall_index), put(new.wall_spring, state.wall_spring),
                            put(new.big_partner, state.big_partner), big_index, put(new.big_spring, state.big_spring),
-                           jnp.zeros((), jnp.int32))
+                           jnp.zeros((), jnp.int32), jnp.zeros((6,), jnp.int32))
 
 
 # ------------------------------------------------------------------------------------------- geometry
@@ -310,9 +328,9 @@ def body_distance(points, x, q, kind, r, h, has_cylinders: bool):
     return signed_distance_body(p[..., 0], p[..., 1], p[..., 2], kind, 2.0 * r, 2.0 * h, has_cylinders)
 
 
-def _select(points, normals, mask, own, other, k: int, has_cylinders: bool):
+def _select(points, normals, mask, own, other, k: int, has_cylinders: bool, radius):
     """The k markers of a body nearest to the other body's surface, outside or inside it: (indices (k,), their
-    distance |s| (k,), ascending).
+    distance |s| (k,), ascending, the number of its markers with |s| < `radius`).
 
     `own` = (x, q) of the body whose markers (body frame) these are; `other` = (x, q, kind, r, h).
     """
@@ -321,7 +339,7 @@ def _select(points, normals, mask, own, other, k: int, has_cylinders: bool):
     s = body_distance(jax.lax.stop_gradient(world), *jax.tree.map(jax.lax.stop_gradient, other), has_cylinders)
     s = jnp.where(mask > 0, jnp.abs(s), jnp.inf)
     neg, idx = jax.lax.top_k(-s, k)
-    return idx, -neg
+    return idx, -neg, jnp.sum(s < radius).astype(jnp.int32)
 
 
 def _carry(old_index, new_index, old_spring):

@@ -21,7 +21,7 @@ def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0
     """(Config, State) with the neighbour capacities grown by `factor` (the pair capacity to at least
     1.25 `pairs_needed`) and the pairs rebuilt. `overflowed_state` (default `state`) is the state that
     overflowed: where a marker-pair capacity ran short there, that capacity grows instead (the pair list
-    only if it overflowed too)."""
+    only if it overflowed too), to at least 1.25 × the count the overflowed state records it needed."""
     cc = config.contacts
     old = state.contacts
     seen = (overflowed_state or state).contacts
@@ -31,8 +31,8 @@ def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0
     if pairs_needed * 1.25 > grid.capacity:
         grid = dataclasses.replace(grid, capacity=int(pairs_needed * 1.25) + 1)
     cc = dataclasses.replace(cc, grid=grid)
-    if markers_over:  # a marker-pair capacity ran short: grow that one
-        cc = dataclasses.replace(cc, markers=cc.markers.grown(markers_over, factor))
+    if markers_over:  # a marker-pair capacity ran short: grow that one to what the overflowed run needed
+        cc = dataclasses.replace(cc, markers=cc.markers.grown(markers_over, jax.device_get(seen.markers.needed), factor))
     if old.markers is not None:  # per-pair marker memory in the new capacities (slots remapped below by key)
         old = dataclasses.replace(old, markers=mp.resized(old.markers, old.pairs.i.shape[0], params.particles.n,
                                                           len(cc.walls), cc.markers, cc.friction,
