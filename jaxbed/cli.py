@@ -11,7 +11,7 @@ from pathlib import Path
 from .bed import BedPreparationError
 from .calibration.config import run_calibration
 from .config import precision_scope
-from .driver import run_scene
+from .driver import measure_compile, run_scene
 from .estimate import measure_scale
 from .io import RunFileError, check_complete
 from .metrics import describe_intrusion
@@ -92,6 +92,15 @@ def cmd_show(args) -> int:
         print(scene.to_toml())
     else:
         print(scene.summary())
+    if args.compile:
+        out = sys.stderr if args.toml else sys.stdout
+        print("compiling (building the scene first) ...", file=out, flush=True)
+        full = load_scene(args.scene, args.set)
+        with precision_scope(full.numerics.precision):
+            measured = measure_compile(full)
+        chunks = ", ".join(f"{n} x {every} steps: {seconds:.1f} s" for n, every, seconds in measured["chunks"])
+        print(f"  compile    {measured['total_s']:.1f} s measured on this machine ({chunks}; initial record "
+              f"{measured['record_s']:.1f} s); build {measured['build_s']:.1f} s", file=out)
     return EXIT_OK
 
 
@@ -276,6 +285,9 @@ def parser() -> argparse.ArgumentParser:
                    help="print the resolved scene as TOML on standard output (the summary goes to standard error)")
     s.add_argument("--measure", action="store_true", help="time a few fluid steps of a 64^3 lattice first and "
                    "rescale the run-time estimate of a derksen scene by it")
+    s.add_argument("--compile", action="store_true", help="also build the scene (a derksen bed is prepared or read "
+                   "from its cache) and compile what its run compiles, without running it: the measured compile "
+                   "time per distinct chunk")
     s.set_defaults(func=cmd_show)
 
     sc = sub.add_parser("scenes", help="list the built-in scenes")

@@ -193,19 +193,29 @@ def _resume_capacity(path, state, params, config):
                                                                          config.contacts))
 
 
-def _chunk_plan(scene: Scene, start: int):
-    """(n_records, save_every) blocks from `start` to the end; the last record falls on the last step."""
-    every, chunk = scene.record_every, scene.run.chunk_steps
-    plan, step = [], start
-    while step < scene.n_steps:
-        n = min(chunk, scene.n_steps - step)
-        if n >= every:
-            n -= n % every
-            plan.append((n // every, every))
-        else:
-            plan.append((1, n))
-        step += n
-    return plan
+def measure_compile(scene: Scene) -> dict:
+    """Build `scene` (a scenario's bed is prepared or read from its cache) and compile what a run compiles,
+    ahead of time and without running it: each distinct chunk of the run and the initial record.
+
+    Returns {"chunks": [(n_records, save_every, seconds), ...], "record_s", "build_s", "total_s"} (seconds
+    of wall time on this machine; `total_s` = chunks + record)."""
+    t0 = time.perf_counter()
+    sim = build(scene)
+    config, params, state = sim.config, sim.params, sim.state
+    build_s = time.perf_counter() - t0
+    tracked = scene.tracked
+    capacity = _tracked_capacity(tracked, params, config)
+    chunks = []
+    for n_records, every in scene.chunk_shapes():
+        t = time.perf_counter()
+        _chunk.lower(state, params, config=config, n_records=n_records, save_every=every, tracked=tracked,
+                     capacity=capacity).compile()
+        chunks.append((n_records, every, time.perf_counter() - t))
+    t = time.perf_counter()
+    _initial_record.lower(state, params, config=config).compile()
+    record_s = time.perf_counter() - t
+    return {"chunks": chunks, "record_s": record_s, "build_s": build_s,
+            "total_s": sum(c[2] for c in chunks) + record_s}
 
 
 def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool = True,
@@ -302,7 +312,7 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
                desc=scene.name)
     interrupted.armed, written = True, start
     try:
-        for n_records, every in _chunk_plan(scene, start):
+        for n_records, every in scene.chunk_plan(start):
             previous = state
 
             def chunk(s, p, c):

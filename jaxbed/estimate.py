@@ -16,6 +16,12 @@ from `benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2):
 - c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
   interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted.
 
+Compilation is paid once per distinct chunk of the run (`Scene.chunk_shapes`), about as long as XLA takes
+for one step of that kind, which depends on what the step contains far more than on its size: 4.9 s for a
+fluid step, 20.6 s for the coupled step with contacts, 5.8 s for a dry contact step (`derksen_mini`'s,
+analytic contacts, RESULTS.md "What a scene requires"; ±2× across scenes). `jaxbed show --compile`
+measures it for the scene itself.
+
 The machine is shared and noisy (±20 % in RESULTS, more under load); the coupled Derksen bed of RESULTS
 ran its fluid-only step at ≈ 8.5 MLUPS against ≈ 15 in the periodic table, so read the figure as ±2×.
 `measure_scale` times a 64³ fluid step now and returns measured/table time, a factor applied to all
@@ -55,11 +61,13 @@ FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, 
 IBM_SECONDS_PER_MARKER = 0.4e-6
 SECONDS_PER_SUB_SAMPLE = 1.1e-9
 CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)
+COMPILE_SECONDS = {"fluid": 4.9, "coupled": 20.6, "dry": 5.8}  # per distinct chunk (module docstring)
 MARKER_VALUES, PARTICLE_VALUES, PAIR_VALUES, STENCIL_VALUES = 14, 30, 60, 54
 BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, "
          f"{IBM_SECONDS_PER_MARKER * 1e6:g} µs per marker-step, {SECONDS_PER_SUB_SAMPLE * 1e9:g} ns per solid-fraction "
          "sub-point, "
-         "dry contact step 1.84/11.3/50.4 ms at 1e3/5e3/2e4 spheres; ±2x, bed preparation not included")
+         "dry contact step 1.84/11.3/50.4 ms at 1e3/5e3/2e4 spheres, compile 4.9/20.6/5.8 s per distinct chunk "
+         "(fluid/coupled/dry; --compile measures it); ±2x, bed preparation not included")
 
 
 def _interp_log(x: float, xs, ys) -> float:
@@ -83,6 +91,12 @@ def fluid_mlups(collision: str, precision: str, nodes: int) -> float:
     return _interp_log(nodes, cubes, rates)
 
 
+def compile_seconds(chunk_shapes: int, fluid: bool, particles: bool) -> float:
+    """Compile time (s) of a run with `chunk_shapes` distinct chunks (`COMPILE_SECONDS`)."""
+    kind = ("coupled" if fluid else "dry") if particles else "fluid"
+    return chunk_shapes * COMPILE_SECONDS[kind]
+
+
 def contact_seconds(n_particles: int) -> float:
     """Dry contact step (s) for N particles, log-log through the RESULTS points."""
     if n_particles <= 0:
@@ -92,7 +106,7 @@ def contact_seconds(n_particles: int) -> float:
 
 @dataclass(frozen=True)
 class StepCost:
-    """Seconds per step by stage and for the whole run."""
+    """Seconds per step by stage, the compilation, and the whole run (steps plus compilation)."""
 
     fluid: float
     ibm: float
@@ -100,6 +114,7 @@ class StepCost:
     steps: int
     scale: float
     solid_fractions: float = 0.0
+    compile: float = 0.0
 
     @property
     def per_step(self) -> float:
@@ -107,17 +122,19 @@ class StepCost:
 
     @property
     def total(self) -> float:
-        return self.per_step * self.steps
+        return self.per_step * self.steps + self.compile
 
 
 def step_cost(nodes: int, markers: int, particles: int, steps: int, collision: str, precision: str,
-              scale: float = 1.0, contacts: bool = True, sub_samples: int = 0) -> StepCost:
+              scale: float = 1.0, contacts: bool = True, sub_samples: int = 0, chunk_shapes: int = 0) -> StepCost:
     """The cost model of the module docstring; `scale` multiplies every term (from `measure_scale`);
-    `sub_samples` is the solid-fraction sub-points per step of the free particles."""
+    `sub_samples` is the solid-fraction sub-points per step of the free particles; `chunk_shapes` the
+    distinct chunks the run compiles."""
     fluid = nodes / (fluid_mlups(collision, precision, nodes) * 1e6) if nodes else 0.0
     return StepCost(scale * fluid, scale * markers * IBM_SECONDS_PER_MARKER,
                     scale * (contact_seconds(particles) if contacts else 0.0), int(steps), scale,
-                    scale * sub_samples * SECONDS_PER_SUB_SAMPLE)
+                    scale * sub_samples * SECONDS_PER_SUB_SAMPLE,
+                    scale * compile_seconds(chunk_shapes, nodes > 0, particles > 0))
 
 
 def memory_bytes(nodes: int, q: int, markers: int, particles: int, precision: str) -> dict:

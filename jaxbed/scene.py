@@ -113,6 +113,26 @@ class Scene:
         """Indices of the particles in the groups of `run.track` (written every step)."""
         return tuple(i for i, p in enumerate(self.particles) if p.group in self.run.track)
 
+    def chunk_plan(self, start: int = 0) -> list[tuple[int, int]]:
+        """(n_records, save_every) blocks of `run.chunk_steps` at most from step `start` to the end, the
+        last record on the last step: how the driver runs the scene."""
+        every, chunk = self.record_every, self.run.chunk_steps
+        plan, step = [], start
+        while step < self.n_steps:
+            n = min(chunk, self.n_steps - step)
+            if n >= every:
+                n -= n % every
+                plan.append((n // every, every))
+            else:
+                plan.append((1, n))
+            step += n
+        return plan
+
+    def chunk_shapes(self) -> list[tuple[int, int]]:
+        """The distinct blocks of `chunk_plan()`, in order: a run compiles each once (again after a
+        neighbour-list enlargement)."""
+        return list(dict.fromkeys(self.chunk_plan()))
+
     def particle_groups(self) -> list[str]:
         """Group names in order of first appearance; a particle's group index points into this list."""
         return list(dict.fromkeys(p.group for p in self.particles))

@@ -236,6 +236,22 @@ def test_cost_model_follows_the_benchmarks():
     assert cost.solid_fractions == pytest.approx(0.0011)
     assert cost.total == pytest.approx(1000 * cost.per_step)
     assert step_cost(128**3, 0, 0, 1, "bgk", "float64", scale=2.0).fluid == pytest.approx(2 * 128**3 / 9.7e6)
+    # compilation: once per distinct chunk, 20.6 s for derksen_mini's coupled step, 4.9 s for its fluid step
+    # alone, 5.8 s dry (RESULTS.md "What a scene requires")
+    coupled = step_cost(128**3, 10**5, 5000, 1000, "regularized", "float32", sub_samples=10**6, chunk_shapes=2)
+    assert coupled.compile == pytest.approx(41.2) and coupled.total == pytest.approx(1000 * cost.per_step + 41.2)
+    assert step_cost(128**3, 0, 0, 1, "bgk", "float32", chunk_shapes=1).compile == pytest.approx(4.9)
+    assert step_cost(0, 0, 50, 1, "bgk", "float32", chunk_shapes=3).compile == pytest.approx(17.4)
+
+
+def test_the_chunk_plan_covers_the_run_and_names_what_compiles():
+    preview = preview_scene("derksen_mini", ["run.chunk_steps=500", "run.fields=0"])
+    scene = preview.skeleton  # the generic scene without its bed
+    plan = scene.chunk_plan()
+    assert sum(n * every for n, every in plan) == scene.n_steps
+    assert all(every == scene.record_every for _, every in plan)
+    assert scene.chunk_shapes() == list(dict.fromkeys(plan)) and len(scene.chunk_shapes()) == 2  # 500, 500, 200
+    assert "compile 41.2 s (2 distinct chunks)" in preview.summary()
 
 
 def test_tiny_scene_resolves_in_full(tmp_path):

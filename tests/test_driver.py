@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxbed import diagnostics as diag
+from jaxbed.cli import main
 from jaxbed.driver import run_scene
 from jaxbed.io import read_run, read_segments
 from jaxbed.scene import load_scene
@@ -216,6 +217,16 @@ def test_missing_checkpoint_folder_is_created_up_front(tmp_path):
     assert check_run_paths("taylor_green", tmp_path / "run.h5", str(ck), None) is None
     assert ck.parent.is_dir()
     assert check_run_paths("taylor_green", tmp_path / "run.h5", str(tmp_path / "run.h5"), None) is not None
+
+
+def test_show_compile_measures_the_runs_chunks(capsys):
+    """`show --compile` builds the scene and compiles each distinct chunk of its run without running it."""
+    assert main(["show", "taylor_green", "--set", "run.chunk_steps=45", "--compile"]) == 0
+    out = capsys.readouterr().out
+    scene = load_scene("taylor_green", ["run.chunk_steps=45"])
+    assert "compile" in out and "measured on this machine" in out
+    for n, every in scene.chunk_shapes():
+        assert f"{n} x {every} steps:" in out
 
 
 def test_cli_show_and_scenes():

@@ -325,7 +325,8 @@ class DerksenPreview:
     def cost(self):
         s = self.skeleton
         return step_cost(s.n_cells, self.n_markers, self.n_particles, s.n_steps, s.numerics.collision,
-                         s.numerics.precision, scale=self.scale, sub_samples=self.sub_samples)
+                         s.numerics.precision, scale=self.scale, sub_samples=self.sub_samples,
+                         chunk_shapes=len(s.chunk_shapes()))
 
     def memory(self) -> dict:
         s = self.skeleton
@@ -367,7 +368,8 @@ class DerksenPreview:
             f"  estimate   {format_seconds(cost.total)} on this machine (estimate for the 2-core CPU{scale}): "
             f"{format_seconds(cost.per_step)} per step = fluid {format_seconds(cost.fluid)} + IBM "
             f"{format_seconds(cost.ibm)} + solid fractions {format_seconds(cost.solid_fractions)} + contacts "
-            f"{format_seconds(cost.contacts)}",
+            f"{format_seconds(cost.contacts)}; compile {format_seconds(cost.compile)} "
+            f"({len(s.chunk_shapes())} distinct chunk{'s' if len(s.chunk_shapes()) > 1 else ''})",
             f"             cost model: nodes x 1/MLUPS + markers x {IBM_SECONDS_PER_MARKER * 1e6:g} µs + "
             f"solid-fraction sub-points x {SECONDS_PER_SUB_SAMPLE * 1e9:g} ns (bed counted as free) + contact "
             f"step(N); basis {BASIS}",
