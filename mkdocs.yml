@@ -31,6 +31,7 @@ nav:
   - Home: index.md
   - Design: design.md
   - Extending: extending.md
+  - Scene-file reference: scene-reference.md
   - API reference:
       - The step: api/step.md
       - Building simulations: api/system.md

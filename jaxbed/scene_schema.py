@@ -223,10 +223,46 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+class Recorder:
+    """What the readers of a scene asked for, for the generated scene-file reference (`scene_reference`):
+    `tables` maps a table's dotted path to its valid keys, `keys` maps (path, key) to (kind, default,
+    valid range or options, unit). Install one with `recording()`; readers note into it while it is active."""
+
+    active: Recorder | None = None
+
+    def __init__(self):
+        self.tables: dict[str, tuple[str, ...]] = {}
+        self.keys: dict[tuple[str, str], tuple[str, Any, str, str]] = {}
+
+    def table(self, path, valid):
+        self.tables.setdefault(path, tuple(valid))
+
+    def note(self, path, key, kind, default, valid="", unit=""):
+        self.keys.setdefault((path, key), (kind, None if default is MISSING else default, valid, unit))
+
+
+class recording:  # noqa: N801 (a context manager used as `with recording() as r:`)
+    """`with recording() as r:` — every Table created and every key read inside is noted in `r` (a new
+    `Recorder`, or the one given)."""
+
+    def __init__(self, recorder: Recorder | None = None):
+        self.recorder = Recorder() if recorder is None else recorder
+
+    def __enter__(self) -> Recorder:
+        self.previous, Recorder.active = Recorder.active, self.recorder
+        return self.recorder
+
+    def __exit__(self, *exc):
+        Recorder.active = self.previous
+        return False
+
+
 class Table:
     """A TOML table at dotted `path` whose keys must be among `valid` (else a SceneError)."""
 
     def __init__(self, data: Any, path: str, valid: tuple[str, ...]):
+        if Recorder.active is not None:
+            Recorder.active.table(path, valid)
         if not isinstance(data, dict):
             fail(path, data, f"expected a table with keys {', '.join(valid)}")
         for key in data:
@@ -247,6 +283,10 @@ class Table:
     def has(self, key: str) -> bool:
         return key in self.data
 
+    def _note(self, key, kind, default, valid="", unit=""):
+        if Recorder.active is not None:
+            Recorder.active.note(self.path, key, kind, default, valid, unit)
+
     def _get(self, key, default):
         if key in self.data:
             return self.data[key]
@@ -255,6 +295,7 @@ class Table:
         return default
 
     def number(self, key, default=MISSING, *, gt=None, ge=None, lt=None, le=None, unit="") -> float | None:
+        self._note(key, "number", default, _range_text(gt, ge, lt, le, ""), unit)
         value = self._get(key, default)
         if value is None or key not in self.data:
             return None if value is None else float(value)
@@ -271,6 +312,7 @@ class Table:
         return value
 
     def integer(self, key, default=MISSING, *, ge=None, le=None) -> int | None:
+        self._note(key, "integer", default, _range_text(None, ge, None, le, ""))
         value = self._get(key, default)
         if value is None or key not in self.data:
             return value
@@ -281,30 +323,35 @@ class Table:
         return value
 
     def boolean(self, key, default=MISSING) -> bool:
+        self._note(key, "boolean", default)
         value = self._get(key, default)
         if not isinstance(value, bool):
             fail(self.field(key), value, "expected true or false")
         return value
 
     def string(self, key, default=MISSING) -> str:
+        self._note(key, "string", default)
         value = self._get(key, default)
         if not isinstance(value, str):
             fail(self.field(key), value, f"expected a string, got {type_name(value)}")
         return value
 
     def strings(self, key, default=MISSING) -> tuple[str, ...]:
+        self._note(key, "list of strings", default)
         value = self._get(key, default)
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             fail(self.field(key), value, "expected a list of strings")
         return tuple(value)
 
     def choice(self, key, options: tuple[str, ...], default=MISSING) -> str:
+        self._note(key, "choice", default, ", ".join(f'"{o}"' for o in options))
         value = self._get(key, default)
         if value not in options or not isinstance(value, str):
             fail(self.field(key), value, f"valid options are {', '.join(map(repr, options))}")
         return value
 
     def vector(self, key, default=MISSING, *, n=3, unit="") -> tuple[float, ...]:
+        self._note(key, f"{n} numbers", default, "", unit)
         value = self._get(key, default)
         if not isinstance(value, (list, tuple)) or len(value) != n or not all(map(_is_number, value)):
             fail(self.field(key), value, f"expected a list of {n} numbers{' (' + unit + ')' if unit else ''}")
