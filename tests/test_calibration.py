@@ -13,12 +13,14 @@ import pytest
 from jaxbed.calibration import (
     FitParameter,
     ForwardMode,
+    LevenbergMarquardt,
     ReverseMode,
     apply_parameter,
     current_value,
     evaluate,
     finite_difference,
     fit,
+    gauss_newton,
     make_target,
     read_log,
     theta_of,
@@ -181,11 +183,7 @@ def test_least_squares_fit_arrives_in_a_handful_of_evaluations(name):
     μ_ab = 0.25 from 0.45 in at most 8 evaluations (Adam above takes up to 30 for 1 %), stopped by its own
     rule (not the iteration cap); every row is logged with whether its step was accepted, the best is the
     lowest loss."""
-    from jaxbed.calibration import (
-        LevenbergMarquardt,
-        evaluate_observables,
-        gauss_newton,
-    )
+    from jaxbed.calibration import evaluate_observables
 
     parameters = (FitParameter("mu_ab", 0.45, 0.0, 1.0),)
     probe = make_target(_dry(), GROUPS, 150, depth=0.0, depth_sigma=1.0)
@@ -402,3 +400,31 @@ def test_fit_warnings_name_a_bound_and_an_unidentified_parameter():
     assert len(w) == 1 and "mu_ab is not identified" in w[0]
     w = fit_warnings(params, np.array([0.3, 0.4]), np.array([[1.0, 2.0], [2.0, 4.0]]))
     assert len(w) == 1 and "rank 1 < 2" in w[0]
+
+
+@pytest.mark.parametrize("optimiser", [LevenbergMarquardt(), gauss_newton()], ids=["lm", "gauss_newton"])
+@pytest.mark.parametrize("start", [(2.0, 1.0), (4.0, 3.0), (0.5, 0.5)])
+def test_the_least_squares_iteration_converges_quadratically_on_a_zero_residual_problem(optimiser, start):
+    """Himmelblau's equations as least squares, r(x) = (x₀² + x₁ − 11, x₀ + x₁² − 7), with the zero-residual
+    minimum x* = (3, 2) (J(x*) regular): near x* each error is at most a bounded multiple of the square of
+    the one before (e_{k+1} ≤ C e_k², C = 5 here against 0.26 for Newton's own constant), from three starts,
+    and the iteration stops by its own rule there."""
+
+    def residuals(x):
+        return np.array([x[0] ** 2 + x[1] - 11.0, x[0] + x[1] ** 2 - 7.0])
+
+    def jacobian(x):
+        return np.array([[2.0 * x[0], 1.0], [1.0, 2.0 * x[1]]])
+
+    x, memory, errors = np.array(start), optimiser.start(), []
+    for _ in range(30):
+        r = residuals(x)
+        errors.append(float(np.linalg.norm(x - [3.0, 2.0])))
+        x_next, memory = optimiser.next_point(memory, x, r, jacobian(x), 0.5 * float(r @ r))
+        if x_next is None:
+            break
+        x = x_next
+    assert np.linalg.norm(memory[0][0] - [3.0, 2.0]) < 1e-12 and len(errors) <= 16, errors
+    near = [(a, b) for a, b in zip(errors, errors[1:]) if 1e-7 < a < 0.1]
+    assert len(near) >= 2, errors
+    assert all(b <= 5.0 * a * a for a, b in near), errors  # quadratic: e_{k+1}/e_k² stays bounded

@@ -134,9 +134,13 @@ def _batches(targets, batch: bool):
 @dataclasses.dataclass(frozen=True)
 class LevenbergMarquardt:
     """Levenberg–Marquardt on the unconstrained θ (Levenberg 1944; Marquardt 1963; the diagonal scaling of
-    Moré 1978): from the last accepted point, the step δ solves (JᵀJ + λ D) δ = −Jᵀr with D = diag(JᵀJ)
-    (floored at 10⁻¹² of its largest entry); a step that lowers the loss is accepted and λ shrinks by
-    `decrease`, otherwise it is rejected and λ grows by `increase`. `damping` is λ's start value.
+    Moré 1978): from the last accepted point, the step δ solves (JᵀJ + λ min(1, |r|) D) δ = −Jᵀr with
+    D = diag(JᵀJ) (floored at 10⁻¹² of its largest entry); a step that lowers the loss is accepted and λ
+    shrinks by `decrease`, otherwise it is rejected and λ grows by `increase`. `damping` is λ's start value.
+    The factor min(1, |r|) on the normalised residuals (|r| = 1 is one standard deviation of the targets)
+    leaves the damping as it is away from the optimum and lets it vanish with the residual near a
+    zero-residual optimum, which makes the convergence there quadratic (Yamashita & Fukushima 2001;
+    Fan & Yuan 2005, who take λ_k ∝ |r_k|); with λ alone it is linear at a rate ≈ λ.
 
     Stops when an accepted step lowers the loss by less than `loss_rtol` of it, or moves θ by less than
     `step_rtol` (|θ| + `step_rtol`), or when λ exceeds 10¹⁰ (no step lowers the loss). `damping = 0` with
@@ -155,12 +159,43 @@ class LevenbergMarquardt:
         """δ (P,) at the accepted point's Jacobian j (R, P) and residuals r (R,), damping λ."""
         a, g = j.T @ j, j.T @ r
         d = np.maximum(np.diag(a), 1e-12 * max(float(np.max(np.diag(a))), 1e-300))
+        lam = lam * min(1.0, float(np.linalg.norm(r)))
         return -np.linalg.lstsq(a + lam * np.diag(d), g, rcond=None)[0]
 
     def converged(self, previous_loss, loss, delta, theta) -> bool:
         small_gain = previous_loss - loss <= self.loss_rtol * previous_loss
         small_step = np.linalg.norm(delta) <= self.step_rtol * (np.linalg.norm(theta) + self.step_rtol)
         return bool(small_gain or small_step)
+
+    def start(self):
+        """The iteration's memory before the first evaluation: (accepted point (θ, r, J, loss) or None, λ)."""
+        return None, self.damping
+
+    def accepts(self, memory, loss) -> bool:
+        """Whether an evaluation with this loss becomes the accepted point (the first always does)."""
+        return memory[0] is None or loss < memory[0][3]
+
+    def next_point(self, memory, theta, r, j, loss):
+        """(the next θ to evaluate, or None to stop; memory) after evaluating residuals r and their
+        Jacobian j at θ (host arrays, float64). Pure: the caller owns the evaluations, so the same
+        iteration runs a calibration (`fit`) or any other residual function."""
+        accepted_point, lam = memory
+        if self.accepts(memory, loss):
+            previous, accepted_point = accepted_point, (theta, r, j, loss)
+            if previous is not None and self.converged(previous[3], loss, theta - previous[0], theta):
+                return None, (accepted_point, lam)
+            lam *= self.decrease if self.adaptive else 1.0
+            delta = self.step(j, r, lam)
+        else:  # rejected: a more damped (or, Gauss–Newton, a halved) step from the accepted point
+            if self.adaptive:
+                lam = max(lam, 1e-6) * self.increase
+                delta = self.step(accepted_point[2], accepted_point[1], lam)
+            else:
+                delta = 0.5 * (theta - accepted_point[0])
+            tiny = np.linalg.norm(delta) <= self.step_rtol * (np.linalg.norm(accepted_point[0]) + self.step_rtol)
+            if lam > 1e10 or tiny:
+                return None, (accepted_point, lam)
+        return accepted_point[0] + delta, (accepted_point, lam)
 
 
 def gauss_newton(**kw) -> LevenbergMarquardt:
@@ -248,7 +283,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
         optimiser = LevenbergMarquardt()
     least_squares = isinstance(optimiser, LevenbergMarquardt)
     opt_state = None if least_squares else optimiser.init(theta)
-    accepted_point, lam = None, optimiser.damping if least_squares else 0.0
+    memory = optimiser.start() if least_squares else None
     groups = _batches(targets, batch)
     stacked = {tuple(g): jax.tree_util.tree_map(lambda *v: jnp.stack(v), *[_anonymous(targets[i]) for i in g])
                for g in groups if len(g) > 1}
@@ -275,7 +310,7 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
             grad_theta = j_theta.T @ r
             dx_dtheta = np.asarray([float(jax.grad(p.to_physical)(theta[i])) for i, p in enumerate(parameters)])
             x = np.asarray(physical_values(parameters, theta), np.float64)
-            accepted = not least_squares or accepted_point is None or loss < accepted_point[3]
+            accepted = not least_squares or optimiser.accepts(memory, loss)
             row = {"iteration": it, "loss": loss, "wall_s": time.perf_counter() - start, "accepted": int(accepted),
                    **{p.name: float(x[i]) for i, p in enumerate(parameters)},
                    **{f"dloss/d{p.name}": float(grad_theta[i] / dx_dtheta[i]) for i, p in enumerate(parameters)}}
@@ -294,23 +329,10 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
                 updates, opt_state = optimiser.update(jnp.asarray(grad_theta, dtype), opt_state, theta)
                 theta = optax.apply_updates(theta, updates)
                 continue
-            theta_np = np.asarray(theta, np.float64)
-            if accepted:
-                previous = accepted_point
-                accepted_point = (theta_np, r, j_theta, loss)
-                if previous is not None and optimiser.converged(previous[3], loss, theta_np - previous[0], theta_np):
-                    break
-                lam *= optimiser.decrease if optimiser.adaptive else 1.0
-                delta = optimiser.step(j_theta, r, lam)
-            else:  # rejected: a more damped (or, Gauss–Newton, a halved) step from the accepted point
-                if optimiser.adaptive:
-                    lam = max(lam, 1e-6) * optimiser.increase
-                    delta = optimiser.step(accepted_point[2], accepted_point[1], lam)
-                else:
-                    delta = 0.5 * (theta_np - accepted_point[0])
-                if lam > 1e10 or np.linalg.norm(delta) <= optimiser.step_rtol * (np.linalg.norm(accepted_point[0]) + optimiser.step_rtol):
-                    break
-            theta = jnp.asarray(accepted_point[0] + delta, dtype)
+            theta_next, memory = optimiser.next_point(memory, np.asarray(theta, np.float64), r, j_theta, loss)
+            if theta_next is None:
+                break
+            theta = jnp.asarray(theta_next, dtype)
     finally:
         bar.close()
         if writer:
