@@ -423,3 +423,45 @@ def test_a_marker_pair_run_resumes_bit_identically_with_its_spring_history(tmp_p
     assert springs is not None and float(jnp.max(jnp.abs(springs))) > 0  # the history is in use
     for a, b in zip(jax.tree.leaves(whole.state), jax.tree.leaves(resumed.state)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def _sphere_on_a_fixed_one(viscosity, implicit: bool, speed=1e-3):
+    """A free sphere (d = 6, ρ_p = 1.5) 0.05 cells above a fixed one, approaching at `speed`, no gravity."""
+    d = 6.0
+    props = ParticleProperties.create([SPHERE, SPHERE], d, density=1.5, fixed=[True, False], dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 8.0], [8.0, 8.0, 8.0 + d + 0.05]], velocity=[[0, 0, 0], [0, 0, -speed]],
+                              dtype=F64)
+    cp = ContactParams.create(stiffness=0.5, friction=0.0, viscosity=viscosity, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 24), props, ps, cp, precision="float64",
+                                           boundaries=(Periodic(),) * 3, walls=(), **MODE)
+    markers = dataclasses.replace(config.contacts.markers, implicit_lubrication=implicit)
+    config = dataclasses.replace(config, contacts=dataclasses.replace(config.contacts, markers=markers))
+    return config, params, state
+
+
+def test_the_lubrication_limit_keeps_a_stiffly_damped_pair_stable_and_leaves_a_weak_one_alone():
+    """Summed over every marker pair in range, Eq. 1's damping of a sphere on a fixed one exceeds 2 m/Δt at
+    ν = 0.2 (R = Σ c Δt/m > 2): the explicit update then amplifies the approach speed by ≈ |1 − R| per
+    step, more than 100-fold in 30 steps; with the limit (`limited_lubrication`) the speed stays below
+    the initial approach speed, and the sphere, pushed back by the springs, is slowed at every step. At ν = 10⁻⁴ (R ≪ 1) the limit changes the lubrication by less than 3 %."""
+    speeds = {}
+    for implicit in (False, True):
+        config, params, state = _sphere_on_a_fixed_one(0.2, implicit)
+        _, (_, us, _) = _run(config, params, state, 30)
+        speeds[implicit] = np.abs(np.asarray(us)[:, 1, 2])
+    assert not np.all(np.isfinite(speeds[False])) or speeds[False].max() > 100 * 1e-3  # explicit: blown up
+    limited = speeds[True]
+    assert limited.max() < 1e-3 and np.all(np.diff(limited[3:]) < 0)  # bounded, then slowed every step
+    forces = {}
+    for implicit in (False, True):
+        config, params, state = _sphere_on_a_fixed_one(1e-4, implicit)
+        forces[implicit] = np.asarray(contact_loads(state.particles, params.particles, params.contacts,
+                                                    state.contacts, config.contacts, 1e-4)[0])[1, 2]
+    spring = np.asarray(contact_loads(*_spring_only(), 1e-4)[0])[1, 2]
+    lub_explicit, lub_limited = forces[False] - spring, forces[True] - spring
+    assert lub_explicit > 0 and 0.97 < lub_limited / lub_explicit < 1.0
+
+
+def _spring_only():
+    config, params, state = _sphere_on_a_fixed_one(1e-4, True, speed=0.0)
+    return state.particles, params.particles, params.contacts, state.contacts, config.contacts

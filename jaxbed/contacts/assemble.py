@@ -369,8 +369,9 @@ def _body(p: ParticleState, props: ParticleProperties, i, x=None):
 
 def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, cp, config: ContactConfig,
                  ka: int, kb: int):
-    """One body pair by markers: (force on a, torque on a, torque on b (about their centres), new index
-    (a's (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow, markers of a and of b within r_c of the
+    """One body pair by markers: ((force on a, torque on a, torque on b (about their centres)) of the springs
+    and friction, the same of the lubrication, the pair's summed damping coefficient Σ c, new index (a's
+    (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow, markers of a and of b within r_c of the
     other body (0 where `use` is False)). ta, tb = (points, normals, mask)
     body-frame templates; `old_index`, `old_spring` as returned last step.
 
@@ -398,15 +399,18 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
                          | (jnp.argmin(dist2, axis=0)[None, :] == jnp.arange(ka)[:, None]))
     spring = mp._carry(old_index, index, old_spring) if config.friction else None
     law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
-    force, point, spring, _ = mp.marker_pair_loads(pa[:, None, :], na[:, None, :], ua[:, None, :], pb[None, :, :],
-                                                   nb[None, :, :], ub[None, :, :], valid, spring, k_lub, mu, cp, mc,
-                                                   lambda d: config.closed(d, cp), config.smooth_friction,
-                                                   config.lubrication, config.friction, law)
-    total = jnp.sum(force, axis=(0, 1))
-    torque_a = jnp.sum(jnp.cross(point - xa, force), axis=(0, 1))
-    torque_b = -jnp.sum(jnp.cross(point - xb, force), axis=(0, 1))
+    force, f_lub, point, spring, _, c = mp.marker_pair_loads(
+        pa[:, None, :], na[:, None, :], ua[:, None, :], pb[None, :, :], nb[None, :, :], ub[None, :, :], valid, spring,
+        k_lub, mu, cp, mc, lambda d: config.closed(d, cp), config.smooth_friction, config.lubrication,
+        config.friction, law)
+
+    def moments(f):
+        return (jnp.sum(f, axis=(0, 1)), jnp.sum(jnp.cross(point - xa, f), axis=(0, 1)),
+                -jnp.sum(jnp.cross(point - xb, f), axis=(0, 1)))
+
     overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))  # complete when each side's last kept marker lies beyond r_c
-    return total, torque_a, torque_b, index, spring, overflow, jnp.where(use, na_in, 0), jnp.where(use, nb_in, 0)
+    return (moments(force), moments(f_lub), jnp.where(use, c, 0.0), index, spring, overflow,
+            jnp.where(use, na_in, 0), jnp.where(use, nb_in, 0))
 
 
 def _pair_coefficients(props: ParticleProperties, cp: ContactParams, nu, i, j, config: ContactConfig):
@@ -449,13 +453,13 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     (slots,) = jnp.nonzero(active, size=min(capacity, n_pairs), fill_value=n_pairs)
     live = slots < n_pairs
     s_ = jnp.minimum(slots, n_pairs - 1)
-    f, t_a, t_b, (ia, ib), spr, over, need_a, need_b = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_],
-                                                                             old_spring[s_], live)
-    f, t_a, t_b = (jnp.where(live[:, None], v, 0.0) for v in (f, t_a, t_b))
+    loads, lub, c, (ia, ib), spr, over, need_a, need_b = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_],
+                                                                               old_spring[s_], live)
+    loads, lub = (tuple(jnp.where(live[:, None], v, 0.0) for v in part) for part in (loads, lub))
     index = (-jnp.ones_like(ms.index)).at[slots].set(jnp.stack([ia, ib], axis=1), mode="drop")
     spring = jnp.zeros_like(old_spring).at[slots].set(spr, mode="drop") if config.friction else None
-    total_force = jax.ops.segment_sum(f, a[s_], n) - jax.ops.segment_sum(f, b[s_], n)
-    total_torque = jax.ops.segment_sum(t_a, a[s_], n) + jax.ops.segment_sum(t_b, b[s_], n)
+    body_a, body_b = a[s_], b[s_]  # the evaluated pairs' bodies
+    damping = jax.ops.segment_sum(c, body_a, n) + jax.ops.segment_sum(c, body_b, n)  # Σ c per body
     overflow = (ms.overflow | jnp.where(jnp.any(over), mp.SELECTION, 0)
                 | jnp.where(jnp.sum(active) > slots.shape[0], mp.ACTIVE, 0))
     needed = (ms.needed.at[mp.NEED_K].max(jnp.max(jnp.maximum(need_a, need_b), initial=0))
@@ -491,12 +495,10 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
             return _marker_pair(big_t, _body(p, props, bb), template(tm.shape_of[oi]), _body(p, props, oi, xo),
                                 idx, spr, use, k_lub, mu, cp, config, kb, ko)
 
-        fb, tab, tob, big_index, big_spring, ob, need_big, need_other = jax.vmap(big_pair)(other, x_other, old_idx,
-                                                                                        old_big, live)
-        fb = jnp.where(live[:, None], fb, 0.0)
-        total_force = total_force.at[bb].add(jnp.sum(fb, axis=0)).at[other].add(-fb)
-        total_torque = (total_torque.at[bb].add(jnp.sum(jnp.where(live[:, None], tab, 0.0), axis=0))
-                        .at[other].add(jnp.where(live[:, None], tob, 0.0)))
+        loads_big, lub_big, c_big, big_index, big_spring, ob, need_big, need_other = jax.vmap(big_pair)(
+            other, x_other, old_idx, old_big, live)
+        loads_big, lub_big = (tuple(jnp.where(live[:, None], v, 0.0) for v in part) for part in (loads_big, lub_big))
+        damping = damping.at[bb].add(jnp.sum(c_big)).at[other].add(c_big)
         partner = new_partner
         overflow = (overflow | jnp.where(jnp.any(ob), mp.BIG_MARKERS, 0)
                     | jnp.where(jnp.sum(mine) > mc.big_capacity, mp.BIG_PARTNERS, 0))
@@ -506,19 +508,36 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
 
     wall_index, wall_spring = ms.wall_index, ms.wall_spring
     if config.walls:
-        f_w, t_w, wall_index, wall_spring, over_w, need_w = _marker_wall_loads(p, props, cp, ms, config, nu)
-        total_force, total_torque = total_force + f_w, total_torque + t_w
+        (f_w, t_w), (lf_w, lt_w), c_w, wall_index, wall_spring, over_w, need_w = _marker_wall_loads(
+            p, props, cp, ms, config, nu)
+        damping = damping + c_w
         overflow = overflow | jnp.where(over_w, mp.WALL, 0)
         needed = needed.at[mp.NEED_WALL].max(need_w)
+
+    # sum the loads per body, the lubrication limited by the bodies' damping rates (`limited_lubrication`)
+    rate = jnp.where(props.fixed, 0.0, damping / props.mass) if mc.implicit_lubrication else jnp.zeros(n, dtype)
+    s_pair = mp.limited_lubrication(rate[body_a], rate[body_b])[:, None]
+    f, t_a, t_b = (v + s_pair * w for v, w in zip(loads, lub))
+    total_force = jax.ops.segment_sum(f, body_a, n) - jax.ops.segment_sum(f, body_b, n)
+    total_torque = jax.ops.segment_sum(t_a, body_a, n) + jax.ops.segment_sum(t_b, body_b, n)
+    if mc.big:
+        s_big = mp.limited_lubrication(rate[bb], rate[other])[:, None]
+        fb, tab, tob = (v + s_big * w for v, w in zip(loads_big, lub_big))
+        total_force = total_force.at[bb].add(jnp.sum(fb, axis=0)).at[other].add(-fb)
+        total_torque = total_torque.at[bb].add(jnp.sum(tab, axis=0)).at[other].add(tob)
+    if config.walls:
+        s_wall = mp.limited_lubrication(rate, rate)[:, None]
+        total_force, total_torque = total_force + f_w + s_wall * lf_w, total_torque + t_w + s_wall * lt_w
     markers = mp.MarkerPairState(index, spring if config.friction else None, wall_index, wall_spring, partner,
                                  big_index, big_spring if config.friction else None, overflow, needed)
     return total_force, total_torque, ContactState(pairs, None, None, state.rebuilds, markers)
 
 
 def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu):
-    """Loads of every body's markers against every wall (walls as marker continua): (force (N, 3),
-    torque (N, 3), wall_index (N, W, K_wall), wall_spring (N, W, K_wall, 3) or None, overflow, the largest
-    number of a body's markers within reach of a wall). Fixed bodies are left out (their loads are never used)."""
+    """Loads of every body's markers against every wall (walls as marker continua): ((force (N, 3), torque
+    (N, 3)) of the springs and friction, the same of the lubrication, Σ c per body (N,), wall_index (N, W,
+    K_wall), wall_spring (N, W, K_wall, 3) or None, overflow, the largest number of a body's markers within
+    reach of a wall). Fixed bodies are left out (their loads are never used)."""
     mc, tm = config.markers, cp.marker_templates
     k = mc.wall_markers
     n, dtype = props.n, p.position.dtype
@@ -538,45 +557,52 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
         x, q, v, w = p.position[i], p.quaternion[i], p.velocity[i], p.omega[i]
         world = x + points @ quat.to_matrix(q).T
         height = sgn * (position - world[:, axis])
-        _, sel = jax.lax.top_k(-jnp.where(mask > 0, jax.lax.stop_gradient(height), jnp.inf), k)
-        used = (mask[sel] > 0) & (jax.lax.stop_gradient(height[sel]) < reach) & ~props.fixed[i]
+        k_eff = min(k, points.shape[0])  # K_wall is shared by the ordinary templates and the big body's
+        _, sel = jax.lax.top_k(-jnp.where(mask > 0, jax.lax.stop_gradient(height), jnp.inf), k_eff)
+        sel = jnp.concatenate([sel, jnp.zeros(k - k_eff, sel.dtype)])
+        used = ((mask[sel] > 0) & (jax.lax.stop_gradient(height[sel]) < reach) & ~props.fixed[i]
+                & (jnp.arange(k) < k_eff))
         new_idx = jnp.where(used, sel, -1)
         spring = None
         if config.friction:
             hit = idx_old[None, :] == new_idx[:, None]
             spring = jnp.where((jnp.any(hit, axis=1) & used)[:, None], spr_old[jnp.argmax(hit, axis=1)], 0.0)
         xm = world[sel]
-        force, point, spring = mp.wall_marker_loads(xm, _surface_velocity(v, w, x, xm), used, height[sel], n_wall,
-                                                    spring, k_lub[i], cp.wall_friction[props.group[i]], density, cp,
-                                                    mc, lambda d: config.closed(d, cp), config.smooth_friction,
-                                                    config.lubrication, config.friction, law)
-        total = jnp.sum(force, axis=0)
-        torque = jnp.sum(jnp.cross(point - x, force), axis=0)
+        force, f_lub, point, spring, c = mp.wall_marker_loads(
+            xm, _surface_velocity(v, w, x, xm), used, height[sel], n_wall, spring, k_lub[i],
+            cp.wall_friction[props.group[i]], density, cp, mc, lambda d: config.closed(d, cp),
+            config.smooth_friction, config.lubrication, config.friction, law)
+        loads = (jnp.sum(force, axis=0), jnp.sum(jnp.cross(point - x, force), axis=0))
+        lub = (jnp.sum(f_lub, axis=0), jnp.sum(jnp.cross(point - x, f_lub), axis=0))
         over = (jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach) & ~props.fixed[i]
+        over = over & (k_eff < points.shape[0])  # every marker selected: nothing can be missed
         need = jnp.where(props.fixed[i], 0, jnp.sum((mask > 0) & (jax.lax.stop_gradient(height) < reach)))
-        return total, torque, new_idx, spring, over, need.astype(jnp.int32)
+        return loads, lub, c, new_idx, spring, over, need.astype(jnp.int32)
 
-    force = jnp.zeros((n, 3), dtype)
-    torque = jnp.zeros((n, 3), dtype)
+    zero = jnp.zeros((n, 3), dtype)
+    loads, lub, damping = (zero, zero), (zero, zero), jnp.zeros(n, dtype)
     idx_out, spr_out, overflow, needed = [], [], jnp.zeros((), bool), jnp.zeros((), jnp.int32)
     big = tuple(config.markers.big)
     for kw, wall in enumerate(config.walls):
         bodies = jnp.arange(n)
-        f_k, t_k, i_k, s_k, o_k, n_k = jax.vmap(
+        l_k, u_k, c_k, i_k, s_k, o_k, n_k = jax.vmap(
             lambda i, t, io, so: one(tm.points[t], tm.normals[t], tm.mask[t], tm.density[t], i, wall, io, so)
         )(bodies, tm.shape_of, ms.wall_index[:, kw], olds[:, kw])
         for which, bb in enumerate(big):
             ones = jnp.ones(tm.big_points[which].shape[0], dtype)
-            fb, tb, ib, sb, ob, nb = one(tm.big_points[which], tm.big_normals[which], ones, tm.big_density[which],
-                                         bb, wall, ms.wall_index[bb, kw], olds[bb, kw])
-            f_k, t_k, i_k, o_k = f_k.at[bb].set(fb), t_k.at[bb].set(tb), i_k.at[bb].set(ib), o_k.at[bb].set(ob)
-            n_k = n_k.at[bb].set(nb)
+            lb, ub, cb, ib, sb, ob, nb = one(tm.big_points[which], tm.big_normals[which], ones,
+                                             tm.big_density[which], bb, wall, ms.wall_index[bb, kw], olds[bb, kw])
+            l_k = tuple(v.at[bb].set(w) for v, w in zip(l_k, lb))
+            u_k = tuple(v.at[bb].set(w) for v, w in zip(u_k, ub))
+            c_k, i_k, o_k, n_k = c_k.at[bb].set(cb), i_k.at[bb].set(ib), o_k.at[bb].set(ob), n_k.at[bb].set(nb)
             if config.friction:
                 s_k = s_k.at[bb].set(sb)
-        force, torque = force + f_k, torque + t_k
+        loads = tuple(v + w for v, w in zip(loads, l_k))
+        lub = tuple(v + w for v, w in zip(lub, u_k))
+        damping = damping + c_k
         idx_out.append(i_k)
         spr_out.append(s_k)
         overflow = overflow | jnp.any(o_k)
         needed = jnp.maximum(needed, jnp.max(n_k))
     wall_spring = jnp.stack(spr_out, axis=1) if config.friction else None
-    return force, torque, jnp.stack(idx_out, axis=1), wall_spring, overflow, needed
+    return loads, lub, damping, jnp.stack(idx_out, axis=1), wall_spring, overflow, needed

@@ -36,6 +36,13 @@ the n_s πλ² wall markers within λ, each with its own unweighted spring k s (
 its stiffness is n_s πλ² k and its Coulomb limit μ|Fⁿ| with Fⁿ the weighted normal force. e is the wall normal
 (from the body into the wall) and the load acts at the marker's foot point on the plane's midway level, X₁ + ½δ e.
 
+Stability of Eq. 1 summed over marker pairs. A body's lubrication damping rate R = Σ c Δt/m (c the
+coefficient of each of its marker pairs, `damping_coefficient`) exceeds 2 in a settled bed at the paper's
+kⁿ once every pair in range acts, and the explicit update then amplifies relative velocities by ≈ |1 − R|
+per step (the reduced base case blew up within 10 steps). Each body pair's lubrication loads are therefore
+scaled by 1/(1 + max(R_i, R_j)) (`limited_lubrication`, `MarkerPairConfig.implicit_lubrication`), which
+keeps the step stable at any R and changes the loads by ≈ R where R ≪ 1.
+
 Selection. For each listed body pair whose bounding spheres come within r_c, the K markers of A nearest to B's exact surface (either side of it)
 and the K of B nearest to A's are kept (`lax.top_k`), and the K×K pairs among them evaluated. A marker farther than
 r_c = √(δ_d² + λ²) from the other body's surface cannot be in range of any marker of it, so a pair is
@@ -161,6 +168,8 @@ class MarkerPairConfig:
                       grow beyond the first, K_big beyond the second
     selection_radius  r_c [Δx]: √(δ_d² + λ²) with lubrication, √(δ₀'² + λ²) without (δ₀' the spring's reach);
                       no marker farther than r_c from a body's surface can be in range of its markers
+    implicit_lubrication  the lubrication loads limited by `limited_lubrication` (stable at any damping rate);
+                      False: explicit, as Eq. 1 reads (unstable once a body's Σ c Δt/m exceeds ≈ 2)
     """
 
     markers_per_pair: int = 48
@@ -174,6 +183,7 @@ class MarkerPairConfig:
     selection_radius: float = math.sqrt(2.0)
     wall_markers: int = 64
     limits: tuple = (1 << 30, 1 << 30)
+    implicit_lubrication: bool = True
 
     def __post_init__(self):
         if self.pairing not in PAIRINGS:
@@ -352,6 +362,26 @@ def _carry(old_index, new_index, old_spring):
     return jnp.where(found[..., None], old_spring[pa[:, None], pb[None, :]], 0.0)
 
 
+def damping_coefficient(delta, weight, k_lub, cp: ContactParams):
+    """c = w kⁿ (1/max(δ, δ_min) − 1/δ_d) below δ_d, else 0: the lubrication force of a marker pair per unit
+    normal approach speed (Eq. 1), summed by the caller per body for the implicit limit (`limited_lubrication`)."""
+    gap_eff = jnp.maximum(delta, cp.lubrication_min_gap)
+    return jnp.where(delta < cp.lubrication_range, weight * k_lub * (1.0 / gap_eff - 1.0 / cp.lubrication_range), 0.0)
+
+
+def limited_lubrication(rate_i, rate_j):
+    """Factor s_ij = 1/(1 + max(R_i, R_j)) on the lubrication loads of the body pair (i, j), R_i = Σ c Δt/m_i
+    the summed damping rate of body i over all its marker pairs and walls (Δt = 1; R = 0 for a fixed body).
+
+    Summed over every marker pair in range, R exceeds 2 in a settled bed at the paper's kⁿ, and the explicit
+    update of Eq. 1 then amplifies relative velocities by ≈ |1 − R| per step (measured: ×5 per step, the
+    reduced base case blown up within 10 steps). With the factor, Σ_j s_ij c_ij Δt/m_i ≤ R_i/(1 + R_i) < 1 for
+    every body, so the damping's eigenvalues stay below 2 (Gershgorin) and the explicit step is stable; it is
+    the backward-Euler value −c Δuⁿ/(1 + c Δt/m) of one damper on one body, and leaves the loads unchanged
+    where R ≪ 1."""
+    return 1.0 / (1.0 + jnp.maximum(rate_i, rate_j))
+
+
 def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: ContactParams, mc: MarkerPairConfig,
                       closed, smooth_friction: bool, lubrication: bool, friction: bool, spring_law):
     """Loads of marker pairs (Eqs. 1–3): (force on A, load point, new spring, lateral weight w), each of the
@@ -360,7 +390,8 @@ def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: Cont
     xa, na, ua: world positions, outward normals and surface velocities (..., 3) of A's markers, and likewise
     xb, nb, ub of their partners on B, broadcast to S + (3,); `valid` (S) which pairs may act; `spring` (S + (3,))
     or None. `closed(δ)` says where the spring acts, `spring_law(δ, e)` returns (spring force on A, |Fⁿ|) per unit
-    weight (`laws.spring_force`).
+    weight (`laws.spring_force`). The lubrication loads are returned apart: (spring and friction force on A,
+    lubrication force on A, load point, new spring, lateral weight w, Σ c over S (`damping_coefficient`)).
     """
     dx = xb - xa
     e, ok = _unit(na - nb, _unit(dx, jnp.asarray([0.0, 0.0, 1.0], dx.dtype))[0])
@@ -375,12 +406,14 @@ def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: Cont
     is_closed = closed(delta) & (weight > 0)
     fn = jnp.where(is_closed, fn * weight, 0.0)
     force = jnp.where(is_closed[..., None], f_spring * weight[..., None], 0.0)
+    f_lub, c = jnp.zeros_like(force), jnp.zeros((), force.dtype)
     if lubrication:
-        force = force + weight[..., None] * lubrication_force(delta, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+        f_lub = weight[..., None] * lubrication_force(delta, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+        c = jnp.sum(damping_coefficient(delta, weight, k_lub, cp))
     if friction:
         spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
         force = force + f_t
-    return force, 0.5 * (xa + xb), spring, weight
+    return force, f_lub, 0.5 * (xa + xb), spring, weight, c
 
 
 def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density, cp: ContactParams,
@@ -390,7 +423,8 @@ def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density,
 
     `height` (K,) distance of each marker from the plane (positive in the fluid), `n_wall` (3,) from the
     body into the wall, `density` the body's n_s: each marker acts as one pair with δ = height, δ_λ = 0 and
-    weight W = n_s πλ²/3, its tangential spring n_s πλ² k stiff (module docstring). Returns (force on the body (K, 3), load point (K, 3), new spring (K, 3)).
+    weight W = n_s πλ²/3, its tangential spring n_s πλ² k stiff (module docstring). Returns (spring and
+    friction force on the body (K, 3), lubrication force (K, 3), load point (K, 3), new spring (K, 3), Σ c).
     """
     e = jnp.broadcast_to(n_wall, xm.shape)
     weight = jnp.where(valid, density * math.pi * mc.lateral_range**2 / 3.0, 0.0)
@@ -401,9 +435,11 @@ def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density,
     is_closed = closed(height) & valid
     fn = jnp.where(is_closed, fn * weight, 0.0)
     force = jnp.where(is_closed[:, None], f_spring * weight[:, None], 0.0)
+    f_lub, c = jnp.zeros_like(force), jnp.zeros((), force.dtype)
     if lubrication:
-        force = force + weight[:, None] * lubrication_force(height, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+        f_lub = weight[:, None] * lubrication_force(height, e, jnp.sum(du * e, axis=-1), k_lub, cp)
+        c = jnp.sum(damping_coefficient(height, weight, k_lub, cp))
     if friction:
         spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
         force = force + f_t
-    return force, xm + 0.5 * height[:, None] * e, spring
+    return force, f_lub, xm + 0.5 * height[:, None] * e, spring, c

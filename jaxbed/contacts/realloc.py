@@ -20,13 +20,17 @@ from .neighbours import build_pairs
 def reallocate(state, params, config, factor: float = 1.5, pairs_needed: int = 0, overflowed_state=None):
     """(Config, State) with the neighbour capacities grown by `factor` (the pair capacity to at least
     1.25 `pairs_needed`) and the pairs rebuilt. `overflowed_state` (default `state`) is the state that
-    overflowed: where a marker-pair capacity ran short there, that capacity grows instead (the pair list
-    only if it overflowed too), to at least 1.25 × the count the overflowed state records it needed."""
+    overflowed: where a marker-pair capacity ran short there, that capacity grows instead, to at least
+    1.25 × the count the overflowed state records it needed — unless the pair list overflowed too: then
+    only the pair list grows (bodies it missed overlapped, and their marker counts are not what a run
+    with every pair needs)."""
     cc = config.contacts
     old = state.contacts
     seen = (overflowed_state or state).contacts
     markers_over = int(jax.device_get(seen.markers.overflow)) if seen.markers is not None else 0
     pairs_over = bool(jax.device_get(seen.pairs.overflow)) or not markers_over
+    if pairs_over:  # bodies missed by an overflowed pair list overlap freely: their marker counts mean nothing
+        markers_over = 0
     grid = cc.grid.grown(factor) if pairs_over else cc.grid
     if pairs_needed * 1.25 > grid.capacity:
         grid = dataclasses.replace(grid, capacity=int(pairs_needed * 1.25) + 1)
