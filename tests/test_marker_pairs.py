@@ -268,6 +268,11 @@ def test_every_builtin_derksen_scene_takes_either_mode_and_show_prints_it():
             assert f"contacts   mode {mode}" in text, (name, mode)
     with pytest.raises(SceneError, match="valid: 'analytic', 'marker_pair'"):
         preview_scene("base_case", ["numerics.contact_mode='markers'"])
+    nearest = preview_scene("reduced_base_case", ["numerics.contact_mode='marker_pair'",
+                                                  "numerics.contact_pairing='nearest'"])
+    assert nearest.skeleton.contact.pairing == "nearest" and "pairing nearest" in nearest.summary()
+    with pytest.raises(SceneError, match="valid: 'all', 'nearest'"):
+        preview_scene("base_case", ["numerics.contact_pairing='closest'"])
 
 
 def test_scene_contact_mode_is_validated_before_anything_is_built():

@@ -72,6 +72,7 @@ class Variant:
                       1.5 d_b are fixed; the paper: 16); a deeper bed has more spheres, so its seeds give other
                       realizations than the 4 d_b bed's
     contact_mode      numerics.contact_mode (-mp for "marker_pair"; the scene: "analytic")
+    contact_pairing   numerics.contact_pairing of the marker pairs (-nearest for "nearest"; the scene: "all")
     """
 
     stiffness_factor: float = 1.0
@@ -83,6 +84,7 @@ class Variant:
     height_db: float | None = None
     bed_depth_db: float | None = None
     contact_mode: str = "analytic"
+    contact_pairing: str = "all"
 
     @classmethod
     def of_row(cls, row: dict) -> "Variant":
@@ -99,6 +101,7 @@ class Variant:
         parts += [(f"-z{self.height_db:g}", f"L_z = {self.height_db:g} d_b")] if self.height_db is not None else []
         parts += [(f"-bed{self.bed_depth_db:g}", f"bed {self.bed_depth_db:g} d_b")] if self.bed_depth_db is not None else []
         parts += [("-mp", "marker-pair contacts")] if self.contact_mode == "marker_pair" else []
+        parts += [("-nearest", "nearest-marker pairing")] if self.contact_pairing == "nearest" else []
         return parts
 
     @property
@@ -145,6 +148,8 @@ def overrides(case: str, seed: int, steps: int | None, cache: Path, variant: Var
         out.append(f"derksen.bed_depth_db={variant.bed_depth_db!r}")
     if variant.contact_mode != "analytic":
         out.append(f"numerics.contact_mode='{variant.contact_mode}'")
+    if variant.contact_pairing != "all":
+        out.append(f"numerics.contact_pairing='{variant.contact_pairing}'")
     return out
 
 
@@ -290,6 +295,8 @@ def main(argv=None) -> dict:
                         "get -bed<B>)")
     p.add_argument("--contact-mode", choices=("analytic", "marker_pair"), default="analytic",
                    help="numerics.contact_mode of every run (run files get -mp for marker_pair)")
+    p.add_argument("--contact-pairing", choices=("all", "nearest"), default="all",
+                   help="numerics.contact_pairing of the marker pairs (run files get -nearest for nearest)")
     p.add_argument("--dir", default="reproduction", help="folder of the run files, plots and bed cache")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--out", "--json", dest="out", help="write the JSON report here")
@@ -301,7 +308,7 @@ def main(argv=None) -> dict:
     jobs += [(args.seed_case, s) for s in args.extra_seeds if (args.seed_case, s) not in jobs]
     t0 = time.perf_counter()
     variant = Variant(args.stiffness_factor, args.virtual_mass, args.archimedes, args.tau, args.gap_db, args.aspect,
-                      args.height_db, args.bed_depth_db, args.contact_mode)
+                      args.height_db, args.bed_depth_db, args.contact_mode, args.contact_pairing)
     rows = [run_case(c, s, args.steps, out_dir, progress=not args.quiet, variant=variant) for c, s in jobs]
     groups = {}
     for r in rows:

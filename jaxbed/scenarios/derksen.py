@@ -59,6 +59,8 @@ class DerksenCase:
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     contact_mode     "analytic" (one contact per body pair) or "marker_pair" (the paper's Eqs. 1–3 between surface
                      markers, `jaxbed.contacts.marker_pairs`); the bed is prepared with the analytic model either way
+    contact_pairing  marker_pair: "all" (every marker pair in range acts) or "nearest" (only pairs in which one
+                     marker is the other's nearest); the two readings of the paper's text
     """
 
     archimedes: float = 1.1e5
@@ -85,6 +87,7 @@ class DerksenCase:
     stiffness_factor: float = 1.0
     bed_settling: str = "dry"
     contact_mode: str = "analytic"
+    contact_pairing: str = "all"
 
     def __post_init__(self):
         _check(self)
@@ -98,7 +101,7 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "stiffness_factor", "bed_settling", "contact_mode")
+                   "stiffness_scaling", "stiffness_factor", "bed_settling", "contact_mode", "contact_pairing")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
@@ -127,7 +130,7 @@ def _check(c: DerksenCase):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
     for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
                         ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet")),
-                        ("contact_mode", ("analytic", "marker_pair"))):
+                        ("contact_mode", ("analytic", "marker_pair")), ("contact_pairing", ("all", "nearest"))):
         if getattr(c, name) not in valid:
             _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
     if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
@@ -320,7 +323,7 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "numerics": numerics,
         "particle": particles,
         "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
-                    "stiffness_factor": stiffness_factor(c), "mode": c.contact_mode,
+                    "stiffness_factor": stiffness_factor(c), "mode": c.contact_mode, "pairing": c.contact_pairing,
                     "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
         "run": {"duration": duration, "record_interval": duration / records, "track": ["alien"]},
     }

@@ -155,7 +155,8 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling", "contact_mode"):
+    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling", "contact_mode",
+                "contact_pairing"):
         case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
