@@ -14,7 +14,10 @@ from `benchmarks/RESULTS.md` (2 cores of an AVX-512 Xeon, jax 0.10.2):
   0.6/1.0 cells apart, 4/2 sub-samples per cell axis; residuals −26 … +21 %), RESULTS.md "The coupling
   cost of a bed".
 - c_contact(N): the dry contact step, 1.84 / 11.3 / 50.4 ms at 10³ / 5·10³ / 2·10⁴ spheres,
-  interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted.
+  interpolated log-log (extrapolated with the end slopes); neighbour-list rebuilds are not counted. In the
+  marker-pair mode add 0.23 µs per marker pair evaluated (`Scene.marker_pair_estimate`): the reduced base
+  case's coupled step took 0.647 s in that mode against 0.182 s in the analytic one, for ≈ 2.0·10⁶ estimated
+  marker pairs (RESULTS.md, "The two contact modes").
 
 Compilation is paid once per distinct chunk of the run (`Scene.chunk_shapes`), about as long as XLA takes
 for one step of that kind, which depends on what the step contains far more than on its size: 4.9 s for a
@@ -61,6 +64,7 @@ FLUID_MLUPS = {  # RESULTS.md "Fluid throughput", jaxbed rows, D3Q19, periodic, 
 IBM_SECONDS_PER_MARKER = 0.4e-6
 SECONDS_PER_SUB_SAMPLE = 1.1e-9
 CONTACT_STEP = ((1000, 1.84e-3), (5000, 11.3e-3), (20000, 50.4e-3))  # (spheres, s per dry step)
+SECONDS_PER_MARKER_PAIR = (0.647 - 0.182) / 2.01e6
 COMPILE_SECONDS = {"fluid": 4.9, "coupled": 20.6, "dry": 5.8}  # per distinct chunk (module docstring)
 MARKER_VALUES, PARTICLE_VALUES, PAIR_VALUES, STENCIL_VALUES = 14, 30, 60, 54
 BASIS = ("benchmarks/RESULTS.md on this 2-core CPU: fluid MLUPS of the 64³-128³ table, "
@@ -126,13 +130,15 @@ class StepCost:
 
 
 def step_cost(nodes: int, markers: int, particles: int, steps: int, collision: str, precision: str,
-              scale: float = 1.0, contacts: bool = True, sub_samples: int = 0, chunk_shapes: int = 0) -> StepCost:
+              scale: float = 1.0, contacts: bool = True, sub_samples: int = 0, chunk_shapes: int = 0,
+              marker_pairs: int = 0) -> StepCost:
     """The cost model of the module docstring; `scale` multiplies every term (from `measure_scale`);
     `sub_samples` is the solid-fraction sub-points per step of the free particles; `chunk_shapes` the
-    distinct chunks the run compiles."""
+    distinct chunks the run compiles; `marker_pairs` those evaluated per step in the marker-pair mode."""
     fluid = nodes / (fluid_mlups(collision, precision, nodes) * 1e6) if nodes else 0.0
     return StepCost(scale * fluid, scale * markers * IBM_SECONDS_PER_MARKER,
-                    scale * (contact_seconds(particles) if contacts else 0.0), int(steps), scale,
+                    scale * ((contact_seconds(particles) + marker_pairs * SECONDS_PER_MARKER_PAIR) if contacts else 0.0),
+                    int(steps), scale,
                     scale * sub_samples * SECONDS_PER_SUB_SAMPLE,
                     scale * compile_seconds(chunk_shapes, nodes > 0, particles > 0))
 

@@ -158,19 +158,27 @@ class Scene:
         return c.stiffness_factor * paper_stiffness(units.length_to_lattice(ref.diameter), density_ratio, g,
                                                     c.spring_range, c.stiffness_rule_prefactor, length=length)
 
-    def contact_mode_line(self, d_cells: float, n_free: int | None = None) -> str:
-        """The contact mode and, for marker pairs, an estimate of the marker pairs evaluated per step: K ≈
+    def marker_pair_estimate(self, d_cells: float, n_free: int | None = None) -> tuple[int, int]:
+        """(K, marker pairs evaluated per step) of the marker-pair mode, (0, 0) in the analytic one: K ≈
         1.25 n_s π R r_c markers of each body near a touching equal sphere of radius R (n_s = 1/0.6² per cell²,
         r_c = √(δ_d² + λ²)), K² per body pair, ≈ 3 body pairs per free particle in a bed (`n_free`, default: the
         scene's free particles)."""
         c = self.contact
         if c.mode != "marker_pair":
-            return "analytic (one contact per body pair)"
+            return 0, 0
         r_c = math.hypot(c.lubrication_range if c.lubrication else c.spring_range, c.lateral_range)
         k = c.markers_per_pair or math.ceil(1.25 * math.pi * 0.5 * d_cells * r_c / 0.36)
         free = sum(not p.fixed for p in self.particles) if n_free is None else n_free
+        return k, 3 * free * k * k
+
+    def contact_mode_line(self, d_cells: float, n_free: int | None = None) -> str:
+        """The contact mode and, for marker pairs, the estimate of `marker_pair_estimate`."""
+        c = self.contact
+        if c.mode != "marker_pair":
+            return "analytic (one contact per body pair)"
+        k, pairs = self.marker_pair_estimate(d_cells, n_free)
         return (f"marker_pair (pairing {c.pairing}, lateral range {c.lateral_range:g} cells, K = {k} markers per "
-                f"body per pair{'' if c.markers_per_pair else ' (estimated)'}; ≈ {3 * free * k * k:.3g} marker "
+                f"body per pair{'' if c.markers_per_pair else ' (estimated)'}; ≈ {pairs:.3g} marker "
                 "pairs per step)")
 
     @property

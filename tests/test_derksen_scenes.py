@@ -242,6 +242,11 @@ def test_cost_model_follows_the_benchmarks():
     assert coupled.compile == pytest.approx(41.2) and coupled.total == pytest.approx(1000 * cost.per_step + 41.2)
     assert step_cost(128**3, 0, 0, 1, "bgk", "float32", chunk_shapes=1).compile == pytest.approx(4.9)
     assert step_cost(0, 0, 50, 1, "bgk", "float32", chunk_shapes=3).compile == pytest.approx(17.4)
+    # marker pairs: the reduced base case's 0.647 − 0.182 s of marker-pair contacts for its ≈ 2.01e6 pairs
+    extra = step_cost(0, 0, 300, 1, "bgk", "float32", marker_pairs=2.01e6).contacts - contact_seconds(300)
+    assert extra == pytest.approx(0.465)
+    marker = preview_scene("reduced_base_case", ["numerics.contact_mode='marker_pair'"]).cost()
+    assert marker.contacts > 20 * preview_scene("reduced_base_case").cost().contacts
 
 
 def test_the_chunk_plan_covers_the_run_and_names_what_compiles():

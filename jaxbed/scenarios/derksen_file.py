@@ -327,7 +327,8 @@ class DerksenPreview:
         s = self.skeleton
         return step_cost(s.n_cells, self.n_markers, self.n_particles, s.n_steps, s.numerics.collision,
                          s.numerics.precision, scale=self.scale, sub_samples=self.sub_samples,
-                         chunk_shapes=len(s.chunk_shapes()))
+                         chunk_shapes=len(s.chunk_shapes()),
+                         marker_pairs=s.marker_pair_estimate(self.spec.figures["d_b"], self.n_particles)[1])
 
     def memory(self) -> dict:
         s = self.skeleton
