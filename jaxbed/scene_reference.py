@@ -79,9 +79,6 @@ class _Documents(Recorder):
         if path == "contact.friction_pairs":
             path, key = "contact.friction_pairs", "<groupA>-<groupB>"
         self.current.note(path, key, kind, default, valid, unit)
-        seen = self.current.__dict__.setdefault("defaults_seen", {}).setdefault((path, key), [])
-        if default not in seen:
-            seen.append(default)
 
 
 def record() -> dict[tuple, Recorder]:
@@ -121,7 +118,7 @@ def _table_markdown(doc: Recorder, path: str, generic: Recorder | None) -> list[
             lines.append(f"| `{key}` | {_cell(kind)} | `{default}` | {_cell(valid)} | {unit} |")
         elif (path, key) in doc.keys:
             kind, default, valid, unit = doc.keys[(path, key)]
-            varies = len(getattr(doc, "defaults_seen", {}).get((path, key), ())) > 1
+            varies = len(doc.defaults.get((path, key), ())) > 1
             shown = "depends on the scene" if varies else _default(default)
             lines.append(f"| `{key}` | {kind} | {_cell(shown)} | {_cell(valid) or '—'} | {unit} |")
         elif generic is not None and (path, key) in generic.keys:

@@ -225,20 +225,27 @@ def _is_number(value) -> bool:
 
 class Recorder:
     """What the readers of a scene asked for, for the generated scene-file reference (`scene_reference`):
-    `tables` maps a table's dotted path to its valid keys, `keys` maps (path, key) to (kind, default,
-    valid range or options, unit). Install one with `recording()`; readers note into it while it is active."""
+    `tables` maps a table's dotted path to its valid keys, `keys` maps (path, key) to (kind, first default,
+    valid range or options, unit), `defaults` (path, key) to every distinct default a reader passed (more than
+    one: the default depends on the scene). Install one with `recording()`; readers note into it while it is
+    active."""
 
     active: Recorder | None = None
 
     def __init__(self):
         self.tables: dict[str, tuple[str, ...]] = {}
         self.keys: dict[tuple[str, str], tuple[str, Any, str, str]] = {}
+        self.defaults: dict[tuple[str, str], list] = {}
 
     def table(self, path, valid):
         self.tables.setdefault(path, tuple(valid))
 
     def note(self, path, key, kind, default, valid="", unit=""):
-        self.keys.setdefault((path, key), (kind, None if default is MISSING else default, valid, unit))
+        default = None if default is MISSING else default
+        self.keys.setdefault((path, key), (kind, default, valid, unit))
+        seen = self.defaults.setdefault((path, key), [])
+        if default not in seen:
+            seen.append(default)
 
 
 class recording:  # noqa: N801 (a context manager used as `with recording() as r:`)
