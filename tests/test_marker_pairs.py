@@ -470,3 +470,36 @@ def test_the_lubrication_limit_keeps_a_stiffly_damped_pair_stable_and_leaves_a_w
 def _spring_only():
     config, params, state = _sphere_on_a_fixed_one(1e-4, True, speed=0.0)
     return state.particles, params.particles, params.contacts, state.contacts, config.contacts
+
+
+def _sphere_between_walls(k, capped: bool, steps=200):
+    """A sphere (d = 6, ρ_p = 1.5) touching a floor and a ceiling (gap 0, both compressed by δ₀), sticking
+    (μ = 100), no gravity, nudged by a small speed and spin: (|u|, |ω|, Ω²) per step."""
+    d = 6.0
+    props = ParticleProperties.create([SPHERE], d, density=1.5, dtype=F64)
+    ps = ParticleState.create([[8.0, 8.0, 0.5 * d]], velocity=[[1e-5, 0, 0]], omega=[[0, 1e-5, 0]], dtype=F64)
+    cp = ContactParams.create(stiffness=k, friction=100.0, dtype=F64)
+    config, params, state = dry_simulation((16, 16, 6), props, ps, cp, precision="float64", lubrication=False, **MODE)
+    markers = dataclasses.replace(config.contacts.markers, capped_friction=capped)
+    config = dataclasses.replace(config, contacts=dataclasses.replace(config.contacts, markers=markers))
+    save = lambda s, p, c: (s.particles.velocity, s.particles.omega, s.contacts.markers.tangential_rate)  # noqa: E731
+    _, (u, w, rate) = jax.jit(lambda s, p: rollout(s, p, config, steps, 1, save))(state, params)
+    return (np.linalg.norm(np.asarray(u)[:, 0], axis=1), np.linalg.norm(np.asarray(w)[:, 0], axis=1),
+            np.asarray(rate)[:, 0])
+
+
+def test_the_stiffness_cap_keeps_sticking_marker_pairs_stable_where_eq3_as_written_blows_up():
+    """Every closed wall marker of the sphere carries n_s πλ² springs k: at k = 6 its stiffness rate
+    Ω² = Σ k Δt² (1/m + ℓ²/I) is ≈ 11, beyond the leapfrog's bound 4, and Eq. 3 as written spins the sphere
+    up 10⁴-fold in 200 steps; with the cap (`stiffness_cap`) it stays at the facet-driven rocking of the
+    discrete markers (|ω| < 10⁻³, |u| < 10⁻⁴). The cap's own bound: Ω²/√(1 + Ω⁴) < 1, within 5 % of Ω² below
+    Ω² = 0.32."""
+    from jaxbed.contacts.marker_pairs import stiffness_cap
+
+    _, w_free, rate = _sphere_between_walls(6.0, False)
+    assert rate[0] > 4.0 and w_free.max() > 0.1
+    u, w, _ = _sphere_between_walls(6.0, True)
+    assert np.all(np.isfinite(w)) and w.max() < 1e-3 and u.max() < 1e-4
+    omega2 = np.geomspace(1e-3, 1e3, 61)
+    limited = omega2 * np.asarray(stiffness_cap(omega2, 0.0 * omega2))
+    assert limited.max() < 1.0 and np.all(np.abs(limited[omega2 < 0.32] / omega2[omega2 < 0.32] - 1) < 0.05)

@@ -368,12 +368,14 @@ def _body(p: ParticleState, props: ParticleProperties, i, x=None):
 
 
 def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, cp, config: ContactConfig,
-                 ka: int, kb: int):
+                 ka: int, kb: int, friction_scale=1.0, inertia=(1.0, 1.0)):
     """One body pair by markers: ((force on a, torque on a, torque on b (about their centres)) of the springs
     and friction, the same of the lubrication, the pair's summed damping coefficient Σ c, new index (a's
     (ka,), b's (kb,)), new spring (ka, kb, 3) or None, overflow, markers of a and of b within r_c of the
-    other body (0 where `use` is False)). ta, tb = (points, normals, mask)
-    body-frame templates; `old_index`, `old_spring` as returned last step.
+    other body (0 where `use` is False), the stiffness rates (Ω_a², Ω_b²) its closed pairs give a and b
+    (`marker_pairs.tangential_rate`)). ta, tb = (points, normals, mask) body-frame templates; `old_index`,
+    `old_spring` as returned last step; `friction_scale` on the tangential stiffness; `inertia` = ((m_a,
+    I_a), (m_b, I_b)) with I the smallest principal moment.
 
     The ka markers of a nearest to b's surface and the kb of b nearest to a's are kept, and all ka×kb pairs
     among them evaluated.
@@ -399,10 +401,13 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
                          | (jnp.argmin(dist2, axis=0)[None, :] == jnp.arange(ka)[:, None]))
     spring = mp._carry(old_index, index, old_spring) if config.friction else None
     law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
-    force, f_lub, point, spring, _, c = mp.marker_pair_loads(
+    force, f_lub, point, spring, is_closed, c = mp.marker_pair_loads(
         pa[:, None, :], na[:, None, :], ua[:, None, :], pb[None, :, :], nb[None, :, :], ub[None, :, :], valid, spring,
         k_lub, mu, cp, mc, lambda d: config.closed(d, cp), config.smooth_friction, config.lubrication,
-        config.friction, law)
+        config.friction, law, friction_scale)
+    is_closed = is_closed & use
+    rates = tuple(mp.tangential_rate(is_closed, point, x, cp.tangential_stiffness, m, i)
+                  for x, (m, i) in zip((xa, xb), inertia))
 
     def moments(f):
         return (jnp.sum(f, axis=(0, 1)), jnp.sum(jnp.cross(point - xa, f), axis=(0, 1)),
@@ -410,7 +415,7 @@ def _marker_pair(ta, body_a, tb, body_b, old_index, old_spring, use, k_lub, mu, 
 
     overflow = use & ((sa[-1] < rc) | (sb[-1] < rc))  # complete when each side's last kept marker lies beyond r_c
     return (moments(force), moments(f_lub), jnp.where(use, c, 0.0), index, spring, overflow,
-            jnp.where(use, na_in, 0), jnp.where(use, nb_in, 0))
+            jnp.where(use, na_in, 0), jnp.where(use, nb_in, 0), rates)
 
 
 def _pair_coefficients(props: ParticleProperties, cp: ContactParams, nu, i, j, config: ContactConfig):
@@ -439,10 +444,18 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     def template(t):
         return tm.points[t], tm.normals[t], tm.mask[t]
 
+    # the tangential stiffness of each body pair limited by the bodies' stiffness rates of the last step
+    free_rate = jnp.where(props.fixed, 0.0, ms.tangential_rate)
+    inertia = jnp.min(props.inertia_body, axis=-1)
+
+    def scale(i, j):
+        return mp.stiffness_cap(free_rate[i], free_rate[j]) if mc.capped_friction else 1.0
+
     def ordinary_pair(ai, bi, xbi, idx, spr, use):
         k_lub, mu = _pair_coefficients(props, cp, nu, ai, bi, config)
         return _marker_pair(template(tm.shape_of[ai]), _body(p, props, ai), template(tm.shape_of[bi]),
-                            _body(p, props, bi, xbi), (idx[0], idx[1]), spr, use, k_lub, mu, cp, config, k, k)
+                            _body(p, props, bi, xbi), (idx[0], idx[1]), spr, use, k_lub, mu, cp, config, k, k,
+                            scale(ai, bi), ((props.mass[ai], inertia[ai]), (props.mass[bi], inertia[bi])))
 
     # only the pairs whose bounding spheres come within r_c can have marker pairs in range
     bound = bounding_radius(props)
@@ -453,13 +466,14 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
     (slots,) = jnp.nonzero(active, size=min(capacity, n_pairs), fill_value=n_pairs)
     live = slots < n_pairs
     s_ = jnp.minimum(slots, n_pairs - 1)
-    loads, lub, c, (ia, ib), spr, over, need_a, need_b = jax.vmap(ordinary_pair)(a[s_], b[s_], xb[s_], ms.index[s_],
-                                                                               old_spring[s_], live)
+    loads, lub, c, (ia, ib), spr, over, need_a, need_b, (ra, rb) = jax.vmap(ordinary_pair)(
+        a[s_], b[s_], xb[s_], ms.index[s_], old_spring[s_], live)
     loads, lub = (tuple(jnp.where(live[:, None], v, 0.0) for v in part) for part in (loads, lub))
     index = (-jnp.ones_like(ms.index)).at[slots].set(jnp.stack([ia, ib], axis=1), mode="drop")
     spring = jnp.zeros_like(old_spring).at[slots].set(spr, mode="drop") if config.friction else None
     body_a, body_b = a[s_], b[s_]  # the evaluated pairs' bodies
     damping = jax.ops.segment_sum(c, body_a, n) + jax.ops.segment_sum(c, body_b, n)  # Σ c per body
+    stiffness_rate = jax.ops.segment_sum(ra, body_a, n) + jax.ops.segment_sum(rb, body_b, n)  # Ω² per body
     overflow = (ms.overflow | jnp.where(jnp.any(over), mp.SELECTION, 0)
                 | jnp.where(jnp.sum(active) > slots.shape[0], mp.ACTIVE, 0))
     needed = (ms.needed.at[mp.NEED_K].max(jnp.max(jnp.maximum(need_a, need_b), initial=0))
@@ -493,12 +507,14 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
         def big_pair(oi, xo, idx, spr, use):
             k_lub, mu = _pair_coefficients(props, cp, nu, bb, oi, config)
             return _marker_pair(big_t, _body(p, props, bb), template(tm.shape_of[oi]), _body(p, props, oi, xo),
-                                idx, spr, use, k_lub, mu, cp, config, kb, ko)
+                                idx, spr, use, k_lub, mu, cp, config, kb, ko, scale(bb, oi),
+                                ((props.mass[bb], inertia[bb]), (props.mass[oi], inertia[oi])))
 
-        loads_big, lub_big, c_big, big_index, big_spring, ob, need_big, need_other = jax.vmap(big_pair)(
-            other, x_other, old_idx, old_big, live)
+        loads_big, lub_big, c_big, big_index, big_spring, ob, need_big, need_other, (r_big, r_other) = jax.vmap(
+            big_pair)(other, x_other, old_idx, old_big, live)
         loads_big, lub_big = (tuple(jnp.where(live[:, None], v, 0.0) for v in part) for part in (loads_big, lub_big))
         damping = damping.at[bb].add(jnp.sum(c_big)).at[other].add(c_big)
+        stiffness_rate = stiffness_rate.at[bb].add(jnp.sum(r_big)).at[other].add(r_other)
         partner = new_partner
         overflow = (overflow | jnp.where(jnp.any(ob), mp.BIG_MARKERS, 0)
                     | jnp.where(jnp.sum(mine) > mc.big_capacity, mp.BIG_PARTNERS, 0))
@@ -508,36 +524,41 @@ def marker_contact_loads(p: ParticleState, props: ParticleProperties, cp: Contac
 
     wall_index, wall_spring = ms.wall_index, ms.wall_spring
     if config.walls:
-        (f_w, t_w), (lf_w, lt_w), c_w, wall_index, wall_spring, over_w, need_w = _marker_wall_loads(
-            p, props, cp, ms, config, nu)
+        (f_w, t_w), (lf_w, lt_w), c_w, wall_index, wall_spring, over_w, need_w, r_w = _marker_wall_loads(
+            p, props, cp, ms, config, nu, free_rate if mc.capped_friction else None)
         damping = damping + c_w
+        stiffness_rate = stiffness_rate + r_w
         overflow = overflow | jnp.where(over_w, mp.WALL, 0)
         needed = needed.at[mp.NEED_WALL].max(need_w)
 
-    # sum the loads per body, the lubrication limited by the bodies' damping rates (`limited_lubrication`)
+    # sum the loads per body, the lubrication limited by the bodies' damping rates (`implicit_limit`)
     rate = jnp.where(props.fixed, 0.0, damping / props.mass) if mc.implicit_lubrication else jnp.zeros(n, dtype)
-    s_pair = mp.limited_lubrication(rate[body_a], rate[body_b])[:, None]
+    s_pair = mp.implicit_limit(rate[body_a], rate[body_b])[:, None]
     f, t_a, t_b = (v + s_pair * w for v, w in zip(loads, lub))
     total_force = jax.ops.segment_sum(f, body_a, n) - jax.ops.segment_sum(f, body_b, n)
     total_torque = jax.ops.segment_sum(t_a, body_a, n) + jax.ops.segment_sum(t_b, body_b, n)
     if mc.big:
-        s_big = mp.limited_lubrication(rate[bb], rate[other])[:, None]
+        s_big = mp.implicit_limit(rate[bb], rate[other])[:, None]
         fb, tab, tob = (v + s_big * w for v, w in zip(loads_big, lub_big))
         total_force = total_force.at[bb].add(jnp.sum(fb, axis=0)).at[other].add(-fb)
         total_torque = total_torque.at[bb].add(jnp.sum(tab, axis=0)).at[other].add(tob)
     if config.walls:
-        s_wall = mp.limited_lubrication(rate, rate)[:, None]
+        s_wall = mp.implicit_limit(rate, rate)[:, None]
         total_force, total_torque = total_force + f_w + s_wall * lf_w, total_torque + t_w + s_wall * lt_w
     markers = mp.MarkerPairState(index, spring if config.friction else None, wall_index, wall_spring, partner,
-                                 big_index, big_spring if config.friction else None, overflow, needed)
+                                 big_index, big_spring if config.friction else None, overflow, needed,
+                                 stiffness_rate if config.friction else ms.tangential_rate)
     return total_force, total_torque, ContactState(pairs, None, None, state.rebuilds, markers)
 
 
-def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu):
+def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactParams, ms, config: ContactConfig, nu,
+                       free_rate=None):
     """Loads of every body's markers against every wall (walls as marker continua): ((force (N, 3), torque
     (N, 3)) of the springs and friction, the same of the lubrication, Σ c per body (N,), wall_index (N, W,
     K_wall), wall_spring (N, W, K_wall, 3) or None, overflow, the largest number of a body's markers within
-    reach of a wall). Fixed bodies are left out (their loads are never used)."""
+    reach of a wall, the stiffness rate Ω² per body (N,) of its closed wall pairs). Fixed bodies are left out
+    (their loads are never used). `free_rate` (N,): last step's Ω² that limits the tangential stiffness
+    (`marker_pairs.stiffness_cap`), or None."""
     mc, tm = config.markers, cp.marker_templates
     k = mc.wall_markers
     n, dtype = props.n, p.position.dtype
@@ -549,6 +570,7 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
         reach = jnp.maximum(reach, cp.lubrication_range)
     law = lambda d, e: spring_force(d, e, cp, smooth=config.smooth_contact)  # noqa: E731
     olds = ms.wall_spring if config.friction else jnp.zeros(ms.wall_index.shape + (3,), dtype)
+    inertia = jnp.min(props.inertia_body, axis=-1)
 
     def one(points, normals, mask, density, i, wall, idx_old, spr_old):
         axis, side, position = wall
@@ -568,41 +590,46 @@ def _marker_wall_loads(p: ParticleState, props: ParticleProperties, cp: ContactP
             hit = idx_old[None, :] == new_idx[:, None]
             spring = jnp.where((jnp.any(hit, axis=1) & used)[:, None], spr_old[jnp.argmax(hit, axis=1)], 0.0)
         xm = world[sel]
-        force, f_lub, point, spring, c = mp.wall_marker_loads(
+        f_scale = 1.0 if free_rate is None else mp.stiffness_cap(free_rate[i], free_rate[i])
+        force, f_lub, point, spring, is_closed, c = mp.wall_marker_loads(
             xm, _surface_velocity(v, w, x, xm), used, height[sel], n_wall, spring, k_lub[i],
             cp.wall_friction[props.group[i]], density, cp, mc, lambda d: config.closed(d, cp),
-            config.smooth_friction, config.lubrication, config.friction, law)
+            config.smooth_friction, config.lubrication, config.friction, law, f_scale)
+        rate = mp.tangential_rate(is_closed, point, x, cp.tangential_stiffness * density * math.pi
+                                  * mc.lateral_range**2, props.mass[i], inertia[i])
         loads = (jnp.sum(force, axis=0), jnp.sum(jnp.cross(point - x, force), axis=0))
         lub = (jnp.sum(f_lub, axis=0), jnp.sum(jnp.cross(point - x, f_lub), axis=0))
         over = (jax.lax.stop_gradient(jnp.max(jnp.where(mask[sel] > 0, height[sel], -jnp.inf))) < reach) & ~props.fixed[i]
         over = over & (k_eff < points.shape[0])  # every marker selected: nothing can be missed
         need = jnp.where(props.fixed[i], 0, jnp.sum((mask > 0) & (jax.lax.stop_gradient(height) < reach)))
-        return loads, lub, c, new_idx, spring, over, need.astype(jnp.int32)
+        return loads, lub, c, new_idx, spring, over, need.astype(jnp.int32), rate
 
     zero = jnp.zeros((n, 3), dtype)
-    loads, lub, damping = (zero, zero), (zero, zero), jnp.zeros(n, dtype)
+    loads, lub, damping, stiffness_rate = (zero, zero), (zero, zero), jnp.zeros(n, dtype), jnp.zeros(n, dtype)
     idx_out, spr_out, overflow, needed = [], [], jnp.zeros((), bool), jnp.zeros((), jnp.int32)
     big = tuple(config.markers.big)
     for kw, wall in enumerate(config.walls):
         bodies = jnp.arange(n)
-        l_k, u_k, c_k, i_k, s_k, o_k, n_k = jax.vmap(
+        l_k, u_k, c_k, i_k, s_k, o_k, n_k, r_k = jax.vmap(
             lambda i, t, io, so: one(tm.points[t], tm.normals[t], tm.mask[t], tm.density[t], i, wall, io, so)
         )(bodies, tm.shape_of, ms.wall_index[:, kw], olds[:, kw])
         for which, bb in enumerate(big):
             ones = jnp.ones(tm.big_points[which].shape[0], dtype)
-            lb, ub, cb, ib, sb, ob, nb = one(tm.big_points[which], tm.big_normals[which], ones,
+            lb, ub, cb, ib, sb, ob, nb, rb = one(tm.big_points[which], tm.big_normals[which], ones,
                                              tm.big_density[which], bb, wall, ms.wall_index[bb, kw], olds[bb, kw])
             l_k = tuple(v.at[bb].set(w) for v, w in zip(l_k, lb))
             u_k = tuple(v.at[bb].set(w) for v, w in zip(u_k, ub))
             c_k, i_k, o_k, n_k = c_k.at[bb].set(cb), i_k.at[bb].set(ib), o_k.at[bb].set(ob), n_k.at[bb].set(nb)
+            r_k = r_k.at[bb].set(rb)
             if config.friction:
                 s_k = s_k.at[bb].set(sb)
         loads = tuple(v + w for v, w in zip(loads, l_k))
         lub = tuple(v + w for v, w in zip(lub, u_k))
         damping = damping + c_k
+        stiffness_rate = stiffness_rate + r_k
         idx_out.append(i_k)
         spr_out.append(s_k)
         overflow = overflow | jnp.any(o_k)
         needed = jnp.maximum(needed, jnp.max(n_k))
     wall_spring = jnp.stack(spr_out, axis=1) if config.friction else None
-    return loads, lub, damping, jnp.stack(idx_out, axis=1), wall_spring, overflow, needed
+    return loads, lub, damping, jnp.stack(idx_out, axis=1), wall_spring, overflow, needed, stiffness_rate

@@ -36,12 +36,19 @@ the n_s πλ² wall markers within λ, each with its own unweighted spring k s (
 its stiffness is n_s πλ² k and its Coulomb limit μ|Fⁿ| with Fⁿ the weighted normal force. e is the wall normal
 (from the body into the wall) and the load acts at the marker's foot point on the plane's midway level, X₁ + ½δ e.
 
-Stability of Eq. 1 summed over marker pairs. A body's lubrication damping rate R = Σ c Δt/m (c the
+Stability of Eqs. 1 and 3 summed over marker pairs. A body's lubrication damping rate R = Σ c Δt/m (c the
 coefficient of each of its marker pairs, `damping_coefficient`) exceeds 2 in a settled bed at the paper's
 kⁿ once every pair in range acts, and the explicit update then amplifies relative velocities by ≈ |1 − R|
 per step (the reduced base case blew up within 10 steps). Each body pair's lubrication loads are therefore
-scaled by 1/(1 + max(R_i, R_j)) (`limited_lubrication`, `MarkerPairConfig.implicit_lubrication`), which
-keeps the step stable at any R and changes the loads by ≈ R where R ≪ 1.
+scaled by 1/(1 + max(R_i, R_j)) (`implicit_limit`, `MarkerPairConfig.implicit_lubrication`), which keeps
+the step stable at any R and changes the loads by ≈ R where R ≪ 1. The tangential springs of Eq. 3 sum
+likewise: a bed sphere has 80–170 closed marker pairs, each an unweighted spring k, and its stiffness rate
+Ω² = Σ k Δt² (1/m + ℓ²/I) (ℓ the lever arm of each pair's load point, I the smallest principal moment)
+reaches 1.3–2.7, beyond the explicit bound 4 of the two-body system; the reduced base case blew up at step
+220. Each body pair's tangential stiffness is therefore k/√(1 + Ω⁴), Ω² = max(Ω_i², Ω_j²) of the previous
+step (`stiffness_cap`, `tangential_rate`, `MarkerPairConfig.capped_friction`), which keeps every body's
+rate below 1. It lowers the stiffness of sticking contacts only (by < 5 % where Ω² < 0.32); the Coulomb
+limit μ|Fⁿ| of a sliding one is the paper's.
 
 Selection. For each listed body pair whose bounding spheres come within r_c, the K markers of A nearest to B's exact surface (either side of it)
 and the K of B nearest to A's are kept (`lax.top_k`), and the K×K pairs among them evaluated. A marker farther than
@@ -168,8 +175,11 @@ class MarkerPairConfig:
                       grow beyond the first, K_big beyond the second
     selection_radius  r_c [Δx]: √(δ_d² + λ²) with lubrication, √(δ₀'² + λ²) without (δ₀' the spring's reach);
                       no marker farther than r_c from a body's surface can be in range of its markers
-    implicit_lubrication  the lubrication loads limited by `limited_lubrication` (stable at any damping rate);
+    implicit_lubrication  the lubrication loads limited by `implicit_limit` (stable at any damping rate);
                       False: explicit, as Eq. 1 reads (unstable once a body's Σ c Δt/m exceeds ≈ 2)
+    capped_friction   the tangential stiffness limited by `stiffness_cap` of the bodies' stiffness rates
+                      (`tangential_rate`); False: every marker pair's spring k, as Eq. 3 reads (unstable once
+                      the rates of two touching bodies sum past ≈ 4)
     """
 
     markers_per_pair: int = 48
@@ -184,6 +194,7 @@ class MarkerPairConfig:
     wall_markers: int = 64
     limits: tuple = (1 << 30, 1 << 30)
     implicit_lubrication: bool = True
+    capped_friction: bool = True
 
     def __post_init__(self):
         if self.pairing not in PAIRINGS:
@@ -270,6 +281,8 @@ class MarkerPairState(eqx.Module):
                  NEED_K … NEED_WALL: markers of a body within r_c of its partner, active body pairs, partners
                  of the big body, markers of the big body and of its partner within r_c, markers within reach
                  of a wall), whether or not it fitted: what the host grows an overflowed capacity to
+    tangential_rate  (N,) each body's stiffness rate Ω² = Σ k Δt² (1/m + ℓ²/I) over its closed marker pairs
+                 at the last step (`tangential_rate`), which limits this step's tangential stiffness
     """
 
     index: Array
@@ -281,6 +294,7 @@ class MarkerPairState(eqx.Module):
     big_spring: Array | None
     overflow: Array
     needed: Array
+    tangential_rate: Array
 
 
 def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig, friction: bool,
@@ -298,7 +312,7 @@ def initial_marker_state(n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPa
         big_index = (-jnp.ones((c, kb), jnp.int32), -jnp.ones((c, ko), jnp.int32))
         big_spring = jnp.zeros((c, kb, ko, 3), dtype) if friction else None
     return MarkerPairState(index, spring, w_index, w_spring, partner, big_index, big_spring, jnp.zeros((), jnp.int32),
-                           jnp.zeros((6,), jnp.int32))
+                           jnp.zeros((6,), jnp.int32), jnp.zeros((n_bodies,), dtype))
 
 
 def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, mc: MarkerPairConfig,
@@ -319,7 +333,8 @@ def resized(state: MarkerPairState, n_pairs: int, n_bodies: int, n_walls: int, m
     return MarkerPairState(put(new.index, state.index), put(new.spring, state.spring),
                            put(new.wall_index, state.wall_index), put(new.wall_spring, state.wall_spring),
                            put(new.big_partner, state.big_partner), big_index, put(new.big_spring, state.big_spring),
-                           jnp.zeros((), jnp.int32), jnp.zeros((6,), jnp.int32))
+                           jnp.zeros((), jnp.int32), jnp.zeros((6,), jnp.int32),
+                           put(new.tangential_rate, state.tangential_rate))
 
 
 # ------------------------------------------------------------------------------------------- geometry
@@ -364,12 +379,12 @@ def _carry(old_index, new_index, old_spring):
 
 def damping_coefficient(delta, weight, k_lub, cp: ContactParams):
     """c = w kⁿ (1/max(δ, δ_min) − 1/δ_d) below δ_d, else 0: the lubrication force of a marker pair per unit
-    normal approach speed (Eq. 1), summed by the caller per body for the implicit limit (`limited_lubrication`)."""
+    normal approach speed (Eq. 1), summed by the caller per body for the implicit limit (`implicit_limit`)."""
     gap_eff = jnp.maximum(delta, cp.lubrication_min_gap)
     return jnp.where(delta < cp.lubrication_range, weight * k_lub * (1.0 / gap_eff - 1.0 / cp.lubrication_range), 0.0)
 
 
-def limited_lubrication(rate_i, rate_j):
+def implicit_limit(rate_i, rate_j):
     """Factor s_ij = 1/(1 + max(R_i, R_j)) on the lubrication loads of the body pair (i, j), R_i = Σ c Δt/m_i
     the summed damping rate of body i over all its marker pairs and walls (Δt = 1; R = 0 for a fixed body).
 
@@ -382,8 +397,30 @@ def limited_lubrication(rate_i, rate_j):
     return 1.0 / (1.0 + jnp.maximum(rate_i, rate_j))
 
 
+def stiffness_cap(rate_i, rate_j):
+    """Factor 1/√(1 + Ω⁴) on the tangential stiffness of the body pair (i, j), Ω² = max(Ω_i², Ω_j²) the
+    bodies' stiffness rates (`tangential_rate`; 0 for a fixed body).
+
+    The leapfrog is stable while Δt² times the largest eigenvalue of M⁻¹K stays below 4. With the factor a
+    body's limited rate Ω²/√(1 + Ω⁴) stays below 1, and the eigenvalue below 2 (Gershgorin: the body's own
+    rate and its partners' couplings); the stiffness is changed by less than 5 % where Ω² < 0.32. Applied
+    to the spring constant, not to the force, so that a sliding contact keeps the Coulomb limit μ|Fⁿ|."""
+    rate = jnp.maximum(rate_i, rate_j)
+    return 1.0 / jnp.sqrt(1.0 + rate * rate)
+
+
+def tangential_rate(closed, point, centre, stiffness, mass, inertia):
+    """Ω² = Σ_closed k_t Δt² (1/m + |ℓ|²/I) (Δt = 1) of one body over marker pairs `closed` (S) with load
+    points `point` (S + (3,)), ℓ = point − centre, k_t each pair's unlimited tangential stiffness, m the mass
+    and I the smallest principal moment of the body: the Gershgorin bound of the leapfrog's stiffness
+    eigenvalue of a body held by those springs (translation plus rotation about the worst axis)."""
+    arm2 = jnp.sum((point - centre) ** 2, axis=-1)
+    return stiffness * jnp.sum(jnp.where(closed, 1.0 / mass + arm2 / inertia, 0.0))
+
+
 def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: ContactParams, mc: MarkerPairConfig,
-                      closed, smooth_friction: bool, lubrication: bool, friction: bool, spring_law):
+                      closed, smooth_friction: bool, lubrication: bool, friction: bool, spring_law,
+                      friction_scale=1.0):
     """Loads of marker pairs (Eqs. 1–3): (force on A, load point, new spring, lateral weight w), each of the
     pairs' shape S.
 
@@ -411,25 +448,27 @@ def marker_pair_loads(xa, na, ua, xb, nb, ub, valid, spring, k_lub, mu, cp: Cont
         f_lub = weight[..., None] * lubrication_force(delta, e, jnp.sum(du * e, axis=-1), k_lub, cp)
         c = jnp.sum(damping_coefficient(delta, weight, k_lub, cp))
     if friction:
-        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
+        cp_t = dataclasses.replace(cp, tangential_stiffness=cp.tangential_stiffness * friction_scale)
+        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp_t, smooth=smooth_friction)
         force = force + f_t
-    return force, f_lub, 0.5 * (xa + xb), spring, weight, c
+    return force, f_lub, 0.5 * (xa + xb), spring, is_closed, c
 
 
 def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density, cp: ContactParams,
                       mc: MarkerPairConfig, closed, smooth_friction: bool, lubrication: bool, friction: bool,
-                      spring_law):
+                      spring_law, friction_scale=1.0):
     """Loads of K body markers (positions xm (K, 3), velocities um) against a wall as a marker continuum.
 
     `height` (K,) distance of each marker from the plane (positive in the fluid), `n_wall` (3,) from the
     body into the wall, `density` the body's n_s: each marker acts as one pair with δ = height, δ_λ = 0 and
-    weight W = n_s πλ²/3, its tangential spring n_s πλ² k stiff (module docstring). Returns (spring and
-    friction force on the body (K, 3), lubrication force (K, 3), load point (K, 3), new spring (K, 3), Σ c).
+    weight W = n_s πλ²/3, its tangential spring n_s πλ² k stiff (module docstring), times `friction_scale`.
+    Returns (spring and friction force on the body (K, 3), lubrication force (K, 3), load point (K, 3), new
+    spring (K, 3), closed (K,), Σ c).
     """
     e = jnp.broadcast_to(n_wall, xm.shape)
     weight = jnp.where(valid, density * math.pi * mc.lateral_range**2 / 3.0, 0.0)
     partners = density * math.pi * mc.lateral_range**2  # wall markers within λ, one unweighted spring each
-    cp = dataclasses.replace(cp, tangential_stiffness=cp.tangential_stiffness * partners)
+    cp_t = dataclasses.replace(cp, tangential_stiffness=cp.tangential_stiffness * partners * friction_scale)
     du = -um
     f_spring, fn = spring_law(height, e)
     is_closed = closed(height) & valid
@@ -440,6 +479,6 @@ def wall_marker_loads(xm, um, valid, height, n_wall, spring, k_lub, mu, density,
         f_lub = weight[:, None] * lubrication_force(height, e, jnp.sum(du * e, axis=-1), k_lub, cp)
         c = jnp.sum(damping_coefficient(height, weight, k_lub, cp))
     if friction:
-        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp, smooth=smooth_friction)
+        spring, f_t = tangential_spring(spring, e, du, is_closed, fn, mu, cp_t, smooth=smooth_friction)
         force = force + f_t
-    return force, f_lub, xm + 0.5 * height[:, None] * e, spring, c
+    return force, f_lub, xm + 0.5 * height[:, None] * e, spring, is_closed, c
