@@ -447,7 +447,7 @@ def _sphere_on_a_fixed_one(viscosity, implicit: bool, speed=1e-3):
 def test_the_lubrication_limit_keeps_a_stiffly_damped_pair_stable_and_leaves_a_weak_one_alone():
     """Summed over every marker pair in range, Eq. 1's damping of a sphere on a fixed one exceeds 2 m/Δt at
     ν = 0.2 (R = Σ c Δt/m > 2): the explicit update then amplifies the approach speed by ≈ |1 − R| per
-    step, more than 100-fold in 30 steps; with the limit (`limited_lubrication`) the speed stays below
+    step, more than 100-fold in 30 steps; with the limit (`implicit_limit`) the speed stays below
     the initial approach speed, and the sphere, pushed back by the springs, is slowed at every step. At ν = 10⁻⁴ (R ≪ 1) the limit changes the lubrication by less than 3 %."""
     speeds = {}
     for implicit in (False, True):
