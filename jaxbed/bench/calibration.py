@@ -1,8 +1,10 @@
 """Calibration benchmark: is the gradient informative, does a twin fit recover μ, what it costs.
 
-    jaxbed bench calibration [--parts sweep sweep_alien twin cost] [--seeds 0 1] [--steps 3000] [--widths 0 0.05 0.2]
-                             [--cost-steps 200] [--cost-modes forward reverse] [--cost-scenes dry wet]
-                             [--cost-repeats 3] [--cost-params mu_bb mu_ab]
+    jaxbed bench calibration [--parts sweep sweep_alien twin study cost] [--seeds 0 1] [--steps 3000]
+                             [--widths 0 0.05 0.2] [--cost-steps 200] [--cost-modes forward reverse]
+                             [--cost-scenes dry wet] [--cost-repeats 3] [--cost-params mu_bb mu_ab]
+                             [--study-truths 0.15 0.3 0.5] [--study-starts 0.1 0.5]
+                             [--study-optimisers levenberg_marquardt adam] [--study-seeds-adam 0]
                              [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
@@ -18,6 +20,11 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
   twin   depths simulated at μ* = 0.25 for the seeds are the measurements (σ = 0.05 d_b); fitting μ_bb
          from 0.45 (Adam, learning rate 0.1, cosine decay, 30 iterations): the recovered value, its
          iteration, the Gauss–Newton σ.
+  study  evaluations a fit needs: for each bed realization (seed) its own twin at each truth μ* of
+         `--study-truths` (σ = 0.05 d_b, one residual), fitted from each start of `--study-starts` by
+         Levenberg–Marquardt (the default, at most 12 evaluations) and by the former default, Adam
+         (learning rate 0.1, cosine decay, 30 iterations; on the seeds `--study-seeds-adam`): the first
+         evaluation within 2 % of μ*, the evaluations used, the best value.
   cost   wall time (median of 3 after compilation; the cases timed in turn within each repeat, the ratio
          to the forward run the median of the per-repeat ratios) and compiled temporary memory (XLA
          `memory_analysis`) of a forward run, one forward-mode gradient (`--cost-params`, default μ_bb alone) and one
@@ -43,6 +50,7 @@ from ..calibration import (
     ForwardMode,
     ReverseMode,
     evaluate_observables,
+    LevenbergMarquardt,
     fit,
     theta_of,
     twin_targets,
@@ -128,6 +136,43 @@ def twin(seeds, steps, cache, iterations=30) -> dict:
     print(f"twin: fitted mu_bb = {out['fitted']:.4f} ± {out['sigma']:.3f} (true {MU_TRUE}), within 10 % from "
           f"iteration {within}, {result.wall_s:.0f} s", flush=True)
     return out
+
+
+def _first_within(history, name, truth, rtol):
+    """1-based number of the first evaluation whose `name` lies within `rtol` of `truth`, or None."""
+    return next((k + 1 for k, r in enumerate(history) if abs(r[name] / truth - 1.0) < rtol), None)
+
+
+def study(seeds, steps, cache, truths, starts, optimisers=("levenberg_marquardt", "adam"), adam_seeds=None,
+          rtol=0.02, lm_evaluations=12, adam_iterations=30) -> list:
+    """Twin fits of μ_bb, one realization at a time, from every start to every truth (module docstring):
+    one row per (seed, truth, start, optimiser)."""
+    rows = []
+    for seed in seeds:
+        for truth in truths:
+            probe = (FitParameter("mu_bb", 0.5 * (truth + 0.5), 0.0, 1.0),)
+            targets, measured = twin_targets(TWIN_CASE, probe, [truth], seeds=(seed,), n_steps=steps,
+                                             cache_dir=cache or default_bed_cache())
+            for start in starts:
+                for name in optimisers:
+                    if name == "adam" and adam_seeds is not None and seed not in adam_seeds:
+                        continue
+                    params = (FitParameter("mu_bb", start, 0.0, 1.0),)
+                    if name == "adam":
+                        opt, iterations = optax.adam(optax.cosine_decay_schedule(0.1, adam_iterations)), adam_iterations
+                    else:
+                        opt, iterations = LevenbergMarquardt(), lm_evaluations - 1
+                    result = fit(targets, params, optimiser=opt, iterations=iterations, progress=False)
+                    within = _first_within(result.history, "mu_bb", truth, rtol)
+                    row = {"seed": seed, "truth": truth, "start": start, "optimiser": name,
+                           "measured_depth": measured[0]["depth"], "fitted": result.values["mu_bb"],
+                           "evaluations": result.evaluations, "first_within": within, "rtol": rtol,
+                           "history_mu": [r["mu_bb"] for r in result.history], "wall_s": result.wall_s}
+                    rows.append(row)
+                    print(f"study seed {seed} μ* {truth} start {start} {name}: fitted {row['fitted']:.4f}, within "
+                          f"{100 * rtol:g} % at evaluation {within} of {row['evaluations']}, {result.wall_s:.0f} s",
+                          flush=True)
+    return rows
 
 
 def _compiled(fn, *args):
@@ -217,6 +262,13 @@ def markdown(report) -> str:
         out += ["", f"Twin: μ* = {t['mu_true']}, start {t['mu_start']}, seeds {t['seeds']}: fitted "
                     f"{t['fitted']:.4f} ± {t['sigma']:.3f} (best iteration {t['best_iteration']}), within 10 % from "
                     f"iteration {t['first_iteration_within_10pct']}, {t['wall_s']:.0f} s"]
+    if report.get("study"):
+        out += ["", "| seed | μ* | start | optimiser | s(μ*) (d_b) | fitted | evaluation within 2 % | evaluations |",
+                "|---|---|---|---|---|---|---|---|"]
+        for r in report["study"]:
+            out.append(f"| {r['seed']} | {r['truth']:g} | {r['start']:g} | {r['optimiser']} | {r['measured_depth']:.3f} | "
+                       f"{r['fitted']:.4f} | {r['first_within'] if r['first_within'] else 'not reached'} | "
+                       f"{r['evaluations']} |")
     if report.get("cost"):
         out += ["", "| scene | steps | parameters | case | time (s) | × forward | × forward per parameter "
                     "| temp memory (MiB) | × forward |",
@@ -233,7 +285,7 @@ def markdown(report) -> str:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
     p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"],
-                   choices=["sweep", "sweep_alien", "twin", "cost"])
+                   choices=["sweep", "sweep_alien", "twin", "study", "cost"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
                    help="bed realizations (seeds 2 and 3 jam in the growth stage of this thin box)")
     p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
@@ -245,6 +297,12 @@ def main(argv=None) -> dict:
     p.add_argument("--cost-repeats", type=int, default=3, help="timed repeats of every cost case (interleaved)")
     p.add_argument("--cost-params", nargs="+", default=["mu_bb"], choices=["mu_bb", "mu_ab"],
                    help="parameters of the cost part's gradients (all derivatives in one gradient call)")
+    p.add_argument("--study-truths", type=float, nargs="+", default=[0.15, 0.3, 0.5], help="μ* of the study's twins")
+    p.add_argument("--study-starts", type=float, nargs="+", default=[0.1, 0.5], help="start values of its fits")
+    p.add_argument("--study-optimisers", nargs="+", default=["levenberg_marquardt", "adam"],
+                   choices=["levenberg_marquardt", "adam"])
+    p.add_argument("--study-seeds-adam", type=int, nargs="+", default=None,
+                   help="seeds on which the study also runs Adam (default: all)")
     p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
@@ -263,6 +321,9 @@ def _run(args) -> dict:
         report["sweep_alien"] = sweep_alien(args.seeds, args.steps, args.cache)
     if "twin" in args.parts:
         report["twin"] = twin(args.seeds[:2], args.steps, args.cache)
+    if "study" in args.parts:
+        report["study"] = study(args.seeds, args.steps, args.cache, args.study_truths, args.study_starts,
+                                tuple(args.study_optimisers), args.study_seeds_adam)
     if "cost" in args.parts:
         report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes,
                               args.cost_repeats, tuple(args.cost_params))
