@@ -30,6 +30,7 @@ plugins:
 nav:
   - Home: index.md
   - Design: design.md
+  - Current results: results.md
   - Extending: extending.md
   - Scene-file reference: scene-reference.md
   - API reference:
