@@ -291,6 +291,22 @@ def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
     assert abs(result.values["mu_bb"] / 0.25 - 1) < 0.10, result.history
 
 
+@pytest.mark.slow
+def test_least_squares_twin_fits_come_within_two_percent_in_at_most_eight_evaluations(tmp_path):
+    """Issue 32's acceptance on one realization (`jaxbed bench calibration --parts study`, dry `derksen_twin`,
+    bed 0, 3000 steps): the default optimiser (Levenberg–Marquardt) fitting μ_bb to the depth simulated at
+    μ* = 0.3 is within 2 % of μ* by its 8th evaluation from a start on either side (0.1 and 0.5)."""
+    from jaxbed.bench.calibration import study
+
+    with jax.enable_x64(True):
+        rows = study((0,), 3000, str(tmp_path / "beds"), truths=(0.3,), starts=(0.1, 0.5),
+                     optimisers=("levenberg_marquardt",))
+    assert len(rows) == 2
+    for row in rows:
+        assert row["first_within"] is not None and row["first_within"] <= 8, row
+        assert abs(row["fitted"] / 0.3 - 1) < 0.02, row
+
+
 def test_batched_realizations_match_the_loop():
     """Two realizations sharing a Config, vmapped (`fit(batch=True)`), give the loop's residuals and Jacobian."""
     from jaxbed.calibration.fitting import _batches, evaluate_batch

@@ -3,7 +3,7 @@
     jaxbed bench calibration [--parts sweep sweep_alien twin study cost] [--seeds 0 1] [--steps 3000]
                              [--widths 0 0.05 0.2] [--cost-steps 200] [--cost-modes forward reverse]
                              [--cost-scenes dry wet] [--cost-repeats 3] [--cost-params mu_bb mu_ab]
-                             [--study-truths 0.15 0.3 0.5] [--study-starts 0.1 0.5]
+                             [--study-truths 0.15 0.3 0.5] [--study-starts 0.1 0.3 0.5]
                              [--study-optimisers levenberg_marquardt adam] [--study-seeds-adam 0]
                              [--out calibration.json] [--markdown calibration.md]
 
@@ -21,7 +21,7 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
          from 0.45 (Adam, learning rate 0.1, cosine decay, 30 iterations): the recovered value, its
          iteration, the Gauss–Newton σ.
   study  evaluations a fit needs: for each bed realization (seed) its own twin at each truth μ* of
-         `--study-truths` (σ = 0.05 d_b, one residual), fitted from each start of `--study-starts` by
+         `--study-truths` (σ = 0.05 d_b, one residual), fitted from each other start of `--study-starts` by
          Levenberg–Marquardt (the default, at most 12 evaluations) and by the former default, Adam
          (learning rate 0.1, cosine decay, 30 iterations; on the seeds `--study-seeds-adam`): the first
          evaluation within 2 % of μ*, the evaluations used, the best value.
@@ -36,6 +36,7 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
 from __future__ import annotations
 
 import argparse
+import math
 import platform
 import time
 
@@ -153,7 +154,7 @@ def study(seeds, steps, cache, truths, starts, optimisers=("levenberg_marquardt"
             probe = (FitParameter("mu_bb", 0.5 * (truth + 0.5), 0.0, 1.0),)
             targets, measured = twin_targets(TWIN_CASE, probe, [truth], seeds=(seed,), n_steps=steps,
                                              cache_dir=cache or default_bed_cache())
-            for start in starts:
+            for start in (v for v in starts if not math.isclose(v, truth)):  # a start at μ* tells nothing
                 for name in optimisers:
                     if name == "adam" and adam_seeds is not None and seed not in adam_seeds:
                         continue
@@ -298,7 +299,8 @@ def main(argv=None) -> dict:
     p.add_argument("--cost-params", nargs="+", default=["mu_bb"], choices=["mu_bb", "mu_ab"],
                    help="parameters of the cost part's gradients (all derivatives in one gradient call)")
     p.add_argument("--study-truths", type=float, nargs="+", default=[0.15, 0.3, 0.5], help="μ* of the study's twins")
-    p.add_argument("--study-starts", type=float, nargs="+", default=[0.1, 0.5], help="start values of its fits")
+    p.add_argument("--study-starts", type=float, nargs="+", default=[0.1, 0.3, 0.5],
+                   help="start values of its fits (a start equal to a truth is skipped)")
     p.add_argument("--study-optimisers", nargs="+", default=["levenberg_marquardt", "adam"],
                    choices=["levenberg_marquardt", "adam"])
     p.add_argument("--study-seeds-adam", type=int, nargs="+", default=None,

@@ -18,6 +18,7 @@ JᵀJ is free), which is why it arrives in a handful of evaluations where a firs
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -142,6 +143,13 @@ class LevenbergMarquardt:
     zero-residual optimum, which makes the convergence there quadratic (Yamashita & Fukushima 2001;
     Fan & Yuan 2005, who take λ_k ∝ |r_k|); with λ alone it is linear at a rate ≈ λ.
 
+    Two safeguards for residuals whose local derivative is a poor guide to their trend (a bed's depth against
+    friction: rough on the scale of a few per cent of μ) and for the logit transform of a bounded parameter,
+    whose Jacobian vanishes towards the bounds: every step is shortened to |δ| ≤ `max_step` (a trust radius
+    on θ; 2 moves a parameter in the middle of its range by ≈ 40 % of the range), and a rejected step raises λ
+    to at least 1, where the scaled damping first shortens the step (to half the Gauss–Newton step or less),
+    instead of by `increase` from a λ too small to change it.
+
     Stops when an accepted step lowers the loss by less than `loss_rtol` of it, or moves θ by less than
     `step_rtol` (|θ| + `step_rtol`), or when λ exceeds 10¹⁰ (no step lowers the loss). `damping = 0` with
     `adaptive = False` is plain Gauss–Newton, whose rejected steps are halved instead (`gauss_newton`)."""
@@ -152,6 +160,7 @@ class LevenbergMarquardt:
     loss_rtol: float = 1e-6
     step_rtol: float = 1e-6
     adaptive: bool = True
+    max_step: float = 2.0
 
     name = "levenberg_marquardt"
 
@@ -160,7 +169,9 @@ class LevenbergMarquardt:
         a, g = j.T @ j, j.T @ r
         d = np.maximum(np.diag(a), 1e-12 * max(float(np.max(np.diag(a))), 1e-300))
         lam = lam * min(1.0, float(np.linalg.norm(r)))
-        return -np.linalg.lstsq(a + lam * np.diag(d), g, rcond=None)[0]
+        delta = -np.linalg.lstsq(a + lam * np.diag(d), g, rcond=None)[0]
+        length = float(np.linalg.norm(delta))
+        return delta * (self.max_step / length) if length > self.max_step else delta
 
     def converged(self, previous_loss, loss, delta, theta) -> bool:
         small_gain = previous_loss - loss <= self.loss_rtol * previous_loss
@@ -188,7 +199,7 @@ class LevenbergMarquardt:
             delta = self.step(j, r, lam)
         else:  # rejected: a more damped (or, Gauss–Newton, a halved) step from the accepted point
             if self.adaptive:
-                lam = max(lam, 1e-6) * self.increase
+                lam = max(lam * self.increase, 1.0)
                 delta = self.step(accepted_point[2], accepted_point[1], lam)
             else:
                 delta = 0.5 * (theta - accepted_point[0])
@@ -199,8 +210,8 @@ class LevenbergMarquardt:
 
 
 def gauss_newton(**kw) -> LevenbergMarquardt:
-    """Undamped Gauss–Newton, δ = −(JᵀJ)⁻¹Jᵀr (least squares), a rejected step halved."""
-    return LevenbergMarquardt(damping=0.0, adaptive=False, **kw)
+    """Undamped Gauss–Newton, δ = −(JᵀJ)⁻¹Jᵀr (least squares), a rejected step halved, no trust radius."""
+    return LevenbergMarquardt(**{"damping": 0.0, "adaptive": False, "max_step": math.inf, **kw})
 
 
 LEAST_SQUARES = ("levenberg_marquardt", "gauss_newton")
