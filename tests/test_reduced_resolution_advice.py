@@ -78,3 +78,13 @@ def test_show_warns_when_the_springs_are_resolved_by_too_few_steps():
     assert float(re.search(r"omega_c = ([0-9.]+) per time step", freq).group(1)) == pytest.approx(omega, rel=2e-3)
     assert "numerics.viscous_steps" in freq and "numerics.stiffness_factor" in freq
     assert not _hits(preview_scene("derksen_mini").warnings, FREQ)
+
+
+def test_marker_pairs_over_a_light_bed_ask_for_the_virtual_mass():
+    """`reduced_base_case` (ρ_b/ρ = 1.1, τ = 0.56: the light-bed warning of small τ does not apply) in the marker-pair
+    mode warns until numerics.virtual_mass = 1; the analytic mode does not."""
+    marker = "marker-pair contacts over a light bed"
+    assert _hits(preview_scene("reduced_base_case", ["numerics.contact_mode=marker_pair"]).warnings, marker)
+    assert not _hits(preview_scene("reduced_base_case", ["numerics.contact_mode=marker_pair",
+                                                         "numerics.virtual_mass=1"]).warnings, marker)
+    assert not _hits(preview_scene("reduced_base_case").warnings, marker)

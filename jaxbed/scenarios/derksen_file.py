@@ -86,6 +86,7 @@ TAU_WARN = 0.51  # below it the preview suggests the viscous_steps of the paper'
 # the light bed (ρ_b/ρ ≤ 1.1) at a reduced resolution and τ ≤ 0.515 (6 cells per d_b, the paper's Ar) ran away
 # without the virtual mass (benchmarks/RESULTS.md, reduced-scale reproduction at the paper's Archimedes number)
 LIGHT_BED_TAU, LIGHT_BED_DENSITY = 0.515, 1.1
+MARKER_PAIR_LIGHT_BED = 1.5  # ρ_b/ρ at or below which the marker-pair mode asks for the virtual mass
 CONTACT_OMEGA_ACCURATE = 0.3  # ω_c Δt above which the leapfrog springs are inaccurate (`jaxbed.bed.settle`)
 DERKSEN_RUN_KEYS = ("duration", "steps", "records", "fields", "seed", "bed_cache") + PASSED_RUN_KEYS
 _DEFAULTS = DerksenCase()
@@ -247,7 +248,8 @@ class DerksenPreview:
         """The skeleton scene's warnings, the stability map's with the bed particle free (as in the built
         scene), plus those of a reduced resolution, each with the setting that fixes it: τ close to ½, a light
         bed at small τ − ½ without the virtual mass, a contact spring that lets a load overlap more of d_b
-        than at the paper's 16 cells per d_b, and springs resolved by too few time steps."""
+        than at the paper's 16 cells per d_b, springs resolved by too few time steps, and marker-pair contacts
+        over a light bed without the virtual mass."""
         c, s, out = self.spec.case, self.skeleton, list(self.skeleton.warnings)
         out += [w for w in check(s, free=s.particles) if w not in out]
         tau = s.tau
@@ -264,6 +266,12 @@ class DerksenPreview:
             out.append(f"light bed (rho_b/rho = {c.bed_density:g}) at tau = {tau:.5g} and {c.cells_per_db:g} cells per "
                        f"d_b without the virtual mass: at 6 cells per d_b, tau = 0.51-0.515 and the paper's Ar the bed "
                        f"spheres under the approaching cylinder ran away (benchmarks/RESULTS.md); set "
+                       f"numerics.virtual_mass = 1")
+        if c.contact_mode == "marker_pair" and c.bed_density <= MARKER_PAIR_LIGHT_BED and s.numerics.virtual_mass < 1.0:
+            out.append(f"marker-pair contacts over a light bed (rho_b/rho = {c.bed_density:g}) without the virtual mass: "
+                       f"the stiffness the marker pairs sum to drives the light-particle instability of the explicit "
+                       f"internal-fluid term (reduced_base_case, rho_b/rho = 1.1: a bed sphere under the cylinder ran "
+                       f"away after impact and the run stopped on the Mach limit; benchmarks/RESULTS.md); set "
                        f"numerics.virtual_mass = 1")
         out += self._contact_warnings(out)
         return tuple(out)
