@@ -51,7 +51,11 @@ def interleaved_ms(calls, steps, repeats):
     return times
 
 
-def _case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0, n_sub=4):
+def measure_case(n_cells, count, diameter, shape_kind, steps, repeats, marker_spacing=0.6, overlap_limit=0.0,
+                 n_sub=4) -> dict:
+    """One row: `count` spheres (or cylinders, ℓ = 4d) of diameter `diameter` cells on a regular lattice in a
+    periodic n_cells³ box; ms per step of the whole step, the fluid-only step and the particle stage, and
+    their ratio (median of the per-repeat ratios)."""
     shape = (n_cells,) * 3
     base = Config(shape, collision=Regularized())
     params = Params.create(0.6, gravity=(0.0, 0.0, -1e-5))
@@ -113,9 +117,9 @@ def main(argv=None) -> dict:
     p.add_argument("--json")
     args = p.parse_args(argv)
     opts = (args.steps, args.repeats, args.marker_spacing, args.overlap_limit, args.solid_fraction_samples)
-    rows = [_case(args.size, n, args.diameter, "sphere", *opts) for n in args.counts]
+    rows = [measure_case(args.size, n, args.diameter, "sphere", *opts) for n in args.counts]
     if args.cylinder:
-        rows.append(_case(args.size, 1, args.diameter, "cylinder", *opts))
+        rows.append(measure_case(args.size, 1, args.diameter, "cylinder", *opts))
     print(f"\n{args.size}³ lattice, D3Q19 regularized, float32, d = {args.diameter:g}, marker spacing "
           f"{args.marker_spacing:g}, overlap limit {args.overlap_limit:g}, solid-fraction samples "
           f"{args.solid_fraction_samples}; ms per step (median)")

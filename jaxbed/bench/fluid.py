@@ -87,18 +87,20 @@ def _time_case(fn, args, n_cells, repeats, target_s=1.0):
     return compile_s, float(np.median(rates)), rates, steps
 
 
-def _worker(args) -> list[dict]:
+def measure_cases(sizes, precision: str, collisions, repeats: int = 5, baseline: bool = True) -> list[dict]:
+    """MLUPS of the jaxbed fluid step (and of the plain-roll baseline) on periodic n³ lattices, one dict per
+    (size, collision). float64 needs JAX_ENABLE_X64 set before jax is imported."""
     results = []
-    for n in args.sizes:
+    for n in sizes:
         shape = (n, n, n)
-        dtype = jnp.float32 if args.precision == "float32" else jnp.float64
+        dtype = jnp.float32 if precision == "float32" else jnp.float64
         bytes_per_node = 2 * 19 * jnp.dtype(dtype).itemsize
-        cases = [("jaxbed", name) for name in args.collisions]
-        if args.baseline:
+        cases = [("jaxbed", name) for name in collisions]
+        if baseline:
             cases.append(("baseline_plain_roll", "bgk"))
         for impl, coll in cases:
             if impl == "jaxbed":
-                config = Config(shape, collision=make_collision(coll), precision=args.precision)
+                config = Config(shape, collision=make_collision(coll), precision=precision)
                 params = Params.create(0.6, dtype=dtype)
                 state0 = initial_state(config)
 
@@ -115,14 +117,14 @@ def _worker(args) -> list[dict]:
                     return lax.scan(lambda f, _: (_plain_bgk_step(f, om), None), f, None, length=n_steps)[0]
 
                 fn_args = (f0, omega)
-            compile_s, median, rates, steps = _time_case(run, fn_args, n**3, args.repeats)
-            results.append({"implementation": impl, "collision": coll, "precision": args.precision, "size": n,
+            compile_s, median, rates, steps = _time_case(run, fn_args, n**3, repeats)
+            results.append({"implementation": impl, "collision": coll, "precision": precision, "size": n,
                             "mlups_median": median, "mlups_min": min(rates), "mlups_max": max(rates),
-                            "compile_s": compile_s, "steps": steps, "repeats": args.repeats,
+                            "compile_s": compile_s, "steps": steps, "repeats": repeats,
                             "bytes_per_node": bytes_per_node, "device": str(jax.devices()[0]),
                             "jax": jax.__version__})
-            print(f"  {impl:20s} {coll:12s} {args.precision} {n}^3: {median:7.2f} MLUPS "
-                  f"(compile {compile_s:.1f} s, {steps} steps x {args.repeats})", flush=True)
+            print(f"  {impl:20s} {coll:12s} {precision} {n}^3: {median:7.2f} MLUPS "
+                  f"(compile {compile_s:.1f} s, {steps} steps x {repeats})", flush=True)
     return results
 
 
@@ -150,7 +152,7 @@ def main(argv=None) -> dict:
     p.add_argument("--worker-out", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.precision:  # subprocess: one precision
-        res = _worker(args)
+        res = measure_cases(args.sizes, args.precision, args.collisions, args.repeats, args.baseline)
         with open(args.worker_out, "w") as fh:
             json.dump(res, fh)
         return {}
