@@ -291,6 +291,17 @@ def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
     assert abs(result.values["mu_bb"] / 0.25 - 1) < 0.10, result.history
 
 
+def test_twin_observables_are_checked_before_anything_is_built(tmp_path):
+    from jaxbed.calibration import TWIN_CASE, twin_targets
+
+    parameters = (FitParameter("mu_bb", 0.3, 0.0, 1.0),)
+    with pytest.raises(ValueError, match="curve_every = 0"):
+        twin_targets(TWIN_CASE, parameters, [0.25], observe=("depth", "curve"), cache_dir=tmp_path)
+    with pytest.raises(ValueError, match="choose from depth, angle, curve"):
+        twin_targets(TWIN_CASE, parameters, [0.25], observe=("height",), cache_dir=tmp_path)
+    assert not any(tmp_path.iterdir())  # no bed was prepared
+
+
 @pytest.mark.slow
 def test_least_squares_twin_fits_come_within_two_percent_in_at_most_eight_evaluations(tmp_path):
     """Issue 32's acceptance on one realization (`jaxbed bench calibration --parts study`, dry `derksen_twin`,

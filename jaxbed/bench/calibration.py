@@ -1,10 +1,12 @@
 """Calibration benchmark: is the gradient informative, does a twin fit recover μ, what it costs.
 
-    jaxbed bench calibration [--parts sweep sweep_alien twin study cost] [--seeds 0 1] [--steps 3000]
+    jaxbed bench calibration [--parts sweep sweep_alien twin study study_two cost] [--seeds 0 1] [--steps 3000]
                              [--widths 0 0.05 0.2] [--cost-steps 200] [--cost-modes forward reverse]
                              [--cost-scenes dry wet] [--cost-repeats 3] [--cost-params mu_bb mu_ab]
                              [--study-truths 0.15 0.3 0.5] [--study-starts 0.1 0.3 0.5]
                              [--study-optimisers levenberg_marquardt adam] [--study-seeds-adam 0]
+                             [--two-truths 0.3,0.2] [--two-starts 0.45,0.4 0.15,0.1]
+                             [--two-orientations vertical horizontal] [--two-curve-every 300]
                              [--out calibration.json] [--markdown calibration.md]
 
 Scene: `jaxbed.calibration.TWIN_CASE` (the built-in `derksen_twin`): a short vertical cylinder
@@ -25,6 +27,12 @@ release to rest (`--steps`, 3000 steps: the cylinder's speed has fallen below 10
          Levenberg–Marquardt (the default, at most 12 evaluations) and by the former default, Adam
          (learning rate 0.1, cosine decay, 30 iterations; on the seeds `--study-seeds-adam`): the first
          evaluation within 2 % of μ*, the evaluations used, the best value.
+  study_two  the two-parameter twin (μ_bb, μ_ab): for each truth of `--two-truths` (pairs "μ_bb,μ_ab"), the
+         depth and the curve z_a(t) (every `--two-curve-every` steps, σ = 0.05 d_b) on every seed of the
+         twin released vertically and (`--two-orientations`) horizontally, fitted jointly from each start of
+         `--two-starts` by Levenberg–Marquardt (at most 12 evaluations): the first evaluation with both
+         parameters within 5 %, the fitted values and their Gauss–Newton σ. Two orientations, because the
+         depth's sensitivities to μ_bb and μ_ab stand in different ratios for them.
   cost   wall time (median of 3 after compilation; the cases timed in turn within each repeat, the ratio
          to the forward run the median of the per-repeat ratios) and compiled temporary memory (XLA
          `memory_analysis`) of a forward run, one forward-mode gradient (`--cost-params`, default μ_bb alone) and one
@@ -176,6 +184,38 @@ def study(seeds, steps, cache, truths, starts, optimisers=("levenberg_marquardt"
     return rows
 
 
+def study_two(seeds, steps, cache, truths, starts, orientations=("vertical", "horizontal"), curve_every=300,
+              rtol=0.05, evaluations=12) -> list:
+    """Joint twin fits of (μ_bb, μ_ab) (module docstring): one row per (truth, start)."""
+    names = ("mu_bb", "mu_ab")
+    rows = []
+    for truth in truths:
+        probe = tuple(FitParameter(n, 0.3, 0.0, 1.0) for n in names)
+        targets, measured = [], []
+        for orientation in orientations:
+            tg, me = twin_targets({**TWIN_CASE, "orientation": orientation}, probe, list(truth), seeds=seeds,
+                                  n_steps=steps, observe=("depth", "curve"), curve_every=curve_every,
+                                  cache_dir=cache or default_bed_cache())
+            targets += tg
+            measured += [{"orientation": orientation, "seed": seed, "depth": m["depth"]} for seed, m in zip(seeds, me)]
+        for start in starts:
+            params = tuple(FitParameter(n, v, 0.0, 1.0) for n, v in zip(names, start))
+            result = fit(targets, params, optimiser=LevenbergMarquardt(), iterations=evaluations - 1, progress=False)
+            within = next((k + 1 for k, r in enumerate(result.history)
+                           if all(abs(r[n] / v - 1.0) < rtol for n, v in zip(names, truth))), None)
+            row = {"truth": list(truth), "start": list(start), "orientations": list(orientations), "seeds": list(seeds),
+                   "curve_every": curve_every, "measured": measured, "fitted": [result.values[n] for n in names],
+                   "sigma": [result.sigma[n] for n in names], "loss": result.loss, "evaluations": result.evaluations,
+                   "first_within": within, "rtol": rtol, "warnings": list(result.warnings),
+                   "history": [[r[n] for n in names] for r in result.history],
+                   "history_loss": [r["loss"] for r in result.history], "wall_s": result.wall_s}
+            rows.append(row)
+            print(f"study_two truth {truth} start {start}: fitted {np.round(row['fitted'], 4).tolist()} ± "
+                  f"{np.round(row['sigma'], 3).tolist()}, both within {100 * rtol:g} % at evaluation {within} of "
+                  f"{row['evaluations']}, {result.wall_s:.0f} s", flush=True)
+    return rows
+
+
 def _compiled(fn, *args):
     """`fn(*args)` compiled ahead of time: (callable, compile time (s), XLA temporary bytes)."""
     lowered = jax.jit(fn).lower(*args)
@@ -270,6 +310,14 @@ def markdown(report) -> str:
             out.append(f"| {r['seed']} | {r['truth']:g} | {r['start']:g} | {r['optimiser']} | {r['measured_depth']:.3f} | "
                        f"{r['fitted']:.4f} | {r['first_within'] if r['first_within'] else 'not reached'} | "
                        f"{r['evaluations']} |")
+    if report.get("study_two"):
+        out += ["", "| truth (μ_bb, μ_ab) | start | orientations | fitted ± σ | loss | evaluation within 5 % "
+                    "| evaluations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+        for r in report["study_two"]:
+            fitted = ", ".join(f"{v:.4f} ± {e:.3f}" for v, e in zip(r["fitted"], r["sigma"]))
+            out.append(f"| {r['truth'][0]:g}, {r['truth'][1]:g} | {r['start'][0]:g}, {r['start'][1]:g} | "
+                       f"{' + '.join(r['orientations'])} | {fitted} | {r['loss']:.3g} | "
+                       f"{r['first_within'] or 'not reached'} | {r['evaluations']} | {r['wall_s']:.0f} |")
     if report.get("cost"):
         out += ["", "| scene | steps | parameters | case | time (s) | × forward | × forward per parameter "
                     "| temp memory (MiB) | × forward |",
@@ -283,10 +331,21 @@ def markdown(report) -> str:
     return "\n".join(out)
 
 
+def _pair(text: str) -> tuple:
+    """"0.3,0.2" -> (0.3, 0.2), two friction coefficients in [0, 1]."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(0.0 < v < 1.0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: give two friction coefficients in (0, 1) as MU_BB,MU_AB")
+    return values
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(prog="jaxbed bench calibration", description=__doc__.split("\n\n")[0])
     p.add_argument("--parts", nargs="+", default=["sweep", "twin", "cost"],
-                   choices=["sweep", "sweep_alien", "twin", "study", "cost"])
+                   choices=["sweep", "sweep_alien", "twin", "study", "study_two", "cost"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1],
                    help="bed realizations (seeds 2 and 3 jam in the growth stage of this thin box)")
     p.add_argument("--steps", type=int, default=3000, help="horizon, release to rest (dry)")
@@ -305,6 +364,13 @@ def main(argv=None) -> dict:
                    choices=["levenberg_marquardt", "adam"])
     p.add_argument("--study-seeds-adam", type=int, nargs="+", default=None,
                    help="seeds on which the study also runs Adam (default: all)")
+    p.add_argument("--two-truths", type=_pair, nargs="+", default=[(0.3, 0.2)], metavar="MU_BB,MU_AB",
+                   help="truths of the two-parameter study")
+    p.add_argument("--two-starts", type=_pair, nargs="+", default=[(0.45, 0.4), (0.15, 0.1)], metavar="MU_BB,MU_AB",
+                   help="start values of its fits")
+    p.add_argument("--two-orientations", nargs="+", default=["vertical", "horizontal"],
+                   choices=["vertical", "horizontal"], help="twin releases whose targets are fitted jointly")
+    p.add_argument("--two-curve-every", type=int, default=300, help="steps between the curve's points")
     p.add_argument("--cache", default=None, help="bed cache folder (default: the scene default)")
     p.add_argument("--out", "--json", dest="out")
     p.add_argument("--markdown")
@@ -326,6 +392,9 @@ def _run(args) -> dict:
     if "study" in args.parts:
         report["study"] = study(args.seeds, args.steps, args.cache, args.study_truths, args.study_starts,
                                 tuple(args.study_optimisers), args.study_seeds_adam)
+    if "study_two" in args.parts:
+        report["study_two"] = study_two(args.seeds, args.steps, args.cache, args.two_truths, args.two_starts,
+                                        tuple(args.two_orientations), args.two_curve_every)
     if "cost" in args.parts:
         report["cost"] = cost(args.steps, args.cost_steps, args.cache, args.cost_modes, args.cost_scenes,
                               args.cost_repeats, tuple(args.cost_params))

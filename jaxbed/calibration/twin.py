@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
+
 from ..build import build, particle_groups
 from ..scenarios.derksen import DerksenCase, derksen_scene
 from ..scene import load_scene
@@ -33,12 +35,23 @@ def dry_scene(data: dict) -> dict:
 
 
 def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: int = 3000, dry: bool = True,
-                 precision: str = "float64", cache_dir=None, observe=("depth",), sigma=None, overrides=()):
+                 precision: str = "float64", cache_dir=None, observe=("depth",), sigma=None, overrides=(),
+                 curve_every: int = 0):
     """Targets of a twin experiment: for each bed realization (seed), the outcomes simulated at
-    `true_values` of `parameters`, used as the measurement. `overrides`: scene `--set` strings
-    (e.g. "contact.friction_width=0.1"). Returns (targets, measured values)."""
+    `true_values` of `parameters`, used as the measurement. `observe`: any of "depth", "angle" and
+    "curve" (z_a(t) − z_bs over d_b every `curve_every` steps); `sigma`: their uncertainties (default
+    0.05 d_b, 2°, 0.05 d_b). `overrides`: scene `--set` strings (e.g. "contact.friction_width=0.1").
+    Returns (targets, measured values)."""
     parameters = tuple(parameters)
-    sigma = sigma or {"depth": 0.05, "angle": 2.0}
+    sigma = {"depth": 0.05, "angle": 2.0, "curve": 0.05, **(sigma or {})}
+    unknown = sorted(set(observe) - set(sigma))
+    if unknown or not observe:
+        raise ValueError(f"twin_targets: observe = {list(observe)}; choose from depth, angle, curve")
+    curve = "curve" in observe
+    if curve and not 0 < curve_every <= n_steps:
+        raise ValueError(f"twin_targets: curve_every = {curve_every}; a curve needs 0 < curve_every <= n_steps "
+                         f"({n_steps})")
+    records = {"record_every": curve_every} if curve else {}
     targets, measured = [], []
     for seed in seeds:
         data = derksen_scene(DerksenCase(**{**case, "precision": precision}), seed=seed, cache_dir=cache_dir)
@@ -47,11 +60,14 @@ def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: 
         scene = load_scene(data, [f"run.duration={n_steps * dt}", f"run.record_interval={n_steps * dt}", *overrides])
         sim = build(scene)
         groups = particle_groups(scene)
-        probe = make_target(sim, groups, n_steps, depth=0.0, angle=0.0, name=f"seed {seed}")
+        probe = make_target(sim, groups, n_steps, depth=0.0, angle=0.0, name=f"seed {seed}",
+                            **({"curve": np.zeros(n_steps // curve_every), **records} if curve else {}))
         sim_out = evaluate_observables(theta_of(parameters, true_values, probe.config.dtype), probe, parameters)
         values = {"depth": float(sim_out["depth"]), "angle": float(sim_out["angle"])}
+        if curve:
+            values["curve"] = np.asarray(sim_out["curve"], float).tolist()
         kw = {o: values[o] for o in observe}
         kw.update({f"{o}_sigma": sigma[o] for o in observe})
-        targets.append(make_target(sim, groups, n_steps, name=f"seed {seed}", **kw))
+        targets.append(make_target(sim, groups, n_steps, name=f"seed {seed}", **kw, **records))
         measured.append(values)
     return targets, measured
