@@ -1,4 +1,4 @@
-"""Calibration benchmark (issue 6): depth s(μ_bb) against the AD slope for hard and smoothed friction
+"""Calibration benchmark: depth s(μ_bb) against the AD slope for hard and smoothed friction
 over several bed realizations, a twin-experiment fit of μ_bb, and the time and memory of forward- and
 reverse-mode gradients against a forward run (dry and wet).
 

@@ -1,4 +1,4 @@
-"""Fluid benchmark of issue 2: jaxbed's MLUPS, a plain-roll baseline, the memory bandwidth, and — in the
+"""Fluid benchmark: jaxbed's MLUPS, a plain-roll baseline, the memory bandwidth, and — in the
 same run — XLB and lbmpy on the same lattice and sizes, with the ratios.
 
     python benchmarks/fluid.py [--sizes 64 96 128] [--json fluid.json] [--third-party-python PY]

@@ -1,4 +1,4 @@
-"""The paper's base case at d_b = 16 Δx on one GPU, in calls of at most ~10 minutes (issue 5).
+"""The paper's base case at d_b = 16 Δx on one GPU, in calls of at most ~10 minutes.
 
     python benchmarks/gpu_base_case.py [--scene base_case] [--set key=value ...] [--dir gpu_base_case]
                                        [--max-wall 540]

@@ -1,4 +1,4 @@
-"""Reduced-scale reproduction of Derksen's trends (issue 5): depth and final angle against μ (vertical
+"""Reduced-scale reproduction of Derksen's trends: depth and final angle against μ (vertical
 cylinder) and γ (horizontal cylinder), with bed realizations of one case, from `reduced_base_case`.
 
     python benchmarks/reproduction.py [--cases ...] [--seeds 0] [--extra-seeds 1 2] [--steps N]

@@ -1,4 +1,4 @@
-"""Stability map (issue 7): for each collision operator, stable/unstable and the error over τ × Mach
+"""Stability map: for each collision operator, stable/unstable and the error over τ × Mach
 (Taylor–Green), particle density ratio (a settling sphere) and friction × contact stiffness (a dry bed),
 each at two resolutions.
 

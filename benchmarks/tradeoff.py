@@ -1,4 +1,4 @@
-"""Speed–accuracy trade-off of every numerical knob (issue 7 deliverable 1): the error against a
+"""Speed–accuracy trade-off of every numerical knob: the error against a
 reference, the run time (compile apart) and the peak memory on the Stokes drag of a periodic sphere
 array, a settling sphere and the reduced Derksen scene (derksen_mini), with a Pareto plot.
 

@@ -1,4 +1,4 @@
-"""Validation run (issue 3): heavy sphere settling, Uhlmann & Dušek (2014) Ga = 144, ρ_p/ρ = 1.5.
+"""Validation run: heavy sphere settling, Uhlmann & Dušek (2014) Ga = 144, ρ_p/ρ = 1.5.
 
     python benchmarks/uhlmann_dusek.py --diameter 12 [--diameter 16] [--steps N] [--height H] [--json out.json]
 

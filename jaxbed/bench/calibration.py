@@ -231,7 +231,7 @@ def cost(steps_dry, steps_wet, cache, modes=("forward", "reverse"), scenes=("dry
          names=("mu_bb",)) -> list:
     """Rows of time and temporary memory of every case against the forward run; with several parameters
     `names` the gradient cases give all their derivatives at once, and `time_ratio_per_parameter` divides
-    their time ratio by the number of parameters (the issue's "time per parameter")."""
+    their time ratio by the number of parameters (the cost per parameter)."""
     rows = []
     for dry, steps in [(d, n) for d, n in ((True, steps_dry), (False, steps_wet)) if ("dry" if d else "wet") in scenes]:
         params, targets, _ = _targets((0,), steps, dry=dry, cache=cache, names=names)
