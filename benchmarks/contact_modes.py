@@ -1,7 +1,8 @@
 """The two contact modes side by side: force against overlap, lubrication against the analytic Nguyen–Ladd
-law, the static compression under one bed particle's net weight, and the cost of one contact evaluation.
+law, the force at a fixed gap against a lateral offset, the static compression under one bed particle's net
+weight, and the cost of one contact evaluation.
 
-    python benchmarks/contact_modes.py [--d 6] [--out contact_modes.json] [--quick]
+    python benchmarks/contact_modes.py [--d 6] [--out contact_modes.json] [--quick] [--lateral-only]
     python benchmarks/contact_modes.py --coupled reduced_base_case --bed-cache DIR [--out f.json]
 
 Lattice units, float64, no fluid (the contact kernels alone). The stiffness is the paper's weight rule
@@ -77,6 +78,40 @@ def force_curves(d, k, gaps):
             f = {m: float(_loads(kinds, dia, ell, x, np.stack(q), np.zeros_like(x), cp, m, walls=wall)[-1, 2])
                  for m in MODES}
             rows.append({"gap": g, **f})
+        out[name] = rows
+    return out
+
+
+def lateral_offsets(d, k, gap, fractions):
+    """Force at a fixed surface gap as the upper body moves sideways, per mode: the sphere on a sphere moved
+    around it (its centre at lateral offset x = f·d from the lower one's axis, centre distance d + gap kept),
+    and the sphere over the alien-like cylinder's side moved along the cylinder's axis (y = f·ℓ/2, the
+    end at f = 1). Returns the force along the centre line (the normal), its magnitude and the angle between
+    the force and the normal, in degrees."""
+    cp = ContactParams.create(stiffness=k, friction=0.0, viscosity=0.0, dtype=F64)
+    configs = pair_configurations(d)
+    out = {}
+    for name, axis_len in (("sphere-sphere", None), ("sphere-cylinder side", 4 * d)):
+        kinds, dia, ell, pos, q = configs[name]
+        rows = []
+        for frac in fractions:
+            x = np.asarray(pos(gap), float)
+            if axis_len is None:
+                dist = d + gap
+                off = frac * d
+                x[1] = x[0] + [off, 0.0, math.sqrt(dist**2 - off**2)]
+                normal = (x[1] - x[0]) / dist
+            else:
+                x[1, 1] += frac * 0.5 * axis_len  # the lying cylinder's axis is along y
+                normal = np.array([0.0, 0.0, 1.0])
+            row = {"fraction": frac}
+            for m in MODES:
+                f = _loads(kinds, dia, ell, x, np.stack(q), np.zeros_like(x), cp, m)[-1]
+                mag = float(np.linalg.norm(f))
+                along = float(f @ normal)
+                angle = math.degrees(math.acos(max(-1.0, min(1.0, along / mag)))) if mag > 0 else float("nan")
+                row[m] = {"normal": along, "magnitude": mag, "angle_deg": angle}
+            rows.append(row)
         out[name] = rows
     return out
 
@@ -181,6 +216,7 @@ def main(argv=None):
     ap.add_argument("--d", type=float, default=6.0, help="bed sphere diameter [cells] (default 6)")
     ap.add_argument("--out", default="contact_modes.json")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--lateral-only", action="store_true", help="only the force against a lateral offset")
     ap.add_argument("--coupled", metavar="SCENE", help="only the coupled step cost of this built-in scene per mode")
     ap.add_argument("--bed-cache", default="bed-cache", help="bed cache folder for --coupled")
     a = ap.parse_args(argv)
@@ -197,8 +233,18 @@ def main(argv=None):
     weight = (1.1 - 1.0) * math.pi / 6 * d**3 * g
     gaps = [0.08, 0.05, 0.0] if a.quick else [0.09, 0.08, 0.06, 0.04, 0.02, 0.0, -0.02, -0.05]
     t0 = time.perf_counter()
+    if a.lateral_only:
+        result = {"d_cells": d, "stiffness": k, "lateral": lateral_offsets(d, k, 0.05, [0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0]),
+                  "machine": "2-core CPU (jax CPU backend)", "jax": jax.__version__,
+                  "wall_s": time.perf_counter() - t0}
+        with open(a.out, "w") as fh:
+            json.dump(result, fh, indent=1)
+        print(json.dumps(result["lateral"], indent=1))
+        return
     result = {"d_cells": d, "stiffness": k, "weight": weight,
               "force_curves": force_curves(d, k, gaps),
+              "lateral": lateral_offsets(d, k, 0.05, [0.0, 0.25, 0.5] if a.quick else
+                                         [0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0]),
               "lubrication": lubrication_ratio(d, [0.8, 0.5, 0.2] if a.quick else [0.9, 0.7, 0.5, 0.3, 0.2, 0.15]),
               "resting_compression": resting_compression(d, k, weight, 2 if a.quick else 8),
               "cost": contact_cost(d, 3 if a.quick else 5, 3 if a.quick else 5),
@@ -211,6 +257,13 @@ def main(argv=None):
         for r in rows:
             ratio = r["marker_pair"] / r["analytic"] if r["analytic"] else float("nan")
             print(f"  gap {r['gap']:+.3f}: analytic {r['analytic']:.4g}  marker_pair {r['marker_pair']:.4g}  ({ratio:.3g}x)")
+    for name, rows in result["lateral"].items():
+        print(f"{name}, gap 0.05, lateral offset (fraction):")
+        for r in rows:
+            mp, an = r["marker_pair"], r["analytic"]
+            print(f"  {r['fraction']:.2f}: analytic {an['normal']:.4g}  marker_pair {mp['normal']:.4g} "
+                  f"({mp['normal'] / an['normal'] if an['normal'] else float('nan'):.3g}x), "
+                  f"force {mp['angle_deg']:.1f} deg off the normal")
     print("lubrication (marker_pair / analytic):", [(r["pair"], r["gap"], round(r["ratio"], 2))
                                                  for r in result["lubrication"]])
     rc = result["resting_compression"]

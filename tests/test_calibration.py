@@ -318,6 +318,21 @@ def test_least_squares_twin_fits_come_within_two_percent_in_at_most_eight_evalua
         assert abs(row["fitted"] / 0.3 - 1) < 0.02, row
 
 
+@pytest.mark.slow
+def test_two_parameter_twin_fit_comes_within_five_percent_in_at_most_twelve_evaluations(tmp_path):
+    """Issue 32's two-parameter acceptance (`jaxbed bench calibration --parts study_two`, dry `derksen_twin`,
+    beds 0 and 1, 3000 steps): depth and z_a(t) every 300 steps of the vertical and the horizontal release,
+    simulated at (μ_bb, μ_ab) = (0.3, 0.2); Levenberg–Marquardt from (0.45, 0.4) has both within 5 % by its
+    12th evaluation (about 15 minutes on 2 cores)."""
+    from jaxbed.bench.calibration import study_two
+
+    with jax.enable_x64(True):
+        rows = study_two((0, 1), 3000, str(tmp_path / "beds"), truths=((0.3, 0.2),), starts=((0.45, 0.4),))
+    (row,) = rows
+    assert row["first_within"] is not None and row["first_within"] <= 12, row["history"]
+    assert all(abs(v / t - 1) < 0.05 for v, t in zip(row["fitted"], row["truth"])), row
+
+
 def test_batched_realizations_match_the_loop():
     """Two realizations sharing a Config, vmapped (`fit(batch=True)`), give the loop's residuals and Jacobian."""
     from jaxbed.calibration.fitting import _batches, evaluate_batch
