@@ -21,6 +21,7 @@ from jaxbed.calibration import (
     finite_difference,
     fit,
     gauss_newton,
+    make_mode,
     make_target,
     read_log,
     theta_of,
@@ -289,6 +290,18 @@ def test_twin_experiment_recovers_bed_friction_from_two_realizations(tmp_path):
     assert abs(measured[0]["depth"] - measured[1]["depth"]) < 0.5  # two realizations of one bed
     result = fit(targets, parameters, iterations=30, progress=False)
     assert abs(result.values["mu_bb"] / 0.25 - 1) < 0.10, result.history
+
+
+def test_the_automatic_gradient_mode_is_forward_for_few_parameters_and_reverse_for_many():
+    from jaxbed.calibration import AutoMode
+
+    auto = make_mode("auto", stored_states=7)
+    assert isinstance(auto, AutoMode) and isinstance(make_mode("forward"), ForwardMode)
+    assert isinstance(auto.resolve(2, 10), ForwardMode)  # 2 tangents are cheaper than 10 adjoints
+    assert isinstance(auto.resolve(2, 2), ForwardMode)
+    assert auto.resolve(5, 2) == ReverseMode(7)  # many parameters, few residuals: reverse, with its budget
+    with pytest.raises(ValueError, match="valid: auto, forward, reverse"):
+        make_mode("sideways")
 
 
 def test_twin_observables_are_checked_before_anything_is_built(tmp_path):

@@ -12,8 +12,8 @@ learning_rate = 0.1                           # adam | sgd: on the unconstrained
 schedule = "cosine"                           # adam | sgd: cosine (decay to 0 over the iterations) | constant
 
 [gradient]
-mode = "forward"                              # forward | reverse
-stored_states = 30                            # reverse mode: most checkpoint States held at once (omit: one per step)
+mode = "auto"                                 # auto (forward while parameters <= residuals, else reverse) | forward | reverse
+stored_states = 30                            # reverse (and auto) mode: most checkpoint States held at once (omit: one per step)
 batch = false                                 # vmap realizations that share a Config
 
 [output]                                      # paths relative to the calibration file
@@ -145,7 +145,7 @@ def read_calibration(path) -> Calibration:
     if stored is not None:
         stored = _number(grad, "stored_states", None, "gradient", ge=1, integer=True)
     try:
-        mode = make_mode(grad.get("mode", "forward"), stored)
+        mode = make_mode(grad.get("mode", "auto"), stored)
     except ValueError as err:
         raise SceneError(f"calibration {err}") from None
     out = data.get("output", {})

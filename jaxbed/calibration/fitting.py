@@ -30,7 +30,7 @@ import optax
 from tqdm.auto import tqdm
 
 from ..system import check_compatible
-from .gradients import ForwardMode, GradientMode
+from .gradients import AutoMode, ForwardMode, GradientMode
 from .parameters import FitParameter, apply_parameter
 from .targets import Target, residuals, simulated
 
@@ -279,7 +279,8 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
                GradientTransformation on θ (e.g. `optax.adam(0.1)`, for many parameters)
     iterations the most steps (the loss is evaluated at most iterations + 1 times); a least-squares
                optimiser stops earlier by its own rules (`LevenbergMarquardt.converged`)
-    mode       ForwardMode() (default) or ReverseMode(stored_states=...)
+    mode       ForwardMode() (default), ReverseMode(stored_states=...), or AutoMode(stored_states=...):
+               forward while the parameters are no more than the residuals, else reverse
     batch      vmap realizations that share a Config (memory × realizations; see `evaluate_batch`)
     tolerance  stop early once the loss is below it
     log        a CSV path: one row per evaluation (iteration, loss, wall time, values, gradients)
@@ -287,6 +288,8 @@ def fit(targets, parameters, *, optimiser=None, iterations: int = 30, mode: Grad
     """
     targets, parameters = tuple(targets), tuple(parameters)
     _check(targets, parameters, mode)
+    if isinstance(mode, AutoMode):
+        mode = mode.resolve(len(parameters), sum(t.n_residuals for t in targets))
     dtype = targets[0].config.dtype
     theta = jnp.asarray([p.to_unconstrained(p.initial) for p in parameters], dtype)
     check_capacity(theta, targets, parameters, " at the start values")

@@ -15,6 +15,7 @@ parameters: the gradient of the loss ½|r|² is Jᵀr and the Gauss–Newton cur
                   parameters and few residuals.
                   The checkpointed policies run the regularized collision with its hand-written
                   adjoint (`fluid.adjoint`; `hand_adjoint=False`: JAX's own differentiation).
+    AutoMode      forward mode while P ≤ R, else reverse mode: resolved by `fit` from the targets.
 """
 
 from __future__ import annotations
@@ -83,11 +84,34 @@ class ReverseMode(GradientMode):
         return _residuals_and(jax.jacrev, fn, theta)
 
 
-MODES = {"forward": ForwardMode, "reverse": ReverseMode}
+@dataclass(frozen=True)
+class AutoMode(GradientMode):
+    """The cheaper of the two for the problem at hand, chosen by `fit` once the targets are known
+    (`resolve`): forward mode while the P parameters are no more than the R residuals (P tangent
+    passes against R adjoint passes, each about one forward run), reverse mode (with `stored_states`)
+    otherwise. Until then it answers as the reverse mode would, so that a stored-States budget too small
+    for a horizon is refused before anything runs."""
+
+    stored_states: int | None = None
+
+    def resolve(self, n_parameters: int, n_residuals: int) -> GradientMode:
+        return ForwardMode() if n_parameters <= n_residuals else ReverseMode(self.stored_states)
+
+    def scan_policy(self, n_steps):
+        return ReverseMode(self.stored_states).scan_policy(n_steps)
+
+    def residuals_and_jacobian(self, fn, theta):
+        raise TypeError("AutoMode: resolve(n_parameters, n_residuals) to a forward or reverse mode first")
+
+
+MODES = {"auto": AutoMode, "forward": ForwardMode, "reverse": ReverseMode}
 
 
 def make_mode(name: str, stored_states: int | None = None) -> GradientMode:
-    """A mode by its name in a calibration file: "forward" or "reverse" (with `stored_states`)."""
+    """A mode by its name in a calibration file: "auto" (forward while the parameters are no more than
+    the residuals, else reverse), "forward" or "reverse" (reverse and auto with `stored_states`)."""
     if name not in MODES:
         raise ValueError(f"gradient.mode = {name!r}; valid: {', '.join(MODES)}")
-    return ForwardMode() if name == "forward" else ReverseMode(stored_states)
+    if name == "forward":
+        return ForwardMode()
+    return ReverseMode(stored_states) if name == "reverse" else AutoMode(stored_states)
