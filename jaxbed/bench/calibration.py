@@ -332,7 +332,7 @@ def markdown(report) -> str:
 
 
 def _pair(text: str) -> tuple:
-    """"0.3,0.2" -> (0.3, 0.2), two friction coefficients in [0, 1]."""
+    """"0.3,0.2" -> (0.3, 0.2): two friction coefficients, each in (0, 1)."""
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError:

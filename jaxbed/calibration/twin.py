@@ -44,8 +44,7 @@ def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: 
     Returns (targets, measured values)."""
     parameters = tuple(parameters)
     sigma = {"depth": 0.05, "angle": 2.0, "curve": 0.05, **(sigma or {})}
-    unknown = sorted(set(observe) - set(sigma))
-    if unknown or not observe:
+    if not observe or not set(observe) <= {"depth", "angle", "curve"}:
         raise ValueError(f"twin_targets: observe = {list(observe)}; choose from depth, angle, curve")
     curve = "curve" in observe
     if curve and not 0 < curve_every <= n_steps:
