@@ -35,6 +35,7 @@ from jaxbed.system import dry_simulation  # noqa: E402
 
 F64 = jnp.float64
 MODES = ("analytic", "marker_pair")
+LATERAL_FRACTIONS = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0)  # lateral offsets of `lateral_offsets`
 
 
 def _loads(kinds, d, ell, x, q, v, cp, mode, walls=()):
@@ -234,7 +235,7 @@ def main(argv=None):
     gaps = [0.08, 0.05, 0.0] if a.quick else [0.09, 0.08, 0.06, 0.04, 0.02, 0.0, -0.02, -0.05]
     t0 = time.perf_counter()
     if a.lateral_only:
-        result = {"d_cells": d, "stiffness": k, "lateral": lateral_offsets(d, k, 0.05, [0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0]),
+        result = {"d_cells": d, "stiffness": k, "lateral": lateral_offsets(d, k, 0.05, LATERAL_FRACTIONS),
                   "machine": "2-core CPU (jax CPU backend)", "jax": jax.__version__,
                   "wall_s": time.perf_counter() - t0}
         with open(a.out, "w") as fh:
@@ -243,8 +244,7 @@ def main(argv=None):
         return
     result = {"d_cells": d, "stiffness": k, "weight": weight,
               "force_curves": force_curves(d, k, gaps),
-              "lateral": lateral_offsets(d, k, 0.05, [0.0, 0.25, 0.5] if a.quick else
-                                         [0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 1.0]),
+              "lateral": lateral_offsets(d, k, 0.05, (0.0, 0.5, 1.0) if a.quick else LATERAL_FRACTIONS),
               "lubrication": lubrication_ratio(d, [0.8, 0.5, 0.2] if a.quick else [0.9, 0.7, 0.5, 0.3, 0.2, 0.15]),
               "resting_compression": resting_compression(d, k, weight, 2 if a.quick else 8),
               "cost": contact_cost(d, 3 if a.quick else 5, 3 if a.quick else 5),

@@ -75,29 +75,19 @@ def _peak_memory() -> dict:
             "memory_source": "host ru_maxrss (no device allocator statistics)"}
 
 
-def _median_s(fn, args, repeats: int) -> float:
-    import jax
-    import numpy as np
-
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
-
-
 # ------------------------------------------------------------------------------------------ the parts
 def part_bandwidth(sizes: dict) -> dict:
     """Device bandwidth of a streaming kernel y = x + 1 (one read, one write per element)."""
     import jax
     import jax.numpy as jnp
+    import numpy as np
+
+    from jaxbed.bench.coupled import interleaved_ms
 
     n = int(sizes["bandwidth_gib"] * 2**30 // 4)
     x = jnp.ones(n, jnp.float32)
     add = jax.jit(lambda a: a + 1.0)
-    jax.block_until_ready(add(x))
-    seconds = _median_s(add, (x,), 10)
+    seconds = float(np.median(interleaved_ms([(add, (x,))], 1, 10))) / 1e3
     return {"array_GiB": sizes["bandwidth_gib"], "GBps": 2 * 4 * n / seconds / 1e9, "seconds": seconds}
 
 
@@ -138,6 +128,7 @@ def part_base_case(sizes: dict, bed_cache: Path) -> dict:
     import numpy as np
     from jax import lax
 
+    from jaxbed.bench.coupled import interleaved_ms
     from jaxbed.build import build, build_config
     from jaxbed.params import Params
     from jaxbed.rollout import advance
@@ -157,20 +148,20 @@ def part_base_case(sizes: dict, bed_cache: Path) -> dict:
     t = time.perf_counter()
     out = jax.block_until_ready(coupled(sim.state, sim.params))
     compile_s = time.perf_counter() - t
-    step_s = _median_s(coupled, (sim.state, sim.params), b["repeats"]) / n
     finite = bool(jax.numpy.all(jax.numpy.isfinite(out.particles.position)))
     memory = _peak_memory()
     fluid_config = build_config(scene)
     fluid_params = Params.create(scene.tau, dtype=fluid_config.dtype)
     fluid_state = initial_state(fluid_config)
     fluid = jax.jit(lambda s, p: lax.scan(lambda s, _: (step(s, p, fluid_config), None), s, None, length=n)[0])
-    jax.block_until_ready(fluid(fluid_state, fluid_params))
-    fluid_s = _median_s(fluid, (fluid_state, fluid_params), b["repeats"]) / n
+    # the coupled and the fluid-only scans timed in turn, so that a drift of the machine hits both alike
+    ms = interleaved_ms([(coupled, (sim.state, sim.params)), (fluid, (fluid_state, fluid_params))], n, b["repeats"])
+    step_s, fluid_s = (float(v) / 1e3 for v in np.median(ms, axis=0))
     nodes = int(np.prod(scene.shape))
     return {"scene": scene.name, "shape": list(scene.shape), "particles": len(scene.particles),
             "markers": int(sim.params.markers.owner.shape[0]), "bed_prepare_s": bed_s, "build_s": build_s,
             "compile_s": compile_s, "steps": n, "step_s": step_s, "fluid_step_s": fluid_s,
-            "ratio": step_s / fluid_s, "coupled_mlups": nodes / step_s / 1e6, "finite": finite,
+            "ratio": float(np.median(ms[:, 0] / ms[:, 1])), "coupled_mlups": nodes / step_s / 1e6, "finite": finite,
             "run_steps": scene.n_steps, "projected_run_h": scene.n_steps * step_s / 3600, **memory}
 
 
@@ -181,6 +172,7 @@ def part_gradient(sizes: dict) -> dict:
     import jax.numpy as jnp
     import numpy as np
 
+    from jaxbed.bench.coupled import interleaved_ms
     from jaxbed.config import Config
     from jaxbed.fluid import Regularized
     from jaxbed.params import Params
@@ -210,19 +202,19 @@ def part_gradient(sizes: dict) -> dict:
     t = time.perf_counter()
     value = float(forward(rho))
     forward_compile_s = time.perf_counter() - t
-    forward_s = _median_s(forward, (rho,), 3)
-    forward_memory = _peak_memory()
+    forward_memory = _peak_memory()  # before the reverse pass has run: the forward run's own peak
     grad = jax.jit(jax.grad(mean_height))
     t = time.perf_counter()
     gradient = float(grad(rho))
     grad_compile_s = time.perf_counter() - t
-    grad_s = _median_s(grad, (rho,), 3)
     grad_memory = _peak_memory()
+    seconds = interleaved_ms([(forward, (rho,)), (grad, (rho,))], 1, 3) / 1e3  # (repeats, 2), in turn
+    forward_s, grad_s = (float(v) for v in np.median(seconds, axis=0))
     h = 0.05
     central = (float(forward(rho + h)) - float(forward(rho - h))) / (2 * h)
     return {"shape": list(shape), "spheres": len(pos), "markers": int(params.markers.owner.shape[0]), "steps": n,
             "loss": value, "gradient": gradient, "central_difference": central, "finite": bool(np.isfinite(gradient)),
-            "forward_s": forward_s, "gradient_s": grad_s, "gradient_over_forward": grad_s / forward_s,
+            "forward_s": forward_s, "gradient_s": grad_s, "gradient_over_forward": float(np.median(seconds[:, 1] / seconds[:, 0])),
             "forward_compile_s": forward_compile_s, "gradient_compile_s": grad_compile_s,
             "forward_peak_GiB": forward_memory["peak_GiB"], "gradient_peak_GiB": grad_memory["peak_GiB"],
             "memory_source": grad_memory["memory_source"]}
@@ -233,8 +225,10 @@ def run_part(name: str, mini: bool, bed_cache: Path) -> dict:
     import jax
 
     sizes = SIZES[mini]
-    fn = globals()[f"part_{name}"]
-    result = fn(sizes, bed_cache) if name == "base_case" else fn(sizes)
+    parts = {"bandwidth": part_bandwidth, "fluid_f32": part_fluid_f32, "coupled": part_coupled,
+             "base_case": lambda sz: part_base_case(sz, bed_cache), "gradient": part_gradient,
+             "fluid_f64": part_fluid_f64}
+    result = parts[name](sizes)
     return {"device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
             "backend": jax.default_backend(), "jax": jax.__version__, **result}
 

@@ -147,9 +147,11 @@ def twin(seeds, steps, cache, iterations=30) -> dict:
     return out
 
 
-def _first_within(history, name, truth, rtol):
-    """1-based number of the first evaluation whose `name` lies within `rtol` of `truth`, or None."""
-    return next((k + 1 for k, r in enumerate(history) if abs(r[name] / truth - 1.0) < rtol), None)
+def _first_within(history, truths: dict, rtol):
+    """1-based number of the first evaluation at which every parameter of `truths` ({name: value}) lies within
+    `rtol` of its value, or None."""
+    return next((k + 1 for k, r in enumerate(history)
+                 if all(abs(r[n] / v - 1.0) < rtol for n, v in truths.items())), None)
 
 
 def study(seeds, steps, cache, truths, starts, optimisers=("levenberg_marquardt", "adam"), adam_seeds=None,
@@ -172,7 +174,7 @@ def study(seeds, steps, cache, truths, starts, optimisers=("levenberg_marquardt"
                     else:
                         opt, iterations = LevenbergMarquardt(), lm_evaluations - 1
                     result = fit(targets, params, optimiser=opt, iterations=iterations, progress=False)
-                    within = _first_within(result.history, "mu_bb", truth, rtol)
+                    within = _first_within(result.history, {"mu_bb": truth}, rtol)
                     row = {"seed": seed, "truth": truth, "start": start, "optimiser": name,
                            "measured_depth": measured[0]["depth"], "fitted": result.values["mu_bb"],
                            "evaluations": result.evaluations, "first_within": within, "rtol": rtol,
@@ -188,9 +190,9 @@ def study_two(seeds, steps, cache, truths, starts, orientations=("vertical", "ho
               rtol=0.05, evaluations=12) -> list:
     """Joint twin fits of (μ_bb, μ_ab) (module docstring): one row per (truth, start)."""
     names = ("mu_bb", "mu_ab")
+    probe = tuple(FitParameter(n, 0.3, 0.0, 1.0) for n in names)  # the names and bounds; its start is not used
     rows = []
     for truth in truths:
-        probe = tuple(FitParameter(n, 0.3, 0.0, 1.0) for n in names)
         targets, measured = [], []
         for orientation in orientations:
             tg, me = twin_targets({**TWIN_CASE, "orientation": orientation}, probe, list(truth), seeds=seeds,
@@ -201,8 +203,7 @@ def study_two(seeds, steps, cache, truths, starts, orientations=("vertical", "ho
         for start in starts:
             params = tuple(FitParameter(n, v, 0.0, 1.0) for n, v in zip(names, start))
             result = fit(targets, params, optimiser=LevenbergMarquardt(), iterations=evaluations - 1, progress=False)
-            within = next((k + 1 for k, r in enumerate(result.history)
-                           if all(abs(r[n] / v - 1.0) < rtol for n, v in zip(names, truth))), None)
+            within = _first_within(result.history, dict(zip(names, truth)), rtol)
             row = {"truth": list(truth), "start": list(start), "orientations": list(orientations), "seeds": list(seeds),
                    "curve_every": curve_every, "measured": measured, "fitted": [result.values[n] for n in names],
                    "sigma": [result.sigma[n] for n in names], "loss": result.loss, "evaluations": result.evaluations,

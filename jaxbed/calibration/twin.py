@@ -51,6 +51,7 @@ def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: 
         raise ValueError(f"twin_targets: curve_every = {curve_every}; a curve needs 0 < curve_every <= n_steps "
                          f"({n_steps})")
     records = {"record_every": curve_every} if curve else {}
+    probe_curve = {"curve": np.zeros(n_steps // curve_every), **records} if curve else {}  # placeholder values
     targets, measured = [], []
     for seed in seeds:
         data = derksen_scene(DerksenCase(**{**case, "precision": precision}), seed=seed, cache_dir=cache_dir)
@@ -59,8 +60,7 @@ def twin_targets(case: dict, parameters, true_values, *, seeds=(0, 1), n_steps: 
         scene = load_scene(data, [f"run.duration={n_steps * dt}", f"run.record_interval={n_steps * dt}", *overrides])
         sim = build(scene)
         groups = particle_groups(scene)
-        probe = make_target(sim, groups, n_steps, depth=0.0, angle=0.0, name=f"seed {seed}",
-                            **({"curve": np.zeros(n_steps // curve_every), **records} if curve else {}))
+        probe = make_target(sim, groups, n_steps, depth=0.0, angle=0.0, name=f"seed {seed}", **probe_curve)
         sim_out = evaluate_observables(theta_of(parameters, true_values, probe.config.dtype), probe, parameters)
         values = {"depth": float(sim_out["depth"]), "angle": float(sim_out["angle"])}
         if curve:
