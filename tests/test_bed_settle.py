@@ -15,6 +15,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from jaxbed.bed import (
+    BedSpec,
     Shake,
     bulk_packing_fraction,
     cylinder_bed_sphere_diameter,
@@ -97,7 +98,7 @@ def test_small_dry_bed_comes_to_rest_without_deep_overlaps():
 
 def test_prepare_bed_metrics_and_cache(tmp_path):
     kw = dict(lateral_db=(5, 5), gravity=1e-3, seed=0, max_steps=20_000)
-    bed = prepare_bed(200, D, cache_dir=tmp_path, **kw)
+    bed = prepare_bed(BedSpec(200, D, **kw), cache_dir=tmp_path)
     assert bed.settle is not None and bed.converged and bed.path is not None
     assert bed.box[:2] == (20, 20) and bed.box[2] >= bed.positions[:, 2].max() + 0.5 * D
     # fixed: centres below 1.5 d_b before settling; the free ones above it came down by the bed's compression only
@@ -105,7 +106,7 @@ def test_prepare_bed_metrics_and_cache(tmp_path):
     assert np.all(bed.positions[~bed.fixed, 2] > 1.5 * D - 0.5)
     assert bed.z_bs == pytest.approx(surface_height(bed.positions, ~bed.fixed))
     assert 0.5 < bed.phi_bulk < 0.75 and 4.0 < bed.coordination < 8.0
-    again = prepare_bed(200, D, cache_dir=tmp_path, **kw)  # read back, not re-run
+    again = prepare_bed(BedSpec(200, D, **kw), cache_dir=tmp_path)  # read back, not re-run
     assert again.settle is None and again.path == bed.path
     np.testing.assert_array_equal(again.positions, bed.positions)
     np.testing.assert_array_equal(again.fixed, bed.fixed)
@@ -115,7 +116,11 @@ def test_prepare_bed_metrics_and_cache(tmp_path):
     assert props.n == 200 and bool(jnp.all(props.fixed == jnp.asarray(bed.fixed)))
     assert state.position.shape == (200, 3)
     with pytest.raises(ValueError, match="shape"):
-        prepare_bed(200, D, shape="cube", **kw)
+        BedSpec(200, D, shape="cube", **kw)
+    with pytest.raises(ValueError, match="tau > 0.5"):
+        BedSpec(200, D, settling="wet", **kw)
+    with pytest.raises(TypeError, match="BedSpec"):
+        prepare_bed(200)
 
 
 def test_shaking_adds_a_sinusoidal_horizontal_acceleration():
@@ -147,7 +152,7 @@ def test_dry_bed_of_2000_spheres_rests_with_random_packing_fraction():
     compression in the bulk slab is a few per cent of d_b, so φ is also measured at the mean centre
     distance d_eff of the contacting pairs there, where those contacts would just touch.
     """
-    bed = prepare_bed(2000, D, (16, 16), gravity=1e-3, seed=1, max_steps=40_000)
+    bed = prepare_bed(BedSpec(2000, D, (16, 16), gravity=1e-3, seed=1, max_steps=40_000))
     print(f"\n2000 spheres: z_bs = {bed.z_bs / D:.2f} d_b, phi_bulk = {bed.phi_bulk:.4f}, Z = {bed.coordination:.2f}, "
           f"steps = {bed.steps}, {bed.seconds:.1f} s, converged {bed.converged}")
     assert bed.converged
@@ -232,7 +237,7 @@ def test_cylinder_bed_comes_to_rest():
     speed below the settling threshold 10⁻³√(g d_b) within 6000 steps. (With the deepest-marker contact
     point and normal the bed kept jittering at 3–7·10⁻⁴, ten times the threshold, after 3·10⁴ steps.)"""
     g = 1e-3
-    bed = prepare_bed(36, D, (4, 4), phi=0.55, gravity=g, shape="cylinder", seed=0, max_steps=6000)
+    bed = prepare_bed(BedSpec(36, D, (4, 4), phi=0.55, gravity=g, shape="cylinder", seed=0, max_steps=6000))
     res = bed.settle
     print(f"\n36 cylinders: z_bs = {bed.z_bs / D:.2f} d_b, {bed.steps} steps, {bed.seconds:.1f} s, final max |u| "
           f"{res.max_speed[-1]:.2e} (tol {res.speed_tol:.1e}), converged {bed.converged}")

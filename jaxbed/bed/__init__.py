@@ -25,7 +25,7 @@ from .packing import (
     random_quaternions,
     replace_by_cylinders,
 )
-from .settle import (BedPreparationError, PreparedBed, SettleResult, Shake, contact_frequency, prepare_bed, settle_dry,
+from .settle import (BedPreparationError, BedSpec, PreparedBed, SettleResult, Shake, contact_frequency, prepare_bed, settle_dry,
                      settle_wet)
 from .store import Bed, load_bed, save_bed
 
@@ -38,7 +38,7 @@ __all__ = [
     "bond_order_q6", "bulk_packing_fraction", "coordination_number", "max_overlap", "packing_fraction",
     "surface_height",
     # settle
-    "BedPreparationError", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry",
+    "BedPreparationError", "BedSpec", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry",
     "settle_wet",
     # store
     "Bed", "load_bed", "save_bed",

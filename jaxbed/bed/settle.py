@@ -313,70 +313,144 @@ def _from_file(path) -> PreparedBed:
                        bool(a["converged"]), float(a["seconds"]), None, path)
 
 
-def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, density_ratio: float = 1.1,
-                gravity: float = 3.36e-4, mu: float = 0.25, stiffness_rule: str = "text", phi: float = 0.6,
-                fixed_thickness: float = 1.5, seed: int = 0, shape: str = "sphere", shake=False,
-                damping=None, damping_ratio: float = 0.3, max_steps: int = 200_000, chunk: int = 500,
-                speed_tol=None, dtype=jnp.float32, progress: bool = False, cache_dir=None, settling: str = "dry",
-                tau=None, collision: str = "regularized", stiffness_factor: float = 1.0) -> PreparedBed:
-    """Grow, place, fix and settle (dry or wet) a bed of n spheres (or cylinders) of diameter d_b (lattice units).
+@dataclasses.dataclass(frozen=True)
+class BedSpec:
+    """What `prepare_bed` builds: a bed of n spheres (or cylinders) of diameter d_b (lattice units), every value
+    checked here, before anything runs.
 
-    lateral_db: (L_x, L_y) in d_b (rounded to whole lattice cells, periodic); height_db: domain
-    height n_z in d_b (default: the grown packing's height plus 2 d_b). density_ratio ρ_b/ρ,
-    gravity g (along −z), mu: μ between particles and with the walls; the stiffness is the weight rule of
-    the bed particle's own volume, `paper_stiffness(d_b, density_ratio, g, rule=stiffness_rule)` for spheres,
-    `paper_stiffness(d_c, ..., length=d_c)` for cylinders (the rule `Scene.contact_stiffness` applies to the
-    run), × stiffness_factor (the run's own factor, so that the bed starts at the overlaps of the run's
-    springs), the contact range δ₀ = 0.1.
+    Geometry: lateral_db (L_x, L_y) in d_b (rounded to whole lattice cells, periodic); height_db the domain
+    height n_z in d_b (None: the grown packing's height plus 2 d_b); phi the packing fraction the growth aims
+    for; fixed_thickness the bottom layer held fixed, in d_b; seed of the random packing (and orientations).
+    shape: "sphere", or "cylinder": spheres of √2·d_c (+ 0.4 δ₀), d_c = ℓ_c = (2/3)^⅓ d_b (the equal-volume
+    cylinder), grown to `phi`, each replaced by a randomly oriented cylinder (it fits inside its sphere),
+    settled with all free (the sphere packing is loose, φ_cyl ≈ 0.53 φ), then the bottom layer is fixed and
+    the rest settles again (both within max_steps together).
+    Physics: density_ratio ρ_b/ρ; gravity g (along −z, lattice units); mu the friction coefficient between
+    particles and with the walls; the stiffness is the paper's weight rule for the bed particle's own
+    volume (`stiffness`), × stiffness_factor (the run's own factor, so that the bed starts at the overlaps
+    of the run's springs), with the contact range δ₀ = 0.1.
+    Settling: settling "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
+    relaxation time `tau` with `collision`, no damping: faithful, slower); shake False, True (the paper's
+    amplitude g, period 20√(d_b/g), 5 cycles) or a `Shake` (dry only); damping γ per step (None:
+    2·damping_ratio·ω_c, `contact_frequency`); the settling stops once the fastest free particle is below
+    speed_tol (None: 10⁻³·√(g d)) at the end of a chunk of `chunk` steps, or after max_steps; dtype of the
+    simulation.
 
-    Spheres: grown (`grow_packing`, target `phi`) at diameter d_b + 0.4 δ₀ — the resting gap under one
-    weight — so that the springs start near equilibrium; placed on the floor z = 0; those with centres
-    below fixed_thickness·d_b held fixed; settled (`settle_dry`).
-    Cylinders (shape="cylinder"): spheres of √2·d_c (+ 0.4 δ₀), d_c = ℓ_c = (2/3)^⅓ d_b, grown to
-    `phi`, each replaced by a randomly oriented cylinder (it fits inside its sphere), settled with
-    all free (the sphere packing is loose, φ_cyl ≈ 0.53 φ), then the bottom layer is fixed and the
-    rest settles again (both within max_steps together).
-    shake: False, True (the paper's amplitude g, period 20√(d_b/g), 5 cycles) or a `Shake`.
-    damping: γ per step; default 2·damping_ratio·ω_c (`contact_frequency`), ≈ 0.019 at g = 3.36·10⁻⁴.
-    cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of all parameters
-    and read back (`load_bed`) on a later call with the same parameters.
-    settling: "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
-    relaxation time `tau` with `collision`, no damping: faithful, slower — every step carries the
-    fluid: 39 s against 7 s dry for 47 spheres at 6 cells per d_b on the 2-core CPU; not with shake).
+    In dry settling a particle out of contact falls at the damping's terminal speed g(1 − ρ/ρ_b)/γ
+    (1.27·10⁻³ at the twin's g = 2.14·10⁻⁴, γ = 0.0153): a loose packing, such as the cylinders replacing
+    their spheres, takes the height it collapses by over that speed in steps (≈ 3·10⁴ steps for the twin's
+    85 cylinders, 4·4 d_b).
     """
-    if settling not in ("dry", "wet"):
-        raise ValueError(f"prepare_bed: settling must be 'dry' or 'wet', got {settling!r}")
-    if settling == "wet" and (tau is None or not tau > 0.5):
-        raise ValueError(f"prepare_bed: settling = 'wet' needs the fluid relaxation time tau > 0.5, got {tau!r}")
-    if settling == "wet" and shake:
-        raise ValueError("prepare_bed: shaking is implemented for dry settling only (settling = 'dry')")
-    if shape not in ("sphere", "cylinder"):
-        raise ValueError(f"prepare_bed: shape must be 'sphere' or 'cylinder', got {shape!r}")
-    if n < 11:
-        raise ValueError(f"prepare_bed: n = {n}; need more than 10 particles (z_bs uses the 10 highest)")
-    shake = Shake() if shake is True else (None if shake is False else shake)
-    dtype = jnp.dtype(dtype)
+
+    n: int
+    d_b: float
+    lateral_db: tuple = (8.0, 8.0)
+    height_db: float | None = None
+    density_ratio: float = 1.1
+    gravity: float = 3.36e-4
+    mu: float = 0.25
+    stiffness_rule: str = "text"
+    phi: float = 0.6
+    fixed_thickness: float = 1.5
+    seed: int = 0
+    shape: str = "sphere"
+    shake: bool | Shake = False
+    damping: float | None = None
+    damping_ratio: float = 0.3
+    max_steps: int = 200_000
+    chunk: int = 500
+    speed_tol: float | None = None
+    dtype: str = "float32"
+    settling: str = "dry"
+    tau: float | None = None
+    collision: str = "regularized"
+    stiffness_factor: float = 1.0
+
+    def __post_init__(self):
+        if self.settling not in ("dry", "wet"):
+            raise ValueError(f"BedSpec: settling must be 'dry' or 'wet', got {self.settling!r}")
+        if self.settling == "wet" and (self.tau is None or not self.tau > 0.5):
+            raise ValueError(f"BedSpec: settling = 'wet' needs the fluid relaxation time tau > 0.5, got {self.tau!r}")
+        if self.settling == "wet" and self.shake:
+            raise ValueError("BedSpec: shaking is implemented for dry settling only (settling = 'dry')")
+        if self.shape not in ("sphere", "cylinder"):
+            raise ValueError(f"BedSpec: shape must be 'sphere' or 'cylinder', got {self.shape!r}")
+        if self.n < 11:
+            raise ValueError(f"BedSpec: n = {self.n}; need more than 10 particles (z_bs uses the 10 highest)")
+        if not self.stiffness_factor > 0:
+            raise ValueError(f"BedSpec: stiffness_factor must be > 0, got {self.stiffness_factor!r}")
+        if self.chunk < 1 or self.max_steps < 1:
+            raise ValueError(f"BedSpec: chunk = {self.chunk} and max_steps = {self.max_steps} must be >= 1")
+        object.__setattr__(self, "dtype", jnp.dtype(self.dtype).name)
+        object.__setattr__(self, "lateral_db", tuple(float(v) for v in self.lateral_db))
+
     contact_range = 0.1
-    if not stiffness_factor > 0:
-        raise ValueError(f"prepare_bed: stiffness_factor must be > 0, got {stiffness_factor!r}")
-    cylinder = shape == "cylinder"
+    """δ₀ of the bed's contacts (lattice units), the paper's 0.1Δ."""
+
+    @property
+    def cylinder(self) -> bool:
+        return self.shape == "cylinder"
+
+    @property
+    def shake_spec(self) -> Shake | None:
+        """The `Shake` to apply, or None."""
+        return Shake() if self.shake is True else (None if self.shake is False else self.shake)
+
+    @property
+    def stiffness(self) -> float:
+        """k: the paper's weight rule (`paper_stiffness`) for the bed particle's own volume × stiffness_factor."""
+        d_c = equal_volume_cylinder_diameter(self.d_b)
+        return paper_stiffness(d_c if self.cylinder else self.d_b, self.density_ratio, self.gravity,
+                               self.contact_range, rule=self.stiffness_rule,
+                               length=d_c if self.cylinder else None) * self.stiffness_factor
+
+    @property
+    def damping_rate(self) -> float:
+        """γ per step: `damping`, or 2·damping_ratio·ω_c."""
+        if self.damping is not None:
+            return float(self.damping)
+        return 2.0 * self.damping_ratio * contact_frequency(self.d_b, self.density_ratio, self.stiffness)
+
+    def cache_key(self) -> dict:
+        """The parameters a cached bed is stored under (`prepare_bed`'s cache)."""
+        shake = self.shake_spec
+        key = dict(version=_CACHE_VERSION, n=int(self.n), d_b=float(self.d_b), lateral_db=list(self.lateral_db),
+                   height_db=None if self.height_db is None else float(self.height_db),
+                   density_ratio=float(self.density_ratio), gravity=float(self.gravity), mu=float(self.mu),
+                   stiffness_rule=self.stiffness_rule, phi=float(self.phi), fixed_thickness=float(self.fixed_thickness),
+                   seed=int(self.seed), shape=self.shape, shake=None if shake is None else dataclasses.asdict(shake),
+                   damping=self.damping_rate, max_steps=int(self.max_steps), chunk=int(self.chunk),
+                   speed_tol=None if self.speed_tol is None else float(self.speed_tol), dtype=self.dtype,
+                   **({} if self.stiffness_factor == 1.0 else {"stiffness_factor": float(self.stiffness_factor)}))
+        if self.settling == "wet":  # dry keys stay as they were, so existing caches remain valid
+            key.update(settling="wet", tau=float(self.tau), collision=self.collision)
+        return key
+
+
+def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> PreparedBed:
+    """Grow, place, fix and settle (dry or wet) the bed of `spec` (`BedSpec`), measure it and optionally cache it.
+
+    Spheres: grown (`grow_packing`, target φ) at diameter d_b + 0.4 δ₀ — the resting gap under one
+    weight — so that the springs start near equilibrium; placed on the floor z = 0; those with centres
+    below fixed_thickness·d_b held fixed; settled (`settle_dry` or `settle_wet`). Cylinders: as `BedSpec`
+    says. Wet settling costs every step the fluid: 39 s against 7 s dry for 47 spheres at 6 cells per d_b
+    on the 2-core CPU.
+    cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of `spec.cache_key()`
+    and read back (`load_bed`) on a later call with the same spec. progress: print every chunk.
+    """
+    if not isinstance(spec, BedSpec):
+        raise TypeError(f"prepare_bed takes a BedSpec, got {type(spec).__name__}")
+    n, d_b, lateral_db, height_db = spec.n, spec.d_b, spec.lateral_db, spec.height_db
+    density_ratio, gravity, mu, phi, seed, shape = (spec.density_ratio, spec.gravity, spec.mu, spec.phi, spec.seed,
+                                                    spec.shape)
+    fixed_thickness, max_steps, chunk, settling = spec.fixed_thickness, spec.max_steps, spec.chunk, spec.settling
+    tau, collision, shake, dtype = spec.tau, spec.collision, spec.shake_spec, jnp.dtype(spec.dtype)
+    contact_range, cylinder = spec.contact_range, spec.cylinder
     d_c = equal_volume_cylinder_diameter(d_b)
-    k = paper_stiffness(d_c if cylinder else d_b, density_ratio, gravity, contact_range, rule=stiffness_rule,
-                        length=d_c if cylinder else None) * stiffness_factor
-    if damping is None:
-        damping = 2.0 * damping_ratio * contact_frequency(d_b, density_ratio, k)
-    key = dict(version=_CACHE_VERSION, n=int(n), d_b=float(d_b), lateral_db=[float(v) for v in lateral_db],
-               height_db=None if height_db is None else float(height_db), density_ratio=float(density_ratio),
-               gravity=float(gravity), mu=float(mu), stiffness_rule=stiffness_rule, phi=float(phi),
-               fixed_thickness=float(fixed_thickness), seed=int(seed), shape=shape,
-               shake=None if shake is None else dataclasses.asdict(shake), damping=float(damping),
-               max_steps=int(max_steps), chunk=int(chunk), speed_tol=None if speed_tol is None else float(speed_tol),
-               dtype=dtype.name, **({} if stiffness_factor == 1.0 else {"stiffness_factor": float(stiffness_factor)}))
-    if settling == "wet":  # dry keys stay as they were, so existing caches remain valid
-        key.update(settling="wet", tau=float(tau), collision=collision)
+    k, damping = spec.stiffness, spec.damping_rate
     path = None
     if cache_dir is not None:
-        path, blob, digest = _cache_path(cache_dir, key)
+        path, blob, digest = _cache_path(cache_dir, spec.cache_key())
         if os.path.exists(path):
             return _from_file(path)
 
@@ -404,7 +478,7 @@ def prepare_bed(n: int, d_b: float, lateral_db=(8.0, 8.0), height_db=None, *, de
                               damping=damping, dtype=dtype)
     fixed = np.zeros(n, bool) if cylinder else fixed_bottom_layer(pos, d_b, fixed_thickness, bottom=0.0)
     props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
-    opts = dict(max_steps=max_steps, chunk=chunk, speed_tol=speed_tol, progress=progress)
+    opts = dict(max_steps=max_steps, chunk=chunk, speed_tol=spec.speed_tol, progress=progress)
     if settling == "wet":
         settle = partial(settle_wet, tau=tau, collision=collision)
     else:

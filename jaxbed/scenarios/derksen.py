@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ..bed import prepare_bed
+from ..bed import BedSpec, prepare_bed
 from ..scene import SceneError, settling_speed
 
 WATER_DENSITY = 1000.0  # kg/m³
@@ -278,13 +278,19 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
 def derksen_bed(c: DerksenCase, *, seed: int = 0, cache_dir=None, progress: bool = False):
     """The case's bed (`jaxbed.bed.PreparedBed`, lattice units), prepared by `jaxbed.bed.prepare_bed` at the
     case's resolution and gravity or loaded from `cache_dir`."""
+    return prepare_bed(bed_spec(c, seed=seed), cache_dir=cache_dir, progress=progress)
+
+
+def bed_spec(c: DerksenCase, *, seed: int = 0) -> BedSpec:
+    """The `jaxbed.bed.BedSpec` of the case's bed: its particle count, d_b, gravity and τ at the case's
+    resolution, the lateral box, ρ_b/ρ, μ_bb, the stiffness rule and factor of the run, the shape, shaking
+    and settling; the domain height is the case's for spheres and the packing's own for cylinders."""
     fig = lattice_figures(c)
     height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
-    return prepare_bed(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
-                       density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
-                       seed=seed, shape=c.bed_shape, shake=c.shaken, cache_dir=cache_dir, progress=progress,
-                       settling=c.bed_settling, tau=fig["tau"], collision=c.collision,
-                       stiffness_factor=stiffness_factor(c))
+    return BedSpec(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
+                   density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
+                   seed=seed, shape=c.bed_shape, shake=c.shaken, settling=c.bed_settling, tau=fig["tau"],
+                   collision=c.collision, stiffness_factor=stiffness_factor(c))
 
 
 def stiffness_factor(c: DerksenCase) -> float:
