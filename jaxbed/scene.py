@@ -494,9 +494,11 @@ def _orientation(t: Table) -> tuple[float, float, float, float]:
     return q if abs(norm - 1.0) <= 1e-14 else tuple(c / norm for c in q)
 
 
-WALL_OVERLAP = 0.05
+WALL_OVERLAP = 0.1
 """The largest overlap of a particle with a wall, in particle diameters, that a scene accepts: a contact
-compressed under a bed's weight (a settled cylinder bed's bottom layer overlaps the floor by ≈ 0.03 d)."""
+compressed under a bed's weight (a settled cylinder bed's bottom layer overlaps the floor by ≈ 0.03 d at 16
+cells per d_b, and by 0.053 d — 0.28 cells, a column of ≈ 5 weights on one cap — in the twin's 85-cylinder bed
+at 6 cells per d_b)."""
 
 
 def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleSpec:

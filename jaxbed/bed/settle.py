@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 from functools import partial
 
@@ -59,6 +60,8 @@ __all__ = ["BedPreparationError", "PreparedBed", "SettleResult", "Shake", "conta
            "settle_dry"]
 
 _CACHE_VERSION = "settle-1"
+PROGRESS_EVERY_S = 20.0
+"""Seconds between two progress lines of the settling (the first and the last chunk are always reported)."""
 
 
 class BedPreparationError(RuntimeError):
@@ -222,7 +225,7 @@ def _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, pr
         shake_steps = int(math.ceil(shake.cycles * period / chunk)) * chunk
         drive = jnp.asarray([shake.amplitude * g_mag, period], dtype)
 
-    steps, history, converged = 0, [], False
+    steps, history, converged, last_print = 0, [], False, -math.inf
     while steps < max_steps or steps < shake_steps:
         shaking = steps < shake_steps
         fn = lambda s, p, c, d=(drive if shaking else no_drive): _chunk(s, p, c, d, chunk)  # noqa: E731
@@ -232,10 +235,13 @@ def _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, pr
         history.append(vmax)
         if not bool(finite):
             raise BedPreparationError(f"{name}: non-finite particle positions or velocities by step {steps}")
-        if progress:
+        done = not shaking and vmax < speed_tol
+        now = time.perf_counter()
+        if progress and (done or now - last_print >= PROGRESS_EVERY_S or not (steps < max_steps or steps < shake_steps)):
+            last_print = now
             print(f"{name}: step {steps:7d}  max |u| = {vmax:.3e} (tol {speed_tol:.1e})"
-                  f"{'  shaking' if shaking else ''}  {time.perf_counter() - t0:.1f} s", flush=True)
-        if not shaking and vmax < speed_tol:
+                  f"{'  shaking' if shaking else ''}  {now - t0:.1f} s", file=sys.stderr, flush=True)
+        if done:
             converged = True
             break
     return SettleResult(state.particles, steps, np.asarray(history), converged, float(speed_tol),
@@ -436,7 +442,7 @@ def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> Pre
     says. Wet settling costs every step the fluid: 39 s against 7 s dry for 47 spheres at 6 cells per d_b
     on the 2-core CPU.
     cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of `spec.cache_key()`
-    and read back (`load_bed`) on a later call with the same spec. progress: print every chunk.
+    and read back (`load_bed`) on a later call with the same spec. progress: report the settling on stderr (every `PROGRESS_EVERY_S`).
     """
     if not isinstance(spec, BedSpec):
         raise TypeError(f"prepare_bed takes a BedSpec, got {type(spec).__name__}")

@@ -195,8 +195,9 @@ def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
     return _finish(spec, data)
 
 
-def resolve(spec: DerksenSpec, progress: bool = False):
-    """The runnable `Scene` (generic, bed included); says on stderr that the bed is being prepared."""
+def resolve(spec: DerksenSpec, progress: bool = True):
+    """The runnable `Scene` (generic, bed included); says on stderr that the bed is being prepared and, while a new
+    one settles, how fast its fastest particle still moves (every `jaxbed.bed.settle.PROGRESS_EVERY_S`)."""
     print(f"jaxbed: derksen scene {spec.name!r}: preparing the bed ({preview(spec).n_bed} particles; built once, "
           f"then loaded from {spec.bed_cache})", file=sys.stderr, flush=True)
     return resolve_scene(generic_data(spec, progress), spec.name)
