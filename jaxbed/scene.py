@@ -494,11 +494,12 @@ def _orientation(t: Table) -> tuple[float, float, float, float]:
     return q if abs(norm - 1.0) <= 1e-14 else tuple(c / norm for c in q)
 
 
-WALL_OVERLAP = 0.1
-"""The largest overlap of a particle with a wall, in particle diameters, that a scene accepts: a contact
-compressed under a bed's weight (a settled cylinder bed's bottom layer overlaps the floor by ≈ 0.03 d at 16
-cells per d_b, and by 0.053 d — 0.28 cells, a column of ≈ 5 weights on one cap — in the twin's 85-cylinder bed
-at 6 cells per d_b)."""
+WALL_OVERLAP = 0.05
+"""The largest overlap of a free particle with a wall, in particle diameters, that a scene accepts: a contact
+compressed under a bed's weight (a settled cylinder bed's bottom layer overlaps the floor by ≈ 0.03 d). Fixed
+particles are obstacles and may overlap a wall by more: a cylinder bed settles with every cylinder free before
+its bottom layer is fixed, and the column above presses those into the floor (up to 0.11 d, 0.57 cells, in the
+twin's 85-cylinder bed at 6 cells per d_b)."""
 
 
 def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleSpec:
@@ -529,7 +530,7 @@ def _particle(i: int, data, size: Vec3, boundaries: dict[str, str]) -> ParticleS
         x, length_k = p.position[k], size[k]
         if not 0.0 <= x <= length_k:
             fail(t.field("position"), list(p.position), f"{name} = {x:g} m is outside the domain [0, {length_k:g}] m")
-        if boundaries[name] == "periodic":
+        if boundaries[name] == "periodic" or p.fixed:
             continue
         half = 0.5 * diameter if shape == "sphere" else (
             0.5 * length * abs(axis[k]) + 0.5 * diameter * math.sqrt(max(0.0, 1.0 - axis[k] ** 2)))

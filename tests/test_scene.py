@@ -163,6 +163,7 @@ def test_particle_must_fit_between_walls():
     low = {**SPHERE, "position": [5e-4, 5e-4, 5e-5]}  # radius 1e-4 m reaches z = -5e-5 m
     load_scene(scene(particles=[low]))  # periodic z: fine
     raises(scene(("domain.boundaries", {"z": "no_slip"}), particles=[low]), "particle[0].position", "sticks out")
+    load_scene(scene(("domain.boundaries", {"z": "no_slip"}), particles=[{**low, "fixed": True}]))  # an obstacle
     resting = {**SPHERE, "position": [5e-4, 5e-4, 0.96e-4]}  # overlaps the wall by 0.02 d: a compressed contact
     load_scene(scene(("domain.boundaries", {"z": "no_slip"}), particles=[resting]))
     cyl = {**SPHERE, "shape": "cylinder", "length": 6e-4, "orientation": "horizontal", "position": [2e-4, 5e-4, 1e-3]}
