@@ -115,6 +115,9 @@ def impact_scene(case, layer, records: int = 300):
         particles.append(p)
     data = scene_dict(c, particles, (z_bs - cut) * n, records=records)
     data["numerics"]["groups"] = {"bed": {"marker_spacing": 1.0}}
+    # the scene's Mach prediction is the drag-free fall's bound (0.33 at 6 cells for γ = 3 released from
+    # h = 6.62 d_b); the largest Mach number the run reaches is measured and tabulated instead
+    data["numerics"]["mach_limit"] = 0.6
     return data
 
 
