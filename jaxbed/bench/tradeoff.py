@@ -8,7 +8,7 @@ Three problems, one knob varied at a time around a default setting (lattice unit
   stokes    fixed sphere in a periodic simple-cubic array, d/L = 0.5, body force g = 10⁻⁶, τ = 1, run
             for 2.3 L²/ν; drag coefficient K = F/(6πμaU), U the superficial (box-mean) velocity, F the
             hydrodynamic force on the sphere. Error |K/K_SA − 1| against Sangani & Acrivos (1982),
-            K_SA(d/L = 0.5) = 2.842. Knobs: d, IBM kernel, forcing iterations, marker spacing (0.4–1.0Δ),
+            K_SA(d/L = 0.5) = 2.842. Knobs: d, IBM kernel, forcing iterations, marker spacing (0.4–1.6Δ),
             precision, collision operator; default d = 8, roma3, 1 iteration, 0.6Δ, float64, TRT.
   settling  free sphere ρ_p/ρ = 1.5 settling in a periodic 3d × 3d × 6d box at Galileo number
             Ga = √((ρ_p/ρ − 1) g d³)/ν = 25, Mach held fixed across resolutions (ν = 0.02 d/4);
@@ -83,7 +83,7 @@ DEPTH_TOLERANCE, TIME_RATIO = 0.15, 0.1  # what the recommended Derksen setting 
 NOT_AVAILABLE = []  # knobs the code lacks: {"problem", "knob", "value", "reason"}
 # the bed's coupling resolution, "marker spacing (cells)/solid-fraction sub-samples per cell axis": the
 # paper's setting (every particle like the intruder) first, then coarser markers, fewer samples, both
-BED_MARKERS = ("0.6/4", "1.0/4", "0.6/2", "1.0/2")
+BED_MARKERS = ("0.6/4", "1.0/4", "0.6/2", "1.0/2", "1.4/2")
 
 
 def bed_marker_overrides(value: str) -> list[str]:
@@ -99,14 +99,14 @@ def _plan(mode: str) -> dict:
     stokes = ({"d": 8, "kernel": "roma3", "iterations": 1, "spacing": 0.6, "precision": "float64", "collision": "trt",
                "t_star": 2.3},
               {"d": [4, 6, 8, 12, 16] if full else [4, 6, 8], "kernel": ["2point", "roma3", "peskin4"],
-               "iterations": [1, 2, 3] if full else [1], "spacing": [0.4, 0.6, 0.8, 1.0] if full else [0.6, 1.0],
+               "iterations": [1, 2, 3] if full else [1], "spacing": [0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6] if full else [0.6, 1.0],
                "precision": ["float32", "float64"], "collision": ["bgk", "trt", "regularized"] if full else ["trt"]})
     settling = ({"d": 6 if mode != "smoke" else 4, "kernel": "roma3", "precision": "float32",
                  "collision": "regularized", "spacing": 0.6, "solid_fraction_samples": 4, "t_star": 2.0 if full else 1.0},
                 {"d": [4, 6, 8, 12] if full else [4, 6], "precision": ["float32", "float64"],
                  "collision": ["bgk", "trt", "regularized"] if full else ["regularized"],
                  "kernel": ["2point", "roma3", "peskin4"] if full else ["roma3"],
-                 "spacing": [0.6, 1.0], "solid_fraction_samples": [2, 4]}, "d")
+                 "spacing": [0.6, 1.0, 1.4], "solid_fraction_samples": [2, 4]}, "d")
     derksen = ({"cells_per_db": 6 if full else 4, "precision": "float32", "collision": "regularized", "lateral": 4.0,
                 "bed_settling": "dry", "bed_markers": BED_MARKERS[0]},
                {"cells_per_db": [4, 5, 6, 8, 10] if full else [4, 6], "precision": ["float32", "float64"],
