@@ -75,12 +75,13 @@ RUNAWAY_1_05 = ("regularized, d = 6, no virtual mass: rho_p/rho = 1.05 runs away
     pytest.param(1.05, 0.0, {}, marks=pytest.mark.xfail(strict=True, reason=RUNAWAY_1_05)),
     pytest.param(1.05, 1.0, {}),
     pytest.param(1.1, 0.0, {}, marks=pytest.mark.ci),
-    pytest.param(1.1, 0.0, {"spacing": 1.0, "n_sub": 2}),
+    pytest.param(1.1, 0.0, {"spacing": 1.4, "n_sub": 2}),
 ], ids=["1.05", "1.05-virtual-mass", "1.1", "1.1-coarse-bed-coupling"])
 def test_light_sphere_settles_stably(density, virtual_mass, coupling):
     """ρ_p/ρ = 1.05 and 1.1 at Galileo ≈ 37: stable, monotone approach to a terminal velocity, 2·10⁴ steps.
     1.05 without the virtual mass is a known failure of the regularized operator at d = 6 (RUNAWAY_1_05).
-    "coarse-bed-coupling" is the cheaper bed setting: markers 1.0Δ apart, 2 solid-fraction sub-samples."""
+    "coarse-bed-coupling" is the cheaper bed setting of the CPU Derksen scenes: markers 1.4Δ apart, 2
+    solid-fraction sub-samples."""
     d, nu = 6.0, 0.01
     g = (37 * nu) ** 2 / ((density - 1) * d**3)
     config, params, state = _sphere_sim((24, 24, 48), d, (12, 12, 40), density=density, tau=0.5 + 3 * nu,
