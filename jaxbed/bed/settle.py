@@ -343,9 +343,9 @@ class BedSpec:
     simulation.
 
     In dry settling a particle out of contact falls at the damping's terminal speed g(1 − ρ/ρ_b)/γ
-    (1.27·10⁻³ at the twin's g = 2.14·10⁻⁴, γ = 0.0153): a loose packing, such as the cylinders replacing
-    their spheres, takes the height it collapses by over that speed in steps (≈ 3·10⁴ steps for the twin's
-    85 cylinders, 4·4 d_b).
+    (1.27·10⁻³ at the twin's g = 2.14·10⁻⁴, γ = 0.0153), so a loose packing (the cylinders that replace their
+    spheres) needs at least its collapse height divided by that speed in steps before it can come to rest: the
+    twin's 85 cylinders in a 4·4 d_b box, collapsing by 14–22 cells, took 36 000 steps in all.
     """
 
     n: int
