@@ -25,8 +25,17 @@ from .packing import (
     random_quaternions,
     replace_by_cylinders,
 )
-from .settle import (BedPreparationError, BedSpec, PreparedBed, SettleResult, Shake, contact_frequency, prepare_bed, settle_dry,
-                     settle_wet)
+from .settle import (
+    BedPreparationError,
+    BedSpec,
+    PreparedBed,
+    SettleResult,
+    Shake,
+    contact_frequency,
+    prepare_bed,
+    settle_dry,
+    settle_wet,
+)
 from .store import Bed, load_bed, save_bed
 
 __all__ = [
@@ -38,8 +47,8 @@ __all__ = [
     "bond_order_q6", "bulk_packing_fraction", "coordination_number", "max_overlap", "packing_fraction",
     "surface_height",
     # settle
-    "BedPreparationError", "BedSpec", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed", "settle_dry",
-    "settle_wet",
+    "BedPreparationError", "BedSpec", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed",
+    "settle_dry", "settle_wet",
     # store
     "Bed", "load_bed", "save_bed",
 ]

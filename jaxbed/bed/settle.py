@@ -56,8 +56,8 @@ from .packing import (
 )
 from .store import load_bed, save_bed
 
-__all__ = ["BedPreparationError", "PreparedBed", "SettleResult", "Shake", "contact_frequency", "prepare_bed",
-           "settle_dry"]
+__all__ = ["BedPreparationError", "BedSpec", "PreparedBed", "SettleResult", "Shake", "contact_frequency",
+           "prepare_bed", "settle_dry", "settle_wet"]
 
 _CACHE_VERSION = "settle-1"
 PROGRESS_EVERY_S = 20.0
@@ -236,8 +236,9 @@ def _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, pr
         if not bool(finite):
             raise BedPreparationError(f"{name}: non-finite particle positions or velocities by step {steps}")
         done = not shaking and vmax < speed_tol
+        last = not (steps < max_steps or steps < shake_steps)
         now = time.perf_counter()
-        if progress and (done or now - last_print >= PROGRESS_EVERY_S or not (steps < max_steps or steps < shake_steps)):
+        if progress and (done or last or now - last_print >= PROGRESS_EVERY_S):
             last_print = now
             print(f"{name}: step {steps:7d}  max |u| = {vmax:.3e} (tol {speed_tol:.1e})"
                   f"{'  shaking' if shaking else ''}  {now - t0:.1f} s", file=sys.stderr, flush=True)
@@ -395,6 +396,7 @@ class BedSpec:
 
     @property
     def cylinder(self) -> bool:
+        """Whether the bed is of cylinders (d_c = ℓ_c = (2/3)^⅓ d_b)."""
         return self.shape == "cylinder"
 
     @property
@@ -442,7 +444,8 @@ def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> Pre
     says. Wet settling costs every step the fluid: 39 s against 7 s dry for 47 spheres at 6 cells per d_b
     on the 2-core CPU.
     cache_dir: if given, the bed is stored there as HDF5 (`save_bed`) under a hash of `spec.cache_key()`
-    and read back (`load_bed`) on a later call with the same spec. progress: report the settling on stderr (every `PROGRESS_EVERY_S`).
+    and read back (`load_bed`) on a later call with the same spec.
+    progress: report the settling on stderr (every `PROGRESS_EVERY_S` seconds).
     """
     if not isinstance(spec, BedSpec):
         raise TypeError(f"prepare_bed takes a BedSpec, got {type(spec).__name__}")
