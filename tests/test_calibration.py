@@ -333,7 +333,7 @@ def test_least_squares_twin_fits_come_within_two_percent_in_at_most_eight_evalua
 
 @pytest.mark.slow
 def test_two_parameter_twin_fit_comes_within_five_percent_in_at_most_twelve_evaluations(tmp_path):
-    """Issue 32's two-parameter acceptance (`jaxbed bench calibration --parts study_two`, dry `derksen_twin`,
+    """The two-parameter twin's acceptance (`jaxbed bench calibration --parts study_two`, dry `derksen_twin`,
     beds 0 and 1, 3000 steps): depth and z_a(t) every 300 steps of the vertical and the horizontal release,
     simulated at (μ_bb, μ_ab) = (0.3, 0.2); Levenberg–Marquardt from (0.45, 0.4) has both within 5 % by its
     12th evaluation (about 15 minutes on 2 cores)."""

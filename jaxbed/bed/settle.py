@@ -449,58 +449,50 @@ def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> Pre
     """
     if not isinstance(spec, BedSpec):
         raise TypeError(f"prepare_bed takes a BedSpec, got {type(spec).__name__}")
-    n, d_b, lateral_db, height_db = spec.n, spec.d_b, spec.lateral_db, spec.height_db
-    density_ratio, gravity, mu, phi, seed, shape = (spec.density_ratio, spec.gravity, spec.mu, spec.phi, spec.seed,
-                                                    spec.shape)
-    fixed_thickness, max_steps, chunk, settling = spec.fixed_thickness, spec.max_steps, spec.chunk, spec.settling
-    tau, collision, shake, dtype = spec.tau, spec.collision, spec.shake_spec, jnp.dtype(spec.dtype)
-    contact_range, cylinder = spec.contact_range, spec.cylinder
+    n, d_b, density_ratio, gravity, cylinder = spec.n, spec.d_b, spec.density_ratio, spec.gravity, spec.cylinder
+    dtype, contact_range = jnp.dtype(spec.dtype), spec.contact_range
     d_c = equal_volume_cylinder_diameter(d_b)
-    k, damping = spec.stiffness, spec.damping_rate
     path = None
     if cache_dir is not None:
         path, blob, digest = _cache_path(cache_dir, spec.cache_key())
         if os.path.exists(path):
             return _from_file(path)
 
-    lx, ly = (float(round(v * d_b)) for v in lateral_db)
+    lx, ly = (float(round(v * d_b)) for v in spec.lateral_db)
     d_sphere = (cylinder_bed_sphere_diameter(d_b) if cylinder else d_b) + 0.4 * contact_range
-    packing = grow_packing(n, d_sphere, lateral=(lx, ly), target_phi=phi, seed=seed)
+    packing = grow_packing(n, d_sphere, lateral=(lx, ly), target_phi=spec.phi, seed=spec.seed)
     if not packing.converged:
         raise BedPreparationError(
-            f"prepare_bed: grow_packing did not reach phi = {phi} for {n} spheres of {d_sphere:.3g} in a "
+            f"prepare_bed: grow_packing did not reach phi = {spec.phi} for {n} spheres of {d_sphere:.3g} in a "
             f"{lx:g}×{ly:g} box after {packing.iterations} steps (max overlap {packing.max_overlap:.1e} d, "
             f"{packing.relocations} caged spheres moved, top wall raised {100 * packing.height_growth:.1f} %); "
             "try another seed (run.seed) or a lower phi")
     pos = np.array(packing.positions)
-    nz = packing.box[2] + 2.0 * d_b if height_db is None else height_db * d_b
+    nz = packing.box[2] + 2.0 * d_b if spec.height_db is None else spec.height_db * d_b
     nz = int(math.ceil(nz - 1e-9))
     if packing.box[2] > nz:
         raise ValueError(f"prepare_bed: the packing is {packing.box[2] / d_b:.2f} d_b high, more than the domain "
-                         f"height_db = {height_db}")
+                         f"height_db = {spec.height_db}")
     box = (int(lx), int(ly), nz)
-    rng = np.random.default_rng(seed + 1)
+    rng = np.random.default_rng(spec.seed + 1)
     quats = random_quaternions(n, rng) if cylinder else np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     kinds = np.full(n, CYLINDER if cylinder else SPHERE)
     diameter, length = (d_c, d_c) if cylinder else (d_b, 0.0)
-    cp = ContactParams.create(stiffness=k, friction=mu, wall_friction=mu, contact_range=contact_range,
-                              damping=damping, dtype=dtype)
-    fixed = np.zeros(n, bool) if cylinder else fixed_bottom_layer(pos, d_b, fixed_thickness, bottom=0.0)
+    cp = ContactParams.create(stiffness=spec.stiffness, friction=spec.mu, wall_friction=spec.mu,
+                              contact_range=contact_range, damping=spec.damping_rate, dtype=dtype)
+    fixed = np.zeros(n, bool) if cylinder else fixed_bottom_layer(pos, d_b, spec.fixed_thickness, bottom=0.0)
     props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
-    opts = dict(max_steps=max_steps, chunk=chunk, speed_tol=spec.speed_tol, progress=progress)
-    if settling == "wet":
-        settle = partial(settle_wet, tau=tau, collision=collision)
-    else:
-        settle = partial(settle_dry, shake=shake)
+    opts = dict(max_steps=spec.max_steps, chunk=spec.chunk, speed_tol=spec.speed_tol, progress=progress)
+    wet = partial(settle_wet, tau=spec.tau, collision=spec.collision)
+    settle = wet if spec.settling == "wet" else partial(settle_dry, shake=spec.shake_spec)
     result = settle(props, ParticleState.create(pos, quats, dtype=dtype), box, cp, gravity, **opts)
     pos = np.asarray(result.particles.position, np.float64)
     quats = np.asarray(result.particles.quaternion, np.float64)
     if cylinder:  # fix the bottom layer of the settled bed and let the rest come to rest again
-        fixed = fixed_bottom_layer(pos, d_b, fixed_thickness, bottom=0.0)
+        fixed = fixed_bottom_layer(pos, d_b, spec.fixed_thickness, bottom=0.0)
         props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
-        opts["max_steps"] = max(chunk, max_steps - result.steps)
-        again = (settle_wet(props, result.particles, box, cp, gravity, tau=tau, collision=collision, **opts)
-                 if settling == "wet" else settle_dry(props, result.particles, box, cp, gravity, **opts))
+        opts["max_steps"] = max(spec.chunk, spec.max_steps - result.steps)
+        again = (wet if spec.settling == "wet" else settle_dry)(props, result.particles, box, cp, gravity, **opts)
         result = dataclasses.replace(again, steps=result.steps + again.steps, seconds=result.seconds + again.seconds,
                                      max_speed=np.concatenate([result.max_speed, again.max_speed]))
         pos = np.asarray(result.particles.position, np.float64)
@@ -517,16 +509,16 @@ def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> Pre
         except ValueError:  # bed too thin for a bulk slab
             phi_bulk = float("nan")
         coordination = coordination_number(pos, d_b, box, tol=contact_range / d_b)
-    bed = PreparedBed(pos, quats, fixed, shape, float(diameter), float(d_c if cylinder else d_b), float(density_ratio),
+    bed = PreparedBed(pos, quats, fixed, spec.shape, float(diameter), float(d_c if cylinder else d_b), float(density_ratio),
                       box, float(z_bs), float(phi_bulk), float(coordination), int(result.steps),
                       bool(result.converged), float(result.seconds), result, path)
     if path is not None:
         os.makedirs(cache_dir, exist_ok=True)
         tmp = f"{path}.tmp{os.getpid()}"
-        save_bed(tmp, pos, diameter, box, quaternions=quats if cylinder else None, fixed=fixed, kind=shape,
+        save_bed(tmp, pos, diameter, box, quaternions=quats if cylinder else None, fixed=fixed, kind=spec.shape,
                  length=bed.length, attrs=dict(density=float(density_ratio), z_bs=bed.z_bs, phi_bulk=bed.phi_bulk,
                                                coordination=bed.coordination, steps=bed.steps,
                                                converged=bed.converged, seconds=bed.seconds, key=digest,
-                                               parameters=blob, stiffness=float(k)))
+                                               parameters=blob, stiffness=float(spec.stiffness)))
         os.replace(tmp, path)
     return bed
