@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxbed.metrics import observed_order
+
 PAPER_RE_I = {"base_case": 350.0, "horizontal_gamma2": 310.0, "horizontal_gamma3": 420.0,
               "horizontal_gamma4": 480.0, "cylinder_bed_horizontal": 400.0}
 """Re_i of the paper (its §4 and Figs. 7 and 10) at d_b = 16Δ."""
@@ -206,28 +208,6 @@ def run_fall(name: str, cells: float, args) -> dict:
         "max_mach": max_mach, "mach_series": mach_series, "wall_s": wall, "compile_s": compile_s, "reallocations": len(compiled) - 1,
         "series": {key: v[::args.keep_every] for key, v in series.items()},
     }
-
-
-def observed_order(values: list[float], cells: list[float]):
-    """(p, Richardson limit) of f(n) = f∞ + C n⁻ᵖ through the three finest of a series at n_a < n_b < n_c:
-    p solves (f_a − f_b)/(f_b − f_c) = (n_a⁻ᵖ − n_b⁻ᵖ)/(n_b⁻ᵖ − n_c⁻ᵖ) (unequal refinement ratios; by
-    bisection on 0.05 ≤ p ≤ 12), f∞ = f_c − (f_b − f_c) n_c⁻ᵖ/(n_b⁻ᵖ − n_c⁻ᵖ). (None, None) when the
-    differences do not shrink monotonically or no p in that range fits."""
-    if len(values) < 3:
-        return None, None
-    (na, fa), (nb, fb), (nc, fc) = sorted(zip(cells, values))[-3:]
-    if fb == fc or (fa - fb) / (fb - fc) <= 0.0:
-        return None, None
-    ratio = (fa - fb) / (fb - fc)
-    g = lambda p: (na**-p - nb**-p) / (nb**-p - nc**-p) - ratio  # noqa: E731 - increasing in p
-    lo, hi = 0.05, 12.0
-    if g(lo) > 0 or g(hi) < 0:
-        return None, None
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if g(mid) < 0 else (lo, mid)
-    p = 0.5 * (lo + hi)
-    return p, fc - (fb - fc) * nc**-p / (nb**-p - nc**-p)
 
 
 def table(rows: list[dict]) -> str:

@@ -117,8 +117,9 @@ def bed_gaps(alien_positions, alien_quaternions, radius, half_length, bed_positi
     return np.asarray(f(jnp.asarray(alien_positions), jnp.asarray(alien_quaternions), jnp.asarray(bed_positions)))
 
 
-def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
-    """Outcome of a run file read by `jaxbed.read_run`, if it has groups "alien" and "bed" (SI)."""
+def from_run(run: dict, contact_range_cells: float | None = None) -> Outcome | None:
+    """Outcome of a run file read by `jaxbed.read_run`, if it has groups "alien" and "bed" (SI). First contact is
+    a gap below `contact_range_cells` (cells; default: the run scene's spring range δ₀, `contact.spring_range`)."""
     parts, series = run.get("particles"), run.get("series_particles")
     if parts is None or series is None:
         return None
@@ -136,6 +137,9 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
     size = np.asarray(run["attrs"]["shape"], float) * dx
     gaps = bed_gaps(pos[:, a], quat[:, a], 0.5 * d_a, 0.5 * ell, pos[:, bed], 0.5 * d_b, lateral=size[:2])
     attrs = run["attrs"]
+    if contact_range_cells is None:
+        scene = tomllib.loads(str(attrs["scene"])) if "scene" in attrs else {}
+        contact_range_cells = float(scene.get("contact", {}).get("spring_range", 0.1))
     if "lattice_viscosity" in attrs:
         nu = float(attrs["lattice_viscosity"]) * dx**2 / float(attrs["dt"])
     else:  # a dry run: no lattice fluid, Re_i with the scene's (nominal) liquid viscosity
@@ -147,6 +151,28 @@ def from_run(run: dict, contact_range_cells: float = 0.1) -> Outcome | None:
         dense = (tracked["time"], tracked["velocity"][:, k], tracked["gap"][:, k])
     return outcome(run["time"], pos[:, a, 2], vel[:, a], quat[:, a], gaps, d_a=d_a, d_b=d_b, nu=nu, z_bs=z_bs,
                    contact_range=contact_range_cells * dx, dense=dense)
+
+
+def observed_order(values: list[float], cells: list[float]):
+    """(p, Richardson limit) of f(n) = f∞ + C n⁻ᵖ through the three finest of a series at n_a < n_b < n_c:
+    p solves (f_a − f_b)/(f_b − f_c) = (n_a⁻ᵖ − n_b⁻ᵖ)/(n_b⁻ᵖ − n_c⁻ᵖ) (unequal refinement ratios; by
+    bisection on 0.05 ≤ p ≤ 12), f∞ = f_c − (f_b − f_c) n_c⁻ᵖ/(n_b⁻ᵖ − n_c⁻ᵖ). (None, None) when the
+    differences do not shrink monotonically or no p in that range fits."""
+    if len(values) < 3:
+        return None, None
+    (na, fa), (nb, fb), (nc, fc) = sorted(zip(cells, values))[-3:]
+    if fb == fc or (fa - fb) / (fb - fc) <= 0.0:
+        return None, None
+    ratio = (fa - fb) / (fb - fc)
+    g = lambda p: (na**-p - nb**-p) / (nb**-p - nc**-p) - ratio  # noqa: E731 - increasing in p
+    lo, hi = 0.05, 12.0
+    if g(lo) > 0 or g(hi) < 0:
+        return None, None
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if g(mid) < 0 else (lo, mid)
+    p = 0.5 * (lo + hi)
+    return p, fc - (fb - fc) * nc**-p / (nb**-p - nc**-p)
 
 
 def describe_intrusion(res: dict) -> str:
