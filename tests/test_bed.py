@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jaxbed.bed import (
+    GrowthControls,
     bond_order_q6,
     box_for,
     bulk_packing_fraction,
@@ -122,7 +123,8 @@ def test_grow_packing_rescales_given_box():
 
 def test_grow_packing_uniform_rule_small():
     """The literal rule (all grow by half the packing's smallest gap): fine for few spheres."""
-    res = grow_packing(60, 1.0, lateral=(4.0, 4.0), target_phi=0.35, growth="uniform", seed=0)
+    res = grow_packing(60, 1.0, lateral=(4.0, 4.0), target_phi=0.35, seed=0,
+                       controls=GrowthControls(growth="uniform"))
     check_packing(res, 60, 1.0, 0.35, 0.005)
 
 
@@ -157,8 +159,8 @@ def test_growth_that_never_jams_is_unchanged():
 def test_without_room_to_rise_a_jammed_growth_is_reported_not_converged():
     """max_height_growth = 0 forbids the rise: the jammed seed stops at max_iter, not converged, at a
     diameter below the target (prepare_bed then refuses it with a message)."""
-    res = grow_packing(85, 6.04, lateral=(24.0, 24.0), target_phi=0.60, seed=3, max_height_growth=0.0,
-                       max_iter=12_000)
+    res = grow_packing(85, 6.04, lateral=(24.0, 24.0), target_phi=0.60, seed=3,
+                       controls=GrowthControls(max_height_growth=0.0, max_iter=12_000))
     assert not res.converged and res.height_growth == 0.0
     assert res.phi < 0.60
 

@@ -15,6 +15,7 @@ from .metrics import (
 )
 from .packing import (
     CylinderBed,
+    GrowthControls,
     PackingResult,
     box_for,
     cylinder_bed_sphere_diameter,
@@ -40,7 +41,7 @@ from .store import Bed, load_bed, save_bed
 
 __all__ = [
     # packing
-    "CylinderBed", "PackingResult", "box_for", "cylinder_bed_sphere_diameter",
+    "CylinderBed", "GrowthControls", "PackingResult", "box_for", "cylinder_bed_sphere_diameter",
     "equal_volume_cylinder_diameter", "fixed_bottom_layer", "grow_packing", "random_placement",
     "random_quaternions", "replace_by_cylinders",
     # metrics

@@ -197,10 +197,46 @@ def _scatter3(index, values, n):
     return np.stack([np.bincount(index, values[:, a], n) for a in range(3)], axis=1)
 
 
-def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, False), seed=0,
-                 growth="per_sphere", max_iter=200_000, lateral=None, start_phi=0.08, skin=0.3,
-                 step_fraction=0.005, overlap_tol=1e-4, max_seconds=None, stall_steps=4000,
-                 hole_samples=20000, max_height_growth=0.05) -> PackingResult:
+@dataclasses.dataclass(frozen=True)
+class GrowthControls:
+    """How `grow_packing` runs (the packing it aims at is given by its arguments).
+
+    growth: "per_sphere" — each sphere's diameter grows by half its own smallest surface gap (to
+      neighbours and walls), capped at the target, so spheres are briefly unequal and all end at the
+      target; "uniform" — all diameters grow by half the smallest gap of the whole packing (the
+      literal reading of the rule; the smallest of ~10⁴ gaps in a gas is tiny, so it crawls: for
+      1000 spheres φ ≈ 0.49 after 5.6·10⁴ steps, where "per_sphere" reaches 0.60 in a thirtieth of the time).
+    start_phi: φ of the initial random placement; skin: Verlet skin in target diameters;
+      step_fraction: time step as the fraction of a target diameter that an rms-speed sphere
+      travels per step.
+    overlap_tol: the final relaxation pass brings the largest overlap below overlap_tol·d.
+    max_iter, max_seconds: stop early (converged = False; diameter = the smallest one reached).
+    stall_steps, hole_samples, max_height_growth: the handling of jams (module docstring, "Jams").
+    """
+
+    growth: str = "per_sphere"
+    start_phi: float = 0.08
+    skin: float = 0.3
+    step_fraction: float = 0.005
+    overlap_tol: float = 1e-4
+    max_iter: int = 200_000
+    max_seconds: float | None = None
+    stall_steps: int = 4000
+    hole_samples: int = 20000
+    max_height_growth: float = 0.05
+
+    def __post_init__(self):
+        if self.growth not in ("per_sphere", "uniform"):
+            raise ValueError(f"GrowthControls.growth must be 'per_sphere' or 'uniform', got {self.growth!r}")
+        for name in ("start_phi", "skin", "step_fraction", "overlap_tol", "max_iter", "stall_steps", "hole_samples"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"GrowthControls.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.max_height_growth < 0:
+            raise ValueError(f"GrowthControls.max_height_growth must be >= 0, got {self.max_height_growth!r}")
+
+
+def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, False), seed=0, lateral=None,
+                 controls: GrowthControls = GrowthControls()) -> PackingResult:
     """Grow n equal spheres to solid fraction `target_phi` by a hard-sphere gas (module docstring).
 
     n, diameter: number and final diameter (lattice units) of the spheres.
@@ -210,21 +246,13 @@ def grow_packing(n, diameter, box=None, target_phi=0.60, periodic=(True, True, F
     target_phi: total solid volume / box volume to reach (walls make the bulk a little denser).
     periodic: per-axis flags; non-periodic axes have walls at 0 and L.
     seed: for the placement and the initial velocities (numpy default_rng).
-    growth: "per_sphere" — each sphere's diameter grows by half its own smallest surface gap (to
-      neighbours and walls), capped at the target, so spheres are briefly unequal and all end at the
-      target; "uniform" — all diameters grow by half the smallest gap of the whole packing (the
-      literal reading of the rule; the smallest of ~10⁴ gaps in a gas is tiny, so it crawls: for
-      1000 spheres φ ≈ 0.49 after 60 s / 5.6·10⁴ steps, where "per_sphere" reaches 0.60 in ~2 s).
-    start_phi: φ of the initial random placement; skin: Verlet skin in target diameters;
-      step_fraction: time step as the fraction of a target diameter that an rms-speed sphere
-      travels per step.
-    overlap_tol: the final relaxation pass brings the largest overlap below overlap_tol·d.
-    max_iter, max_seconds: stop early (converged = False; diameter = the smallest one reached).
-    stall_steps, hole_samples, max_height_growth: the handling of jams (module docstring, "Jams").
+    controls: the algorithm's settings (`GrowthControls`).
     """
     t0 = time.perf_counter()
-    if growth not in ("per_sphere", "uniform"):
-        raise ValueError(f"growth must be 'per_sphere' or 'uniform', got {growth!r}")
+    c = controls
+    growth, max_iter, start_phi, skin, step_fraction = c.growth, c.max_iter, c.start_phi, c.skin, c.step_fraction
+    overlap_tol, max_seconds, stall_steps = c.overlap_tol, c.max_seconds, c.stall_steps
+    hole_samples, max_height_growth = c.hole_samples, c.max_height_growth
     if box is None:
         lx, ly = lateral if lateral is not None else (8.0 * diameter, 8.0 * diameter)
         box = (lx, ly, box_for(n, diameter, target_phi, (lx, ly)))

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..bed.packing import box_for, grow_packing
+from ..bed.packing import GrowthControls, box_for, grow_packing
 from ..config import Config
 from ..contacts import (
     ContactParams,
@@ -144,7 +144,8 @@ def packing(n, diameter=D_BED, phi=PHI, lateral=None, kind="grow", seed=0, max_s
         raise ValueError(f"packing kind = {kind!r}; valid: 'grow', 'lattice'")
     info = {}
     if kind == "grow":
-        res = grow_packing(n, diameter, target_phi=phi, lateral=(lx, ly), seed=seed, max_seconds=max_seconds)
+        res = grow_packing(n, diameter, target_phi=phi, lateral=(lx, ly), seed=seed,
+                           controls=GrowthControls(max_seconds=max_seconds))
         if res.converged:
             pos, box = np.asarray(res.positions), np.asarray(res.box)
             info = {"packing": "grow_packing", "phi": res.phi, "max_overlap_over_d": res.max_overlap}
