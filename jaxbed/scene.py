@@ -22,14 +22,11 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from . import stability_limits
-from .config import SOLID_FRACTION_SAMPLES
 from .contacts.laws import paper_stiffness
-from .ibm.forcing import IBM_OVERLAP_LIMIT
-from .ibm.markers import MARKER_RETRACTION
 from .reference import settling_reynolds
 from .scene_schema import (
-    CONTACT_MODES,
-    CONTACT_PAIRINGS,
+    MARKER_SPACING_RANGE,
+    SOLID_FRACTION_SAMPLES_RANGE,
     ContactSpec,
     FluidInitial,
     FluidSpec,
@@ -40,6 +37,8 @@ from .scene_schema import (
     Table,
     Vec3,
     dumps,
+    option_names,
+    read_options,
     fail,
     format_value,
 )
@@ -51,25 +50,19 @@ __all__ = ["Scene", "SceneError", "Scenario", "load_scene", "preview_scene", "bu
 AXES = ("x", "y", "z")
 BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
 WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
-LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}
+LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}  # the populations per node of numerics.lattice
 DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
 
 TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "particle", "contact", "run")
 DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
-NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt", "lattice", "collision", "trt_magic", "precision",
-                 "ibm_kernel", "ibm_iterations", "ibm_overlap_limit", "marker_spacing", "marker_retraction",
-                 "mach_limit", "mach_warn", "velocity_scale", "virtual_mass", "solid_fraction_samples", "groups")
+NUMERICS_KEYS = ("dx", "cells_per_diameter", "tau", "dt") + option_names(NumericsSpec) + ("groups",)
 GROUP_NUMERICS_KEYS = ("marker_spacing", "solid_fraction_samples")  # [numerics.groups.<group>]
-MARKER_SPACING_RANGE = (0.2, 1.5)  # cells
-SOLID_FRACTION_SAMPLES_RANGE = (2, 8)  # per cell axis; the smoothing width 1/n_sub must be <= 1/2
 PARTICLE_KEYS = ("shape", "diameter", "length", "density", "position", "orientation", "velocity", "omega",
                  "fixed", "group")
-CONTACT_KEYS = ("enabled", "friction", "friction_pairs", "lubrication", "stiffness", "stiffness_rule_prefactor",
-                "spring_range", "lubrication_range", "skin", "damping", "friction_width", "contact_width", "restitution",
-                "stiffness_factor", "mode", "pairing", "lateral_range", "markers_per_pair")
-RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps", "checkpoint", "max_mass_drift", "track")
+CONTACT_KEYS = ("enabled", "friction_pairs", "stiffness") + option_names(ContactSpec)
+RUN_KEYS = ("duration", "record_interval", "field_interval", "chunk_steps") + option_names(RunSpec) + ("track",)
 _GROUP_NAME = re.compile(r"^[A-Za-z0-9_]+$")
 _ZERO3 = (0.0, 0.0, 0.0)
 
@@ -564,27 +557,19 @@ def _contact(top: dict, groups: set[str]) -> ContactSpec:
             fail("contact.stiffness", stiffness, "expected a stiffness in N/m (> 0) or 'weight_rule'")
     else:
         stiffness = t.number("stiffness", gt=0, unit="N/m")
-    spring_range = t.number("spring_range", 0.1, gt=0, unit="cells")
-    lubrication_range = t.number("lubrication_range", 1.0, gt=0, unit="cells")
-    if lubrication_range < spring_range:
-        fail("contact.lubrication_range", lubrication_range, f"must be >= contact.spring_range = {spring_range:g} cells")
-    return ContactSpec(t.number("friction", 0.25, ge=0), pairs, t.boolean("lubrication", True), stiffness,
-                       t.choice("stiffness_rule_prefactor", ("text", "formula"), "text"),
-                       t.boolean("enabled", "contact" in top), spring_range, lubrication_range,
-                       t.number("skin", 1.0, gt=0, unit="cells"), t.number("damping", 0.0, ge=0, unit="1/s"),
-                       t.number("friction_width", 0.0, ge=0, le=1, unit=""),
-                       t.number("contact_width", 0.0, ge=0, le=0.5 * spring_range, unit="cells"),
-                       t.number("stiffness_factor", 1.0, gt=0, unit=""),
-                       t.choice("mode", CONTACT_MODES, "analytic"), t.choice("pairing", CONTACT_PAIRINGS, "all"),
-                       t.number("lateral_range", 1.0, gt=0, unit="cells"), t.integer("markers_per_pair", 0, ge=0),
-                       _restitution(t))
-
-
-def _restitution(t: Table) -> float:
-    e = t.number("restitution", 1.0, gt=0, le=1, unit="")
-    if e < 1 and t.data.get("mode", "analytic") != "analytic":
-        fail("contact.restitution", e, "a normal dashpot (e < 1) is implemented for contact.mode = 'analytic' only")
-    return e
+    values = read_options(t, ContactSpec)
+    spring_range = values["spring_range"]
+    if values["lubrication_range"] < spring_range:
+        fail("contact.lubrication_range", values["lubrication_range"],
+             f"must be >= contact.spring_range = {spring_range:g} cells")
+    if values["contact_width"] > 0.5 * spring_range:
+        fail("contact.contact_width", values["contact_width"],
+             f"contact_width must be <= {0.5 * spring_range:g} cells (contact.spring_range / 2)")
+    if values["restitution"] < 1 and values["mode"] != "analytic":
+        fail("contact.restitution", values["restitution"],
+             "a normal dashpot (e < 1) is implemented for contact.mode = 'analytic' only")
+    return ContactSpec(enabled=t.boolean("enabled", "contact" in top), friction_pairs=pairs, stiffness=stiffness,
+                       **values)
 
 
 def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, LatticeUnits]:
@@ -620,21 +605,8 @@ def _numerics(top: dict, fluid: FluidSpec, particles) -> tuple[NumericsSpec, Lat
             if tau <= 0.5:
                 fail("numerics.dt", units.dt, f"it gives tau = {tau!r}; tau must be > 0.5 (lattice viscosity "
                                               "(tau-0.5)/3 must be positive)")
-    spec = NumericsSpec(
-        dx, units.dt, tau, cpd, source, t.choice("lattice", tuple(LATTICE_Q), "D3Q19"),
-        t.choice("collision", ("bgk", "trt", "regularized"), "regularized"), t.number("trt_magic", 3 / 16, gt=0),
-        t.choice("precision", ("float32", "float64"), "float32"),
-        t.choice("ibm_kernel", ("2point", "roma3", "peskin4"), "roma3"), t.integer("ibm_iterations", 1, ge=1),
-        t.number("marker_spacing", 0.6, ge=MARKER_SPACING_RANGE[0], le=MARKER_SPACING_RANGE[1], unit="cells"),
-        t.number("marker_retraction", MARKER_RETRACTION, ge=0.0, le=1.5, unit="cells"),
-        t.number("mach_limit", 0.3, gt=0),
-        t.number("mach_warn", 0.15, gt=0),
-        t.number("velocity_scale", None, gt=0, unit="m/s"),
-        virtual_mass=t.number("virtual_mass", 0.0, ge=0.0, le=2.0),
-        ibm_overlap_limit=t.number("ibm_overlap_limit", IBM_OVERLAP_LIMIT, ge=0.0, lt=1.0),
-        solid_fraction_samples=t.integer("solid_fraction_samples", SOLID_FRACTION_SAMPLES,
-                                         ge=SOLID_FRACTION_SAMPLES_RANGE[0], le=SOLID_FRACTION_SAMPLES_RANGE[1]),
-        groups=_group_numerics(t.data.get("groups", {}), {p.group for p in particles}))
+    spec = NumericsSpec(dx, units.dt, tau, cpd, source, **read_options(t, NumericsSpec),
+                        groups=_group_numerics(t.data.get("groups", {}), {p.group for p in particles}))
     if spec.mach_warn > spec.mach_limit:
         fail("numerics.mach_warn", spec.mach_warn, f"must be <= numerics.mach_limit = {spec.mach_limit:g}")
     return spec, units
@@ -734,8 +706,7 @@ def _run(top: dict, dt: float, warnings: list[str], groups: set[str]):
     if unknown := [g for g in track if g not in groups]:
         fail("run.track", list(track), f"no particle has the group {unknown[0]!r}; the groups are "
                                        f"{sorted(groups) or 'none (no particles)'}")
-    spec = RunSpec(duration, record_interval, field_interval, chunk, t.boolean("checkpoint", False),
-                   t.number("max_mass_drift", 1e-4, gt=0), track)
+    spec = RunSpec(duration, record_interval, field_interval, chunk, track=track, **read_options(t, RunSpec))
     return spec, n_steps, record_every, field_every
 
 

@@ -2,6 +2,10 @@
 TOML tables (each failure a `SceneError` naming the dotted field, the value and the valid range),
 and a small TOML writer (the standard library can only read TOML).
 
+A key that takes one number, integer, boolean or choice is declared once, as an `option` field of its
+section's dataclass (default, kind, range, unit); `read_options` reads and checks every such field of a
+section, and `option_names` gives the section's keys (docs/extending.md, "A scene option").
+
 All quantities are SI: lengths m, times s, velocities m/s, densities kg/m³, viscosity m²/s.
 """
 
@@ -10,8 +14,12 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, NoReturn
+
+from .config import SOLID_FRACTION_SAMPLES
+from .ibm.forcing import IBM_OVERLAP_LIMIT
+from .ibm.markers import MARKER_RETRACTION
 
 Vec3 = tuple[float, float, float]
 
@@ -20,7 +28,41 @@ class SceneError(ValueError):
     """Invalid scene input; the message names the field, the bad value and the valid range/options."""
 
 
+# ------------------------------------------------------------------------------ declared options
+@dataclass(frozen=True)
+class Option:
+    """How one scene key is read and checked (`read_options`): the reader `kind` ("number", "integer",
+    "boolean" or "choice"), the bounds gt/ge/lt/le, the `unit` of a number, the `choices` of a choice."""
+
+    kind: str = "number"
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    unit: str = ""
+    choices: tuple[str, ...] = ()
+
+
+def option(default, kind: str = "number", *, gt=None, ge=None, lt=None, le=None, unit: str = "", choices=()):
+    """A field of a section's spec that is also a key of its scene table, declared once: the field's default is
+    the key's, and `read_options` reads and checks it (its kind, range, unit, options) for the scene reader, the
+    error messages and the generated scene-file reference alike."""
+    if kind not in ("number", "integer", "boolean", "choice"):
+        raise ValueError(f"option kind {kind!r}")
+    return field(default=default, metadata={"option": Option(kind, gt, ge, lt, le, unit, tuple(choices))})
+
+
+def option_names(spec_cls) -> tuple[str, ...]:
+    """The scene keys declared as `option` fields of a spec dataclass, in declaration order."""
+    return tuple(f.name for f in fields(spec_cls) if "option" in f.metadata)
+
+
 # ------------------------------------------------------------------------------ resolved sections
+MARKER_SPACING_RANGE = (0.2, 1.5)
+"""Valid marker spacings (cells), for the scene and for each particle group."""
+SOLID_FRACTION_SAMPLES_RANGE = (2, 8)
+"""Valid solid-fraction sub-samples per cell axis; the smoothing width 1/n_sub must be <= 1/2."""
+
 @dataclass(frozen=True)
 class FluidInitial:
     """Initial fluid velocity: `kind` in rest | uniform | taylor_green | shear_wave, amplitude A (m/s),
@@ -65,20 +107,21 @@ class NumericsSpec:
     tau: float | None
     cells_per_diameter: float | None
     time_step_from: str
-    lattice: str
-    collision: str
-    trt_magic: float
-    precision: str
-    ibm_kernel: str
-    ibm_iterations: int
-    marker_spacing: float
-    marker_retraction: float
-    mach_limit: float
-    mach_warn: float
-    velocity_scale: float | None = None
-    virtual_mass: float = 0.0
-    ibm_overlap_limit: float = 0.0  # the scene reader's default is ibm.forcing.IBM_OVERLAP_LIMIT
-    solid_fraction_samples: int = 4
+    lattice: str = option("D3Q19", "choice", choices=("D3Q19", "D3Q27"))
+    collision: str = option("regularized", "choice", choices=("bgk", "trt", "regularized"))
+    trt_magic: float = option(3 / 16, gt=0)
+    precision: str = option("float32", "choice", choices=("float32", "float64"))
+    ibm_kernel: str = option("roma3", "choice", choices=("2point", "roma3", "peskin4"))
+    ibm_iterations: int = option(1, "integer", ge=1)
+    ibm_overlap_limit: float = option(IBM_OVERLAP_LIMIT, ge=0.0, lt=1.0)
+    marker_spacing: float = option(0.6, ge=MARKER_SPACING_RANGE[0], le=MARKER_SPACING_RANGE[1], unit="cells")
+    marker_retraction: float = option(MARKER_RETRACTION, ge=0.0, le=1.5, unit="cells")
+    mach_limit: float = option(0.3, gt=0)
+    mach_warn: float = option(0.15, gt=0)  # and <= mach_limit (`scene._numerics`)
+    velocity_scale: float | None = option(None, gt=0, unit="m/s")
+    virtual_mass: float = option(0.0, ge=0.0, le=2.0)
+    solid_fraction_samples: int = option(SOLID_FRACTION_SAMPLES, "integer", ge=SOLID_FRACTION_SAMPLES_RANGE[0],
+                                         le=SOLID_FRACTION_SAMPLES_RANGE[1])
     groups: dict = field(default_factory=dict)
 
     def marker_spacing_of(self, group: str) -> float:
@@ -141,24 +184,24 @@ class ContactSpec:
     Eqs. 1–3 between surface markers, `jaxbed.contacts.marker_pairs`), with its `pairing` ("all" | "nearest"),
     lateral range λ (cells) and markers kept per body pair (0: derived from the templates)."""
 
-    friction: float
-    friction_pairs: dict[str, float]
-    lubrication: bool
-    stiffness: float | str
-    stiffness_rule_prefactor: str
     enabled: bool = False
-    spring_range: float = 0.1
-    lubrication_range: float = 1.0
-    skin: float = 1.0
-    damping: float = 0.0
-    friction_width: float = 0.0
-    contact_width: float = 0.0
-    stiffness_factor: float = 1.0
-    mode: str = "analytic"
-    pairing: str = "all"
-    lateral_range: float = 1.0
-    markers_per_pair: int = 0
-    restitution: float = 1.0
+    friction: float = option(0.25, ge=0)
+    friction_pairs: dict[str, float] = field(default_factory=dict)
+    lubrication: bool = option(True, "boolean")
+    stiffness: float | str = "weight_rule"
+    stiffness_rule_prefactor: str = option("text", "choice", choices=("text", "formula"))
+    spring_range: float = option(0.1, gt=0, unit="cells")
+    lubrication_range: float = option(1.0, gt=0, unit="cells")  # and >= spring_range (`scene._contact`)
+    skin: float = option(1.0, gt=0, unit="cells")
+    damping: float = option(0.0, ge=0, unit="1/s")
+    friction_width: float = option(0.0, ge=0, le=1)
+    contact_width: float = option(0.0, ge=0, unit="cells")  # and <= spring_range / 2 (`scene._contact`)
+    restitution: float = option(1.0, gt=0, le=1)  # < 1 in the analytic mode only (`scene._contact`)
+    stiffness_factor: float = option(1.0, gt=0)
+    mode: str = option("analytic", "choice", choices=CONTACT_MODES)
+    pairing: str = option("all", "choice", choices=CONTACT_PAIRINGS)
+    lateral_range: float = option(1.0, gt=0, unit="cells")
+    markers_per_pair: int = option(0, "integer", ge=0)
 
     def friction_between(self, group_a: str, group_b: str) -> float:
         """μ for a pair of groups (order does not matter)."""
@@ -178,8 +221,8 @@ class RunSpec:
     record_interval: float
     field_interval: float | None
     chunk_steps: int
-    checkpoint: bool
-    max_mass_drift: float
+    checkpoint: bool = option(False, "boolean")
+    max_mass_drift: float = option(1e-4, gt=0)
     track: tuple[str, ...] = ()
 
 
@@ -368,6 +411,26 @@ class Table:
 
     def table(self, key, valid: tuple[str, ...]) -> "Table":
         return Table(self.data.get(key, {}), self.field(key), valid)
+
+
+def read_options(t: Table, spec_cls, skip: tuple[str, ...] = (), **defaults) -> dict[str, Any]:
+    """{name: value} of every `option` field of `spec_cls` (but those in `skip`) read from table `t` with the
+    declared kind, range and unit; `defaults` replaces a declared default where it depends on the scene."""
+    out = {}
+    for f in fields(spec_cls):
+        o = f.metadata.get("option")
+        if o is None or f.name in skip:
+            continue
+        default = defaults.get(f.name, f.default)
+        if o.kind == "number":
+            out[f.name] = t.number(f.name, default, gt=o.gt, ge=o.ge, lt=o.lt, le=o.le, unit=o.unit)
+        elif o.kind == "integer":
+            out[f.name] = t.integer(f.name, default, ge=o.ge, le=o.le)
+        elif o.kind == "boolean":
+            out[f.name] = t.boolean(f.name, default)
+        else:
+            out[f.name] = t.choice(f.name, o.choices, default)
+    return out
 
 
 # ------------------------------------------------------------------------------ TOML writer
