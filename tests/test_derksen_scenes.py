@@ -142,6 +142,30 @@ def test_stiffness_scaling_keeps_the_papers_overlap_in_units_of_d_b():
         preview_scene("base_case", ["numerics.stiffness_factor=-1"])
 
 
+def test_contact_ranges_kept_in_units_of_d_b_give_the_same_spring_in_newtons_at_every_resolution():
+    """contact_reference_cells_per_db = 6: δ₀ = 0.1·n/6 and δ_d = n/6 cells at n cells per d_b, so the weight-rule
+    spring, converted to N/m, and the overlap under one bed weight in d_b are those of 6 cells; at 6 cells the
+    scene equals the paper's rule; with 'paper_resolution' stiffness scaling it is refused."""
+    def contact(cells, *extra):
+        s = preview_scene("base_case", [f"numerics.cells_per_db={cells:g}", *extra]).skeleton
+        k_si = s.contact_stiffness() / s.units.stiffness_to_lattice(1.0)  # N/m
+        return s.contact, k_si
+
+    (plain6, k6), (ref6, k6_ref) = contact(6), contact(6, "numerics.contact_reference_cells_per_db=6")
+    assert ref6 == plain6 and k6_ref == pytest.approx(k6, rel=1e-12)
+    for cells in (8.0, 12.0):
+        c, k = contact(cells, "numerics.contact_reference_cells_per_db=6")
+        assert c.spring_range == pytest.approx(0.1 * cells / 6) and c.lubrication_range == pytest.approx(cells / 6)
+        assert k == pytest.approx(k6, rel=1e-9)
+        lattice, k_lattice = contact(cells)  # the paper's rule: the spring stiffens with the grid
+        assert lattice.spring_range == 0.1 and k_lattice == pytest.approx(k6 * cells / 6, rel=1e-9)
+    with pytest.raises(SceneError, match="numerics.contact_reference_cells_per_db.*stiffness_scaling = 'lattice'"):
+        preview_scene("base_case", ["numerics.contact_reference_cells_per_db=6",
+                                    "numerics.stiffness_scaling=paper_resolution"])
+    with pytest.raises(SceneError, match="numerics.contact_reference_cells_per_db"):
+        preview_scene("base_case", ["numerics.contact_reference_cells_per_db=-2"])
+
+
 def test_reduced_base_case_scene():
     """The issue-5 reproduction's case: 6 cells per d_b, 8·8·12 d_b, ℓ_a/d_a = 2, the d_b-relative stiffness."""
     p = preview_scene("reduced_base_case")

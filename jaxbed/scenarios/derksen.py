@@ -56,6 +56,12 @@ class DerksenCase:
                      other (benchmarks/RESULTS.md, reduced-scale reproduction).
     stiffness_factor a further factor on that k (default 1, the paper's): stiffer springs for intruders so
                      heavy that even the d_b-relative overlaps destabilize the light bed at a reduced resolution
+    contact_reference_cells_per_db  None (the paper's rule at the run's own resolution: spring range δ₀ = 0.1Δx,
+                     lubrication range δ_d = Δx, k from 0.6 δ₀ under one bed weight), or a resolution n_ref at which
+                     those are taken and then kept in units of d_b at every resolution: δ₀ = 0.1 d_b/n_ref and
+                     δ_d = d_b/n_ref, so the weight rule gives the same spring in N/m (the contacts stay the same
+                     physical model while the grid is refined; benchmarks/resolution.py measures both readings).
+                     Needs stiffness_scaling = "lattice" (the spring then follows δ₀)
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     contact_mode     "analytic" (one contact per body pair) or "marker_pair" (the paper's Eqs. 1–3 between surface
                      markers, `jaxbed.contacts.marker_pairs`); the bed is prepared with the analytic model either way
@@ -85,6 +91,7 @@ class DerksenCase:
     stiffness_rule: str = "text"
     stiffness_scaling: str = "lattice"
     stiffness_factor: float = 1.0
+    contact_reference_cells_per_db: float | None = None
     bed_settling: str = "dry"
     contact_mode: str = "analytic"
     contact_pairing: str = "all"
@@ -101,7 +108,8 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "stiffness_factor", "bed_settling", "contact_mode", "contact_pairing")
+                   "stiffness_scaling", "stiffness_factor", "contact_reference_cells_per_db", "bed_settling",
+                   "contact_mode", "contact_pairing")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
@@ -137,6 +145,12 @@ def _check(c: DerksenCase):
         _fail("domain_db", list(c.domain_db), "expected three lengths (L_x, L_y, L_z) in d_b, each > 0")
     if not c.bed_depth_db > 0:
         _fail("bed_depth_db", c.bed_depth_db, "must be > 0")
+    if (ref := c.contact_reference_cells_per_db) is not None:
+        if not ref > 0:
+            _fail("contact_reference_cells_per_db", ref, "must be > 0 (cells per d_b), or none for the paper's rule")
+        if c.stiffness_scaling != "lattice":
+            _fail("contact_reference_cells_per_db", ref, "needs stiffness_scaling = 'lattice': with contact ranges "
+                                                         "kept in units of d_b the weight rule's spring already is")
     if (c.viscous_steps is None) == (c.tau is None):
         _fail("viscous_steps", c.viscous_steps, "give exactly one of viscous_steps or tau")
     if c.tau is not None and c.tau <= 0.5:
@@ -300,6 +314,17 @@ def stiffness_factor(c: DerksenCase) -> float:
     return c.stiffness_factor * scale
 
 
+def contact_ranges(c: DerksenCase) -> dict:
+    """The spring and lubrication ranges (cells) of the scene's [contact] table when
+    `contact_reference_cells_per_db` keeps them in units of d_b (0.1 n/n_ref and n/n_ref); empty for the
+    paper's rule (the scene defaults 0.1Δx and Δx)."""
+    ref = c.contact_reference_cells_per_db
+    if ref is None:
+        return {}
+    ratio = c.cells_per_db / ref
+    return {"spring_range": 0.1 * ratio, "lubrication_range": ratio}
+
+
 def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: float | None = None,
                records: int = 300) -> dict:
     """The generic scene dict of a case around given bed particle tables (SI) and bed surface z_bs
@@ -330,6 +355,7 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
         "particle": particles,
         "contact": {"friction": c.mu_bb, "stiffness": "weight_rule", "stiffness_rule_prefactor": c.stiffness_rule,
                     "stiffness_factor": stiffness_factor(c), "mode": c.contact_mode, "pairing": c.contact_pairing,
-                    "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb}},
+                    "friction_pairs": {"alien-bed": c.mu_ab, "alien-wall": c.mu_ab, "bed-wall": c.mu_bb},
+                    **contact_ranges(c)},
         "run": {"duration": duration, "record_interval": duration / records, "track": ["alien"]},
     }

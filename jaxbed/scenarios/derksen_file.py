@@ -6,8 +6,8 @@ A derksen scene has the top-level keys name, description, scenario and three tab
                 bed_density, aspect, size_ratio, mu_bb, mu_ab, gap_db, domain_db, bed_depth_db,
                 orientation, offset_db, bed_shape, shaken (defaults: the base case)
     [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule
-                ("text" | "formula"), stiffness_scaling ("lattice" | "paper_resolution") and stiffness_factor
-                (see `DerksenCase`),
+                ("text" | "formula"), stiffness_scaling ("lattice" | "paper_resolution"), stiffness_factor and
+                contact_reference_cells_per_db (contact ranges kept in units of d_b; see `DerksenCase`),
                 bed_settling ("dry": damped, fast — the default; "wet": through the liquid),
                 and the generic IBM/lattice keys passed through unchanged:
                 lattice, trt_magic, ibm_kernel, ibm_iterations, ibm_overlap_limit, marker_spacing, marker_retraction,
@@ -150,6 +150,7 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     n = top.table("numerics", DERKSEN_NUMERICS_KEYS)
     case["cells_per_db"] = n.number("cells_per_db", _DEFAULTS.cells_per_db)
     case["stiffness_factor"] = n.number("stiffness_factor", _DEFAULTS.stiffness_factor)
+    case["contact_reference_cells_per_db"] = _optional_number(n, "contact_reference_cells_per_db", None, gt=0)
     tau = _optional_number(n, "tau", None)
     given_steps = n.has("viscous_steps")
     viscous = _optional_number(n, "viscous_steps", _DEFAULTS.viscous_steps if tau is None else None)
