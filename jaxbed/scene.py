@@ -25,6 +25,7 @@ from . import stability_limits
 from .contacts.laws import paper_stiffness
 from .reference import settling_reynolds
 from .scene_schema import (
+    LATTICE_Q,
     MARKER_SPACING_RANGE,
     SOLID_FRACTION_SAMPLES_RANGE,
     ContactSpec,
@@ -50,7 +51,6 @@ __all__ = ["Scene", "SceneError", "Scenario", "load_scene", "preview_scene", "bu
 AXES = ("x", "y", "z")
 BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
 WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
-LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}  # the populations per node of numerics.lattice
 DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
 
 TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "particle", "contact", "run")

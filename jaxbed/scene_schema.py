@@ -58,6 +58,8 @@ def option_names(spec_cls) -> tuple[str, ...]:
 
 
 # ------------------------------------------------------------------------------ resolved sections
+LATTICE_Q = {"D3Q19": 19, "D3Q27": 27}
+"""The velocity sets of numerics.lattice and their populations per node."""
 MARKER_SPACING_RANGE = (0.2, 1.5)
 """Valid marker spacings (cells), for the scene and for each particle group."""
 SOLID_FRACTION_SAMPLES_RANGE = (2, 8)
@@ -107,7 +109,7 @@ class NumericsSpec:
     tau: float | None
     cells_per_diameter: float | None
     time_step_from: str
-    lattice: str = option("D3Q19", "choice", choices=("D3Q19", "D3Q27"))
+    lattice: str = option("D3Q19", "choice", choices=tuple(LATTICE_Q))
     collision: str = option("regularized", "choice", choices=("bgk", "trt", "regularized"))
     trt_magic: float = option(3 / 16, gt=0)
     precision: str = option("float32", "choice", choices=("float32", "float64"))
