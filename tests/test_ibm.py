@@ -397,3 +397,23 @@ def test_overlap_limited_forcing_is_differentiable_in_the_marker_positions():
     assert np.isfinite(float(tangent)) and abs(float(fd)) > 0
     np.testing.assert_allclose(float(tangent), float(fd), rtol=1e-5)
     np.testing.assert_allclose(float(grad), float(tangent), rtol=1e-10)
+
+
+def test_limited_forcing_applies_the_row_sums_of_the_forcing_operator():
+    """The row sums that `direct_forcing` gathers together with ρ and u* are a_l = (A·1)_l of the one-pass operator
+    A e = I[S[ΔV e]]: its marker forces equal 2ρ_l r_l (U_l − I[u*]_l) ΔV_l with r = min(1, θ/a) built from A
+    (float64, the overlapping three-sphere cluster, where r < 1 on many markers)."""
+    from jaxbed.ibm.forcing import Markers, direct_forcing, overlap_relaxation
+
+    x, volume = _cluster_markers(6.0, 0.3)
+    shape = (24, 24, 24)
+    markers = Markers(x, volume, jnp.zeros(x.shape[0], jnp.int32))
+    u = 1e-3 * jnp.asarray(_rng(5).standard_normal((3,) + shape))
+    rho = 1.0 + 1e-3 * jnp.asarray(_rng(6).standard_normal(shape))
+    target = 1e-3 * jnp.asarray(_rng(7).standard_normal(x.shape))
+    _, force = direct_forcing(u, rho, x, target, markers, Roma3(), shape, PERIODIC, 1, 0.9)
+    st = _build(x, Roma3(), shape, PERIODIC)
+    r = overlap_relaxation(_forcing_operator(x, volume, shape)(jnp.ones(x.shape[0])), 0.9)
+    assert float(jnp.min(r)) < 0.9
+    expected = 2.0 * _interp(rho[None], st) * r[:, None] * (target - _interp(u, st)) * volume[:, None]
+    np.testing.assert_allclose(np.asarray(force), np.asarray(expected), rtol=1e-12, atol=1e-20)

@@ -84,14 +84,17 @@ def direct_forcing(u, rho, x_markers, u_markers, markers: Markers, kernel: Delta
     the forcing operator (module docstring), which keeps one pass stable where marker shells overlap.
     """
     stencil = build_stencil(x_markers, kernel, shape, boundaries)
-    sampled = interpolate(jnp.concatenate([rho[None], u]), stencil)  # ρ and u* in one pass, (M, 4)
+    channels = [rho[None], u]
+    if overlap_limit:  # the row sums a_l = I[S[ΔV]]_l interpolated in the same gather as ρ and u*
+        channels.append(spread(markers.volume[:, None], stencil, shape))
+    sampled = interpolate(jnp.concatenate(channels), stencil)  # (M, 4), or (M, 5) with the row sums
     scale = 2.0 * sampled[:, 0]
     if overlap_limit:
-        scale = scale * overlap_relaxation(forcing_row_sums(stencil, markers.volume, shape), overlap_limit)
+        scale = scale * overlap_relaxation(sampled[:, 4], overlap_limit)
     field = jnp.zeros_like(u)
     marker_force = jnp.zeros_like(u_markers)
     for it in range(iterations):
-        seen = sampled[:, 1:] if it == 0 else interpolate(u + field / (2.0 * rho), stencil)
+        seen = sampled[:, 1:4] if it == 0 else interpolate(u + field / (2.0 * rho), stencil)
         df = scale[:, None] * (u_markers - seen) * markers.volume[:, None]
         marker_force = marker_force + df
         field = field + spread(df, stencil, shape)
