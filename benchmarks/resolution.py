@@ -105,18 +105,13 @@ def _stem(contacts: str, cells: float, seed: int, quick: bool) -> str:
 
 def summary(path: Path, contacts: str, cells: float, seed: int) -> dict | None:
     """The row of a finished run file, or None when it is absent or not finished."""
-    from jaxbed.io import RunFileError, read_run
+    from jaxbed.io import read_finished
     from jaxbed.metrics import from_run
 
-    if not path.exists():
+    run = read_finished(path)
+    if run is None:
         return None
-    try:
-        run = read_run(path, load_fields=False)
-    except (OSError, KeyError, RunFileError):
-        return None
-    res = run["results"] or {}
-    if res.get("status") != "completed":
-        return None
+    res = run["results"]
     scene = tomllib.loads(str(run["attrs"]["scene"]))
     out = from_run(run)
     parts = run["particles"]

@@ -34,7 +34,7 @@ import numpy as np
 
 from jaxbed.xdmf import write_xdmf
 
-__all__ = ["RunWriter", "RunFileError", "check_complete", "read_run", "save_checkpoint", "load_checkpoint",
+__all__ = ["RunWriter", "RunFileError", "check_complete", "read_finished", "read_run", "save_checkpoint", "load_checkpoint",
            "PARTICLE_SERIES"]
 
 # Per-particle time series and their trailing width.
@@ -303,6 +303,18 @@ def check_complete(path, what: str = "run file") -> None:
     if flags == 0 and size < eof:
         raise RunFileError(f"{path}: truncated: {size} of the {eof} bytes its header records (an incomplete "
                            "copy or download, or a full disk); it cannot be read")
+
+
+def read_finished(path, statuses=("completed",), *, load_fields: bool = False) -> dict | None:
+    """`read_run` of the run file at `path` if it exists, reads, and its /results status is one of `statuses`;
+    None otherwise (absent, unreadable, interrupted, paused or still running)."""
+    if not pathlib.Path(path).exists():
+        return None
+    try:
+        run = read_run(path, load_fields=load_fields)
+    except (OSError, KeyError, RunFileError):
+        return None
+    return run if (run["results"] or {}).get("status") in statuses else None
 
 
 def read_run(path, *, load_fields: bool = True) -> dict:

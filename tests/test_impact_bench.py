@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import pytest
 
+from .scripts import load_benchmark
+
 
 def _impact():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "impact.py"
-    spec = importlib.util.spec_from_file_location("impact_bench", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("impact")
 
 
 def test_observed_order_of_a_known_series():

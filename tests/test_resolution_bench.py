@@ -3,21 +3,17 @@ past first contact), and the calibration file it writes for the coarse-grid fit.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import tomllib
-from pathlib import Path
 
 import pytest
 
+from .scripts import load_benchmark
+
 
 def _resolution():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "resolution.py"
-    spec = importlib.util.spec_from_file_location("resolution_bench", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("resolution")
 
 
 def test_quick_study_refines_the_lattice_only_and_resumes_from_its_files(tmp_path):

@@ -35,7 +35,7 @@ import numpy as np
 from ..bed.metrics import max_overlap
 from ..config import precision_scope
 from ..driver import run_scene
-from ..io import RunFileError, read_run
+from ..io import read_finished
 from ..metrics import lowest_point_depth
 from ..plot import plot_run
 from ..plots.derksen import domain_of, scene_of
@@ -157,15 +157,10 @@ def _summary(path: Path, case: str, seed: int) -> dict | None:
     """The row of a finished run file (status "completed" or "failed", with the failure's message), or None
     when there is none to read (absent, unreadable, interrupted or paused). γ, μ_bb and μ_ab are read from
     the run's resolved scene, the wall time from its /results; a failed run's outcome is left out."""
-    if not path.exists():
+    run = read_finished(path, ("completed", "failed"))
+    if run is None:
         return None
-    try:
-        run = read_run(path, load_fields=False)
-    except (OSError, KeyError, RunFileError):
-        return None
-    res = run["results"] or {}
-    if res.get("status") not in ("completed", "failed"):
-        return None
+    res = run["results"]
     if res["status"] == "failed":
         return {"case": case, "seed": seed, "status": "failed", "message": str(res.get("message", "")),
                 "steps": int(res.get("steps", 0)), "file": str(path), "wall_s": float(res.get("wall_s", float("nan")))}
