@@ -19,9 +19,12 @@ steps to the horizon grow as n²).
   δ₀ = 0.1 d_b/6 and δ_d = d_b/6 (0.1 n/6 and n/6 cells), so that the weight-rule stiffness (0.6 δ₀ under one
   bed particle's net weight) is the same spring in N/m at every n: only the hydrodynamics is refined;
 - `lattice`: the paper's rule at each resolution, δ₀ = 0.1Δx and δ_d = Δx, k from 0.6 δ₀ = 0.06Δx: the
-  contact model moves with the grid, as it does for a user who runs the paper's model at another resolution.
+  contact model moves with the grid, as it does for a user who runs the paper's model at another resolution;
+- `spring`: the spring range δ₀ (and with it the spring) in units of d_b as in `physical`, the lubrication range
+  δ_d = Δx as in `lattice` — the spring as surface physics, the lubrication correction as the closure of the
+  gap flow the grid does not resolve.
 
-Both are identical at 6 cells per d_b.
+All three are identical at 6 cells per d_b.
 
 **Measured per run** (from the run file, `jaxbed.metrics.from_run`): Re_i at first contact (the every-step
 series of the cylinder), the depth s = (z_bs − z_a)/d_b and the angle Ψ at the horizon, the cylinder's speed at
@@ -37,7 +40,8 @@ error of the coarse grid. The calibration file is written to `--out` and can be 
 
 Resumable: one run file (`<contacts>-<n>-s<seed>.h5`) and one JSON row per run, one JSON file per fit, under
 `--out`; a rerun skips what is finished, and a run stopped with Ctrl-C continues from its checkpoint. The tables
-are printed and written to `--out`/resolution.md (`--report`: tabulate what is there, nothing run).
+are printed and written to `--out`/resolution.md, the figure to `--out`/resolution.png (`--report`: tabulate and
+plot what is there, nothing run).
 `--quick` (the CI test): 6 and 7 cells per d_b, to 0.016 s (just past first contact), no fit.
 """
 
@@ -61,7 +65,7 @@ BASE_CELLS = 6.0
 """The resolution the bed is prepared at and the contact ranges are referred to (cells per d_b)."""
 TRUE_MU_BB = 0.25
 QUICK_HORIZON_S = 0.016
-CONTACTS = ("physical", "lattice")
+CONTACTS = ("physical", "lattice", "spring")
 DEPTH_SIGMA_DB = 0.05
 """The depth's measurement scale in the fit (d_b): the residual is (s − s_measured)/σ."""
 
@@ -78,14 +82,15 @@ def base_scene(seed: int, bed_cache) -> dict:
 def scene_at(base: dict, cells: float, contacts: str, horizon_s: float | None = None, records: int = 60) -> dict:
     """`base` (at `BASE_CELLS`) on a lattice of `cells` per d_b: Δx scaled by BASE_CELLS/cells, τ kept; with
     `contacts` = "physical" δ₀ and δ_d kept in units of d_b (in cells × cells/BASE_CELLS), "lattice" the scene's
-    own 0.1Δx and Δx. The horizon (SI) is the base scene's unless given; `records` samples of the particles."""
+    own 0.1Δx and Δx, "spring" δ₀ in units of d_b and δ_d = Δx. The horizon (SI) is the base scene's unless given; `records` samples of the particles."""
     data = json.loads(json.dumps(base))  # a deep copy
     ratio = cells / BASE_CELLS
     data["numerics"]["dx"] = base["numerics"]["dx"] / ratio
-    if contacts == "physical":
+    if contacts in ("physical", "spring"):
         data["contact"]["spring_range"] = base["contact"]["spring_range"] * ratio
+    if contacts == "physical":
         data["contact"]["lubrication_range"] = base["contact"]["lubrication_range"] * ratio
-    elif contacts != "lattice":
+    if contacts not in CONTACTS:
         raise ValueError(f"contacts = {contacts!r}: expected one of {CONTACTS}")
     run = data["run"]
     run["duration"] = base["run"]["duration"] if horizon_s is None else float(horizon_s)
@@ -182,7 +187,7 @@ def calibration_file(out: Path, base: dict, cells: float, depth_db: float, conta
 
 def series(rows: list[dict], contacts: str, seed: int) -> list[dict]:
     """The rows of one contact reading and bed realization by resolution; the `BASE_CELLS` run, identical for
-    both readings, is taken from the other one where this one has none."""
+    every reading, is taken from another one where this one has none."""
     mine = {r["cells_per_db"]: r for r in rows if r["contacts"] == contacts and r["seed"] == seed}
     if BASE_CELLS not in mine:
         shared = [r for r in rows if r["cells_per_db"] == BASE_CELLS and r["seed"] == seed]
@@ -255,10 +260,41 @@ def tables(rows: list[dict], fits: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def figure(rows: list[dict], fits: list[dict]):
+    """s, Ψ and Re_i against the resolution, one line per contact reading (the first bed realization), the
+    other realizations at the coarsest resolution as grey dots, and each fit's target depth; a
+    `jaxbed.plots.Figure` (it renders in Jupyter)."""
+    from jaxbed.plots import Figure
+
+    fig = Figure(figsize=(11, 3.4), layout="constrained")
+    axes = fig.subplots(1, 3)
+    seed0 = min((r["seed"] for r in rows), default=0)
+    for contacts, colour in zip(CONTACTS, ("tab:blue", "tab:orange", "tab:green")):
+        mine = series(rows, contacts, seed0)
+        if len(mine) < 2 or not any(r["contacts"] == contacts for r in rows):
+            continue
+        n = [r["cells_per_db"] for r in mine]
+        for ax, key in zip(axes, ("depth_db", "angle_deg", "re_i")):
+            ax.plot(n, [r[key] for r in mine], "o-", color=colour, label=f"{contacts} contact ranges")
+    for ax, key, label in zip(axes, ("depth_db", "angle_deg", "re_i"),
+                              ("s = (z_bs − z_a)/d_b at the horizon (–)", "Ψ at the horizon (deg)", "Re_i (–)")):
+        others = [r for r in rows if r["seed"] != seed0]
+        ax.plot([r["cells_per_db"] for r in others], [r[key] for r in others], ".", color="grey",
+                label="other bed realizations")
+        ax.set(xlabel="cells per d_b", ylabel=label)
+    for f in fits:
+        axes[0].axhline(f["target_depth_db"], ls=":", color="k", lw=0.8)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{SCENE} with the liquid: one SI scene on several lattices (τ = 0.6, bed of {BASE_CELLS:g} cells "
+                 "per d_b)", fontsize=10)
+    return fig
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cells", nargs="+", type=float, default=[6, 8, 10, 12])
-    p.add_argument("--contacts", nargs="+", default=["physical"], choices=CONTACTS)
+    p.add_argument("--contacts", nargs="+", default=["physical"], choices=CONTACTS,
+                   help="contact-range readings (the module docstring); the base resolution is run once for all")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2],
                    help="bed realizations; the first at every resolution, the others at the coarsest only")
     p.add_argument("--fit", action="store_true", help="fit mu_bb on the coarsest grid to the finest depth")
@@ -278,9 +314,11 @@ def main(argv=None) -> dict:
     else:
         rows, fits, bases = [], [], {}
         cells = sorted(args.cells)
-        plan = [(c, n, args.seeds[0]) for n in cells for c in args.contacts if c == "physical" or n != BASE_CELLS
-                or "physical" not in args.contacts]
-        plan[1:1] = [(args.contacts[0], cells[0], s) for s in args.seeds[1:]]  # the spread, right after the first
+        # the readings coincide at the base resolution: that run is made once, under the first reading's name
+        plan = list(dict.fromkeys((CONTACTS[0] if n == BASE_CELLS else c, n, args.seeds[0])
+                                  for n in cells for c in args.contacts))
+        first = plan[0][0]
+        plan[1:1] = [(first, cells[0], s) for s in args.seeds[1:]]  # the spread, right after the first
         for contacts, n, seed in plan:
             if seed not in bases:
                 bases[seed] = base_scene(seed, args.bed_cache)
@@ -296,6 +334,8 @@ def main(argv=None) -> dict:
                     fits.append(fit)
     text = tables(rows, fits)
     (out / "resolution.md").write_text(text + "\n")
+    if rows:
+        figure(rows, fits).savefig(out / "resolution.png", dpi=120)
     print(text)
     return {"rows": rows, "fits": fits}
 

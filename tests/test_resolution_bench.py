@@ -40,7 +40,8 @@ def test_quick_study_refines_the_lattice_only_and_resumes_from_its_files(tmp_pat
 
 
 def test_lattice_contacts_keep_the_scenes_ranges_and_the_fit_file_targets_the_given_depth(tmp_path):
-    """`scene_at` with lattice contacts keeps δ₀ = 0.1 and δ_d = 1 cell at any resolution; the calibration file fits
+    """`scene_at` with lattice contacts keeps δ₀ = 0.1 and δ_d = 1 cell at any resolution, with spring contacts δ_d
+    only; the calibration file fits
     μ_bb on the written coarse scene to the given depth, and reads as a valid calibration."""
     from jaxbed.calibration.config import read_calibration
 
@@ -52,6 +53,7 @@ def test_lattice_contacts_keep_the_scenes_ranges_and_the_fit_file_targets_the_gi
     assert lattice["numerics"]["dx"] == physical["numerics"]["dx"] == pytest.approx(0.5e-5)
     assert lattice["contact"] == base["contact"]
     assert physical["contact"] == {"spring_range": pytest.approx(0.2), "lubrication_range": pytest.approx(2.0)}
+    assert res.scene_at(base, 12.0, "spring")["contact"] == {"spring_range": pytest.approx(0.2), "lubrication_range": 1.0}
     assert "chunk_steps" not in lattice["run"] and lattice["run"]["duration"] == 0.05
     with pytest.raises(ValueError, match="contacts"):
         res.scene_at(base, 12.0, "paper")
