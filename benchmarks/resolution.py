@@ -206,10 +206,12 @@ def run_fit(base: dict, rows: list[dict], args, contacts: str = "physical") -> d
     if result_file.exists():
         return json.loads(result_file.read_text())
     from jaxbed.calibration.config import run_calibration
+    from jaxbed.config import precision_scope
 
     path = calibration_file(Path(args.out), base, coarse["cells_per_db"], fine["depth_db"], contacts)
     t0 = time.perf_counter()
-    result = run_calibration(path, progress=not args.quiet)
+    with precision_scope("float64"):  # as `jaxbed calibrate`: derivatives and the fit in float64
+        result = run_calibration(path, progress=not args.quiet)
     fit = {"contacts": contacts, "fit_cells_per_db": coarse["cells_per_db"], "target_cells_per_db": fine["cells_per_db"],
            "target_depth_db": fine["depth_db"], "coarse_depth_at_truth_db": coarse["depth_db"],
            "true_mu_bb": TRUE_MU_BB, "mu_bb": result.values["mu_bb"], "sigma_mu_bb": result.sigma["mu_bb"],
