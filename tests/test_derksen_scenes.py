@@ -145,7 +145,8 @@ def test_stiffness_scaling_keeps_the_papers_overlap_in_units_of_d_b():
 def test_contact_ranges_kept_in_units_of_d_b_give_the_same_spring_in_newtons_at_every_resolution():
     """contact_reference_cells_per_db = 6: δ₀ = 0.1·n/6 and δ_d = n/6 cells at n cells per d_b, so the weight-rule
     spring, converted to N/m, and the overlap under one bed weight in d_b are those of 6 cells; at 6 cells the
-    scene equals the paper's rule; with 'paper_resolution' stiffness scaling it is refused."""
+    scene equals the paper's rule; contact_reference_ranges = "spring" keeps δ_d = 1 cell; with
+    'paper_resolution' stiffness scaling it is refused."""
     def contact(cells, *extra):
         s = preview_scene("base_case", [f"numerics.cells_per_db={cells:g}", *extra]).skeleton
         k_si = s.contact_stiffness() / s.units.stiffness_to_lattice(1.0)  # N/m
@@ -159,6 +160,11 @@ def test_contact_ranges_kept_in_units_of_d_b_give_the_same_spring_in_newtons_at_
         assert k == pytest.approx(k6, rel=1e-9)
         lattice, k_lattice = contact(cells)  # the paper's rule: the spring stiffens with the grid
         assert lattice.spring_range == 0.1 and k_lattice == pytest.approx(k6 * cells / 6, rel=1e-9)
+    spring, k_spring = contact(12, "numerics.contact_reference_cells_per_db=6", "numerics.contact_reference_ranges=spring")
+    assert spring.spring_range == pytest.approx(0.2) and spring.lubrication_range == 1.0
+    assert k_spring == pytest.approx(k6, rel=1e-9)
+    with pytest.raises(SceneError, match="numerics.contact_reference_ranges"):
+        preview_scene("base_case", ["numerics.contact_reference_ranges=lubrication"])
     with pytest.raises(SceneError, match="numerics.contact_reference_cells_per_db.*stiffness_scaling = 'lattice'"):
         preview_scene("base_case", ["numerics.contact_reference_cells_per_db=6",
                                     "numerics.stiffness_scaling=paper_resolution"])

@@ -62,6 +62,9 @@ class DerksenCase:
                      δ_d = d_b/n_ref, so the weight rule gives the same spring in N/m (the contacts stay the same
                      physical model while the grid is refined; benchmarks/resolution.py measures both readings).
                      Needs stiffness_scaling = "lattice" (the spring then follows δ₀)
+    contact_reference_ranges  which ranges `contact_reference_cells_per_db` keeps in units of d_b:
+                     "spring_and_lubrication" (both; default) or "spring" (δ₀ and the spring only, δ_d = Δx as in
+                     the paper: the lubrication correction stays the closure of the gap flow the grid misses)
     bed_settling     "dry" (damped, fast) or "wet" (through the liquid at the case's τ and collision operator)
     contact_mode     "analytic" (one contact per body pair) or "marker_pair" (the paper's Eqs. 1–3 between surface
                      markers, `jaxbed.contacts.marker_pairs`); the bed is prepared with the analytic model either way
@@ -92,6 +95,7 @@ class DerksenCase:
     stiffness_scaling: str = "lattice"
     stiffness_factor: float = 1.0
     contact_reference_cells_per_db: float | None = None
+    contact_reference_ranges: str = "spring_and_lubrication"
     bed_settling: str = "dry"
     contact_mode: str = "analytic"
     contact_pairing: str = "all"
@@ -108,14 +112,15 @@ geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the 
 
 
 NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "stiffness_factor", "contact_reference_cells_per_db", "bed_settling",
-                   "contact_mode", "contact_pairing")
+                   "stiffness_scaling", "stiffness_factor", "contact_reference_cells_per_db",
+                   "contact_reference_ranges", "bed_settling", "contact_mode", "contact_pairing")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
 
 COLLISIONS = ("bgk", "trt", "regularized")
 PRECISIONS = ("float32", "float64")
 STIFFNESS_RULES = ("text", "formula")
 STIFFNESS_SCALINGS = ("lattice", "paper_resolution")
+CONTACT_REFERENCE_RANGES = ("spring_and_lubrication", "spring")
 
 
 def _fail(field, value, reason):
@@ -138,6 +143,7 @@ def _check(c: DerksenCase):
         _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
     for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
                         ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet")),
+                        ("contact_reference_ranges", CONTACT_REFERENCE_RANGES),
                         ("contact_mode", ("analytic", "marker_pair")), ("contact_pairing", ("all", "nearest"))):
         if getattr(c, name) not in valid:
             _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
@@ -316,12 +322,15 @@ def stiffness_factor(c: DerksenCase) -> float:
 
 def contact_ranges(c: DerksenCase) -> dict:
     """The spring and lubrication ranges (cells) of the scene's [contact] table when
-    `contact_reference_cells_per_db` keeps them in units of d_b (0.1 n/n_ref and n/n_ref); empty for the
-    paper's rule (the scene defaults 0.1Δx and Δx)."""
+    `contact_reference_cells_per_db` keeps them in units of d_b (δ₀ = 0.1 n/n_ref, and δ_d = n/n_ref unless
+    `contact_reference_ranges` = "spring": then δ_d = Δx, at least δ₀); empty for the paper's rule (the scene
+    defaults 0.1Δx and Δx)."""
     ref = c.contact_reference_cells_per_db
     if ref is None:
         return {}
     ratio = c.cells_per_db / ref
+    if c.contact_reference_ranges == "spring":
+        return {"spring_range": 0.1 * ratio, "lubrication_range": max(1.0, 0.1 * ratio)}
     return {"spring_range": 0.1 * ratio, "lubrication_range": ratio}
 
 

@@ -7,7 +7,8 @@ A derksen scene has the top-level keys name, description, scenario and three tab
                 orientation, offset_db, bed_shape, shaken (defaults: the base case)
     [numerics]  cells_per_db, viscous_steps (d_b²/(νΔt)) or tau, collision, precision, stiffness_rule
                 ("text" | "formula"), stiffness_scaling ("lattice" | "paper_resolution"), stiffness_factor and
-                contact_reference_cells_per_db (contact ranges kept in units of d_b; see `DerksenCase`),
+                contact_reference_cells_per_db and contact_reference_ranges (contact ranges kept in units of d_b;
+                see `DerksenCase`),
                 bed_settling ("dry": damped, fast — the default; "wet": through the liquid),
                 and the generic IBM/lattice keys passed through unchanged:
                 lattice, trt_magic, ibm_kernel, ibm_iterations, ibm_overlap_limit, marker_spacing, marker_retraction,
@@ -157,8 +158,8 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "bed_settling", "contact_mode",
-                "contact_pairing"):
+    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "contact_reference_ranges",
+                "bed_settling", "contact_mode", "contact_pairing"):
         case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
