@@ -247,7 +247,7 @@ def tables(rows: list[dict], fits: list[dict]) -> str:
             lines.append(f"| {contacts} | {label} | {', '.join(_fmt(v) for v in values)} | {_fmt(p, '.2f')} | "
                          f"{_fmt(limit)} | {_fmt(None if limit is None else values[-1] - limit)} |")
     coarsest = min((r["cells_per_db"] for r in rows), default=None)
-    spread = [r["depth_db"] for r in rows if r["cells_per_db"] == coarsest and r["contacts"] == rows[0]["contacts"]]
+    spread = list({r["seed"]: r["depth_db"] for r in rows if r["cells_per_db"] == coarsest}.values())
     if len(spread) > 1:
         lines += ["", f"Bed realizations at the coarsest resolution ({len(spread)}): s = "
                       f"{np.mean(spread):.4g} ± {np.std(spread, ddof=1):.2g} d_b (mean ± sample standard deviation), "
