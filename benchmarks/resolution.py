@@ -311,7 +311,7 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.report:
-        rows = [json.loads(f.read_text()) for f in sorted(out.glob("*-s*.json"))]
+        rows = [json.loads(f.read_text()) for f in sorted(out.glob("*-s*.json")) if not f.name.startswith("fit-")]
         fits = [json.loads(f.read_text()) for f in sorted(out.glob("fit-*-to-*.json"))]
     else:
         rows, fits, bases = [], [], {}
