@@ -1,7 +1,7 @@
 """How the penetration depth moves with resolution, and what that does to a friction coefficient fitted on a
 coarse grid.
 
-    python benchmarks/resolution.py [--cells 6 8 10 12] [--contacts physical lattice] [--seeds 0 1 2]
+    python benchmarks/resolution.py [--cells 6 8 10 12] [--contacts physical lattice spring] [--seeds 0 1 2]
                                     [--fit] [--out DIR] [--bed-cache DIR] [--quick] [--report]
 
 **The case** is the built-in scene `derksen_twin` with the liquid: a short vertical cylinder (ℓ_a = d_a = 2 d_b,
@@ -13,11 +13,12 @@ metres, prepared at 6 cells per d_b), the liquid, the particles, the run's horiz
 Δx = d_b/n changes. τ stays 0.6, so Δt ∝ Δx² (diffusive scaling: the lattice Mach number falls as 1/n and the
 steps to the horizon grow as n²).
 
-**Contacts**, two readings (`--contacts`):
+**Contacts**, three readings (`--contacts`):
 
 - `physical`: the spring range δ₀ and the lubrication range δ_d kept in units of d_b at their 6-cell values,
   δ₀ = 0.1 d_b/6 and δ_d = d_b/6 (0.1 n/6 and n/6 cells), so that the weight-rule stiffness (0.6 δ₀ under one
-  bed particle's net weight) is the same spring in N/m at every n: only the hydrodynamics is refined;
+  bed particle's net weight) is the same spring in N/m at every n: the contact model is the same in physical
+  units while the grid is refined;
 - `lattice`: the paper's rule at each resolution, δ₀ = 0.1Δx and δ_d = Δx, k from 0.6 δ₀ = 0.06Δx: the
   contact model moves with the grid, as it does for a user who runs the paper's model at another resolution;
 - `spring`: the spring range δ₀ (and with it the spring) in units of d_b as in `physical`, the lubrication range
@@ -33,9 +34,9 @@ impact speed) where it is reached. The horizon is the scene's 0.0729 s (its 3000
 the time the twin experiments fit depths at; the observed order and a Richardson estimate come from the three
 finest resolutions (`jaxbed.metrics.observed_order`).
 
-**The fit** (`--fit`): μ_bb fitted at the coarsest resolution (`jaxbed calibrate`, Levenberg–Marquardt,
-forward-mode derivatives, float64) to the depth of the finest `physical` run, as a user who calibrates on the
-coarse grid would; the distance of the fitted μ_bb from the 0.25 that produced the depth is the calibration
+**The fit** (`--fit`): for each reading, μ_bb fitted at the coarsest resolution (`jaxbed calibrate`,
+Levenberg–Marquardt, forward-mode derivatives, float64, start 0.45, bounds 0–1) to the depth of that reading's
+finest run, as a user who calibrates on the coarse grid would; the distance of the fitted μ_bb from the 0.25 that produced the depth is the calibration
 error of the coarse grid. The calibration file is written to `--out` and can be rerun by itself.
 
 Resumable: one run file (`<contacts>-<n>-s<seed>.h5`) and one JSON row per run, one JSON file per fit, under
@@ -82,7 +83,8 @@ def base_scene(seed: int, bed_cache) -> dict:
 def scene_at(base: dict, cells: float, contacts: str, horizon_s: float | None = None, records: int = 60) -> dict:
     """`base` (at `BASE_CELLS`) on a lattice of `cells` per d_b: Δx scaled by BASE_CELLS/cells, τ kept; with
     `contacts` = "physical" δ₀ and δ_d kept in units of d_b (in cells × cells/BASE_CELLS), "lattice" the scene's
-    own 0.1Δx and Δx, "spring" δ₀ in units of d_b and δ_d = Δx. The horizon (SI) is the base scene's unless given; `records` samples of the particles."""
+    own 0.1Δx and Δx, "spring" δ₀ in units of d_b and δ_d = Δx. The horizon (SI) is the base scene's unless
+    given; `records` samples of the particles."""
     data = json.loads(json.dumps(base))  # a deep copy
     ratio = cells / BASE_CELLS
     data["numerics"]["dx"] = base["numerics"]["dx"] / ratio
@@ -166,11 +168,11 @@ def run_one(base: dict, contacts: str, cells: float, seed: int, args) -> dict:
 def calibration_file(out: Path, base: dict, cells: float, depth_db: float, contacts: str = "physical") -> Path:
     """Write the coarse grid's scene and a `jaxbed calibrate` file that fits μ_bb on it to `depth_db`; returns
     the calibration file's path."""
+    from jaxbed.scene import load_scene
+
     scene_file = out / f"fit-scene-{contacts}-{cells:g}.toml"
     data = scene_at(base, cells, contacts)
     data["run"]["checkpoint"] = False
-    from jaxbed.scene import load_scene
-
     scene_file.write_text(load_scene(data).to_toml())
     path = out / f"fit-{contacts}-{cells:g}.toml"
     path.write_text(
