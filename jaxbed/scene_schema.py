@@ -65,6 +65,7 @@ MARKER_SPACING_RANGE = (0.2, 1.5)
 SOLID_FRACTION_SAMPLES_RANGE = (2, 8)
 """Valid solid-fraction sub-samples per cell axis; the smoothing width 1/n_sub must be <= 1/2."""
 
+
 @dataclass(frozen=True)
 class FluidInitial:
     """Initial fluid velocity: `kind` in rest | uniform | taylor_green | shear_wave, amplitude A (m/s),
