@@ -85,15 +85,15 @@ def scene_at(base: dict, cells: float, contacts: str, horizon_s: float | None = 
     `contacts` = "physical" δ₀ and δ_d kept in units of d_b (in cells × cells/BASE_CELLS), "lattice" the scene's
     own 0.1Δx and Δx, "spring" δ₀ in units of d_b and δ_d = Δx. The horizon (SI) is the base scene's unless
     given; `records` samples of the particles."""
-    data = json.loads(json.dumps(base))  # a deep copy
-    ratio = cells / BASE_CELLS
-    data["numerics"]["dx"] = base["numerics"]["dx"] / ratio
-    if contacts in ("physical", "spring"):
-        data["contact"]["spring_range"] = base["contact"]["spring_range"] * ratio
-    if contacts == "physical":
-        data["contact"]["lubrication_range"] = base["contact"]["lubrication_range"] * ratio
+    from jaxbed.scenarios.derksen import reference_ranges
+
     if contacts not in CONTACTS:
         raise ValueError(f"contacts = {contacts!r}: expected one of {CONTACTS}")
+    data = json.loads(json.dumps(base))  # a deep copy
+    data["numerics"]["dx"] = base["numerics"]["dx"] * BASE_CELLS / cells
+    if contacts != "lattice":  # the Derksen scenes' contact_reference_cells_per_db = BASE_CELLS
+        ranges = "spring" if contacts == "spring" else "spring_and_lubrication"
+        data["contact"].update(reference_ranges(cells, BASE_CELLS, ranges))
     run = data["run"]
     run["duration"] = base["run"]["duration"] if horizon_s is None else float(horizon_s)
     run["record_interval"] = run["duration"] / records

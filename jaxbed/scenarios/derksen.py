@@ -326,10 +326,15 @@ def contact_ranges(c: DerksenCase) -> dict:
     `contact_reference_ranges` = "spring": then δ_d = Δx, at least δ₀); empty for the paper's rule (the scene
     defaults 0.1Δx and Δx)."""
     ref = c.contact_reference_cells_per_db
-    if ref is None:
-        return {}
-    ratio = c.cells_per_db / ref
-    if c.contact_reference_ranges == "spring":
+    return {} if ref is None else reference_ranges(c.cells_per_db, ref, c.contact_reference_ranges)
+
+
+def reference_ranges(cells: float, ref: float, ranges: str = "spring_and_lubrication") -> dict:
+    """Spring and lubrication ranges (cells) at `cells` per d_b of the paper's 0.1Δx and Δx taken at `ref` cells per
+    d_b and kept in units of d_b: δ₀ = 0.1 cells/ref, δ_d = cells/ref, or with `ranges` = "spring" δ_d = Δx (at
+    least δ₀)."""
+    ratio = cells / ref
+    if ranges == "spring":
         return {"spring_range": 0.1 * ratio, "lubrication_range": max(1.0, 0.1 * ratio)}
     return {"spring_range": 0.1 * ratio, "lubrication_range": ratio}
 
