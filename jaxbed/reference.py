@@ -5,9 +5,13 @@
 - Schiller & Naumann (1933): C_D = (24/Re)(1 + 0.15 Re^0.687), Re < 1000 (about ±5 % of the
   standard drag curve).
 - Uhlmann & Dušek (2014): a sphere of ρ_p/ρ = 1.5 at Ga = 144 settles steadily at Re = 185.08.
+- Derksen, *Settling of heavy cylindrical particles in granular beds*: the impact Reynolds numbers and
+  penetration depths its text states (`DERKSEN_PUBLISHED`); the rest of its results are in its figures only.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 SANGANI_ACRIVOS_Q = (
     1.000000, 1.418649, 2.012564, 2.331523, 2.564809, 2.584787, 2.873609, 3.340163, 3.536763, 3.504092,
@@ -16,6 +20,42 @@ SANGANI_ACRIVOS_Q = (
     -5.566269)
 SCHILLER_NAUMANN_ACCURACY = 0.05  # relative, on C_D (VALIDATION.md)
 UHLMANN_DUSEK_RE = 185.08  # Ga = 144, ρ_p/ρ = 1.5, steady vertical regime
+
+
+class Published(NamedTuple):
+    """What Derksen's text states for one case at d_b = 16Δ (None: not in the text; `source` says where the
+    figure shows it). re_i = |u_zi| d_a/ν at first contact; depth_db = s = (z_bs − z_a∞)/d_b at rest (over the
+    cylinder bed in units of the equal-volume diameter d_be = d_b); `depth_is_mean`: s is the mean of the
+    paper's three realizations (release shifted by 0, ±4 d_b in x)."""
+
+    re_i: float | None
+    depth_db: float | None
+    depth_is_mean: bool
+    source: str
+
+
+DERKSEN_PUBLISHED = {
+    "base_case": Published(350.0, 1.32, True, "§4 (Re_i); §5.5 (s̄ = 1.32 d_b over three realizations); "
+                                              "Ψ∞ in Figs. 4 and 6 only"),
+    "friction_15_15": Published(None, None, False, "Fig. 6 only"),
+    "friction_15_25": Published(None, None, False, "Fig. 6 only"),
+    "friction_50_25": Published(None, None, False, "Fig. 6 only"),
+    "horizontal_gamma2": Published(310.0, None, False, "Fig. 7 caption (Re_i); s in Fig. 8 only"),
+    "horizontal_gamma3": Published(420.0, None, False, "Fig. 7 caption (Re_i); s in Fig. 8 only"),
+    "horizontal_gamma4": Published(480.0, 3.03, True, "Fig. 7 caption (Re_i); §5.5 (s̄ = 3.03 d_b over three "
+                                                      "realizations)"),
+    "horizontal_gamma6": Published(None, None, False, "§5.3: 'the cylinder gets buried'; s in Fig. 8 only"),
+    "lateral_8": Published(None, None, False, "Fig. 9 only"),
+    "lateral_24": Published(None, None, False, "Fig. 9 only"),
+    "cylinder_bed_horizontal": Published(400.0, 8.19, False, "Fig. 10 caption (Re_i); §5.5 (s = 8.19 d_be)"),
+    "cylinder_bed_vertical": Published(None, 2.89, False, "§5.5 (s = 2.89 d_be)"),
+    "cylinder_bed_shaken": Published(None, 2.5, False, "§5.5 (s = 2.5 d_be)"),
+}
+"""Derksen's stated numbers per built-in scene name. Also stated: for the horizontal γ = 4 cylinder with a single
+μ = μ_bb = μ_ab, s(μ = 0.15) ≈ 5 s(μ = 0.5) (§5.3, `DERKSEN_FRICTION_RATIO`); the base case comes to rest within
+t|u_zi|/d_a ≈ 100 (§4)."""
+DERKSEN_FRICTION_RATIO = 5.0
+DERKSEN_REST_TIME = 100.0  # t|u_zi|/d_a by which the base case is at rest, liquid included (§4)
 
 
 def sangani_acrivos_k(d_over_l: float) -> float:

@@ -43,6 +43,7 @@ from ..fluid import FreeSlip, Periodic
 from ..fluid.collision import make_collision
 from ..params import Params
 from ..particles.rigid import CYLINDER, SPHERE, ParticleProperties, ParticleState
+from ..particles.solid_fraction import SOLID_FRACTION_SAMPLES
 from ..state import initial_state
 from ..step import step
 from ..system import add_contacts, add_particles, dry_simulation
@@ -179,14 +180,19 @@ def settle_dry(props: ParticleProperties, particles: ParticleState, box_shape, c
 
 def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, contact_params: ContactParams,
                gravity, *, tau: float, collision: str = "regularized", max_steps: int, chunk: int = 500,
-               speed_tol=None, progress: bool = False, friction: bool = True, skin: float = 1.0) -> SettleResult:
+               speed_tol=None, progress: bool = False, friction: bool = True, skin: float = 1.0,
+               marker_spacing: float = 0.6, solid_fraction_samples: int = SOLID_FRACTION_SAMPLES,
+               virtual_mass: float = 0.0) -> SettleResult:
     """Settle bodies through the liquid (the faithful preparation of docs/design.md §2): the coupled step —
     lattice Boltzmann fluid at relaxation time `tau` with `collision`, immersed boundaries, the
     internal-fluid momentum, lubrication with the fluid's ν = (τ − ½)/3 and the contact laws — from
     rest, until the largest free-particle speed is below speed_tol (default 10⁻³·√(|g| d)). No
     artificial damping (`contact_params.damping` acts in dry runs only). Domain periodic in x, y with
-    free-slip walls at z = 0, n_z; gravity as for `settle_dry`. The light bed particles need ≳ 6 cells
-    per diameter with the regularized operator at ρ_b/ρ = 1.1 (`jaxbed bench stability`).
+    free-slip walls at z = 0, n_z; gravity as for `settle_dry`. The coupling: markers `marker_spacing`
+    cells apart, `solid_fraction_samples` sub-samples per cell axis, the virtual mass C_V = `virtual_mass`
+    (`jaxbed.system.add_particles`) — a run should settle its bed with the coupling it runs the bed with.
+    The light bed particles need ≳ 6 cells per diameter with the regularized operator at ρ_b/ρ = 1.1, and
+    C_V = 1 at τ ≲ 0.515 (`jaxbed bench stability`; benchmarks/RESULTS.md, the reduced-scale reproduction).
     Raises RuntimeError with the step number if the bodies' state becomes non-finite.
     """
     t0 = time.perf_counter()
@@ -199,7 +205,9 @@ def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, c
                     boundaries=(Periodic(), Periodic(), FreeSlip()),
                     precision="float64" if dtype == jnp.float64 else "float32")
     params = Params.create(tau, gravity=tuple(g), dtype=dtype)
-    config, params, state = add_particles(config, params, initial_state(config), props, particles)
+    config, params, state = add_particles(config, params, initial_state(config), props, particles,
+                                          spacing=marker_spacing, n_sub=solid_fraction_samples,
+                                          virtual_mass=virtual_mass)
     config, params, state = add_contacts(config, params, state, contact_params, friction=friction, skin=skin)
     return _settle(config, params, state, d_ref, g_mag, speed_tol, max_steps, chunk, progress, None, t0, "settle_wet")
 
@@ -337,7 +345,8 @@ class BedSpec:
     volume (`stiffness`), × stiffness_factor (the run's own factor, so that the bed starts at the overlaps
     of the run's springs), with the contact range δ₀ = 0.1.
     Settling: settling "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
-    relaxation time `tau` with `collision`, no damping: faithful, slower); shake False, True (the paper's
+    relaxation time `tau` with `collision` and the immersed-boundary coupling marker_spacing (cells),
+    solid_fraction_samples and virtual_mass of `settle_wet`, no damping: faithful, slower); shake False, True (the paper's
     amplitude g, period 20√(d_b/g), 5 cycles) or a `Shake` (dry only); damping γ per step (None:
     2·damping_ratio·ω_c, `contact_frequency`); the settling stops once the fastest free particle is below
     speed_tol (None: 10⁻³·√(g d)) at the end of a chunk of `chunk` steps, or after max_steps; dtype of the
@@ -372,6 +381,9 @@ class BedSpec:
     tau: float | None = None
     collision: str = "regularized"
     stiffness_factor: float = 1.0
+    marker_spacing: float = 0.6
+    solid_fraction_samples: int = SOLID_FRACTION_SAMPLES
+    virtual_mass: float = 0.0
 
     def __post_init__(self):
         if self.settling not in ("dry", "wet"):
@@ -388,6 +400,9 @@ class BedSpec:
             raise ValueError(f"BedSpec: stiffness_factor must be > 0, got {self.stiffness_factor!r}")
         if self.chunk < 1 or self.max_steps < 1:
             raise ValueError(f"BedSpec: chunk = {self.chunk} and max_steps = {self.max_steps} must be >= 1")
+        if not (self.marker_spacing > 0 and self.solid_fraction_samples >= 1 and self.virtual_mass >= 0):
+            raise ValueError(f"BedSpec: marker_spacing = {self.marker_spacing!r} must be > 0, solid_fraction_samples "
+                             f"= {self.solid_fraction_samples!r} >= 1 and virtual_mass = {self.virtual_mass!r} >= 0")
         object.__setattr__(self, "dtype", jnp.dtype(self.dtype).name)
         object.__setattr__(self, "lateral_db", tuple(float(v) for v in self.lateral_db))
 
@@ -432,6 +447,11 @@ class BedSpec:
                    **({} if self.stiffness_factor == 1.0 else {"stiffness_factor": float(self.stiffness_factor)}))
         if self.settling == "wet":  # dry keys stay as they were, so existing caches remain valid
             key.update(settling="wet", tau=float(self.tau), collision=self.collision)
+            coupling = dict(marker_spacing=float(self.marker_spacing),
+                            solid_fraction_samples=int(self.solid_fraction_samples),
+                            virtual_mass=float(self.virtual_mass))
+            if coupling != dict(marker_spacing=0.6, solid_fraction_samples=SOLID_FRACTION_SAMPLES, virtual_mass=0.0):
+                key.update(coupling)  # the defaults add nothing, so wet caches made before them remain valid
         return key
 
 
@@ -483,7 +503,8 @@ def prepare_bed(spec: BedSpec, *, cache_dir=None, progress: bool = False) -> Pre
     fixed = np.zeros(n, bool) if cylinder else fixed_bottom_layer(pos, d_b, spec.fixed_thickness, bottom=0.0)
     props = ParticleProperties.create(kinds, diameter, length, density_ratio, fixed, dtype=dtype)
     opts = dict(max_steps=spec.max_steps, chunk=spec.chunk, speed_tol=spec.speed_tol, progress=progress)
-    wet = partial(settle_wet, tau=spec.tau, collision=spec.collision)
+    wet = partial(settle_wet, tau=spec.tau, collision=spec.collision, marker_spacing=spec.marker_spacing,
+                  solid_fraction_samples=spec.solid_fraction_samples, virtual_mass=spec.virtual_mass)
     settle = wet if spec.settling == "wet" else partial(settle_dry, shake=spec.shake_spec)
     result = settle(props, ParticleState.create(pos, quats, dtype=dtype), box, cp, gravity, **opts)
     pos = np.asarray(result.particles.position, np.float64)

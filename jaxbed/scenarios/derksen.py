@@ -263,7 +263,7 @@ def impact_speed_bound(c: DerksenCase) -> float:
 
 
 def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: float | None = None,
-                  records: int = 300, progress: bool = False) -> dict:
+                  records: int = 300, progress: bool = False, bed_coupling: dict | None = None) -> dict:
     """The generic scene (a dict for `load_scene`, SI units) of a case, with its bed built or loaded.
 
     The bed (n particles of `bed_particle_count`) is grown, settled (dry, or wet: `bed_settling`) and cached by
@@ -272,10 +272,11 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     the bed's z_bs, or over a cylinder bed the sphere bed's estimated one), centred laterally (shifted by
     `offset_db` along x). Groups "bed" and "alien"; the walls take μ_bb (bed) and μ_ab (alien).
     A cylinder bed is prepared in a box as high as its grown (loose) sphere packing needs, which can
-    exceed the domain; it settles well below `bed_depth_db` + the release height.
+    exceed the domain; it settles well below `bed_depth_db` + the release height. `bed_coupling`: the
+    immersed-boundary coupling a wet settling uses (`bed_spec`).
     """
     fig = lattice_figures(c)
-    bed = derksen_bed(c, seed=seed, cache_dir=cache_dir, progress=progress)
+    bed = derksen_bed(c, seed=seed, cache_dir=cache_dir, progress=progress, coupling=bed_coupling)
     dx = fig["dx"]
     bed_kind = "cylinder" if bed.kind == "cylinder" else "sphere"
     particles = []
@@ -295,22 +296,32 @@ def derksen_scene(c: DerksenCase, *, seed: int = 0, cache_dir=None, duration: fl
     return scene_dict(c, particles, bed.z_bs, duration=duration, records=records)
 
 
-def derksen_bed(c: DerksenCase, *, seed: int = 0, cache_dir=None, progress: bool = False):
+def derksen_bed(c: DerksenCase, *, seed: int = 0, cache_dir=None, progress: bool = False,
+                coupling: dict | None = None):
     """The case's bed (`jaxbed.bed.PreparedBed`, lattice units), prepared by `jaxbed.bed.prepare_bed` at the
     case's resolution and gravity or loaded from `cache_dir`."""
-    return prepare_bed(bed_spec(c, seed=seed), cache_dir=cache_dir, progress=progress)
+    return prepare_bed(bed_spec(c, seed=seed, coupling=coupling), cache_dir=cache_dir, progress=progress)
 
 
-def bed_spec(c: DerksenCase, *, seed: int = 0) -> BedSpec:
+WET_COUPLING_KEYS = ("marker_spacing", "solid_fraction_samples", "virtual_mass")
+
+
+def bed_spec(c: DerksenCase, *, seed: int = 0, coupling: dict | None = None) -> BedSpec:
     """The `jaxbed.bed.BedSpec` of the case's bed: its particle count, d_b, gravity and τ at the case's
     resolution, the lateral box, ρ_b/ρ, μ_bb, the stiffness rule and factor of the run, the shape, shaking
-    and settling; the domain height is the case's for spheres and the packing's own for cylinders."""
+    and settling; the domain height is the case's for spheres and the packing's own for cylinders.
+    `coupling` (keys of `WET_COUPLING_KEYS`: the bed group's marker spacing and solid-fraction sub-samples and
+    the virtual mass of the run) is the coupling a wet settling uses; a dry settling has none."""
     fig = lattice_figures(c)
     height_db = None if c.bed_shape == "cylinder" else c.domain_db[2]
+    wet = {} if c.bed_settling != "wet" or not coupling else dict(coupling)
+    unknown = set(wet) - set(WET_COUPLING_KEYS)
+    if unknown:
+        raise ValueError(f"bed_spec: coupling keys {sorted(unknown)}; valid: {WET_COUPLING_KEYS}")
     return BedSpec(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
                    density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
                    seed=seed, shape=c.bed_shape, shake=c.shaken, settling=c.bed_settling, tau=fig["tau"],
-                   collision=c.collision, stiffness_factor=stiffness_factor(c))
+                   collision=c.collision, stiffness_factor=stiffness_factor(c), **wet)
 
 
 def stiffness_factor(c: DerksenCase) -> float:

@@ -190,10 +190,22 @@ def _finish(spec: DerksenSpec, data: dict) -> dict:
     return data
 
 
+def bed_coupling(spec: DerksenSpec) -> dict:
+    """The run's coupling of the bed group (its marker spacing and solid-fraction sub-samples, from
+    [numerics.groups.bed] or else [numerics], and the virtual mass): a wet-settled bed settles with it."""
+    numerics = spec.numerics
+    group = numerics.get("groups", {}).get("bed", {})
+    out = {k: group[k] if k in group else numerics[k] for k in ("marker_spacing", "solid_fraction_samples")
+           if k in group or k in numerics}
+    if "virtual_mass" in numerics:
+        out["virtual_mass"] = numerics["virtual_mass"]
+    return out
+
+
 def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
     """The full generic scene dict: builds (or loads from `spec.bed_cache`) the bed — minutes at full size."""
     data = derksen_scene(spec.case, seed=spec.seed, cache_dir=spec.bed_cache, duration=spec.duration,
-                         records=spec.records, progress=progress)
+                         records=spec.records, progress=progress, bed_coupling=bed_coupling(spec))
     return _finish(spec, data)
 
 

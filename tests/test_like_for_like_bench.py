@@ -1,0 +1,91 @@
+"""benchmarks/like_for_like.py: the paper's cases at the closest configuration run here, in its --quick form, and
+the pieces its table rests on (the overrides per case, the clearance over the fixed layer)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import pytest
+
+from .scripts import load_benchmark
+
+
+def _l4l():
+    return load_benchmark("like_for_like")
+
+
+def _args(**kw):
+    base = dict(cells=6.0, seed=0, contact_mode="analytic", bed_depth_db=16.0, horizontal_gap_db=6.62,
+                bed_cache=None, quick=False)
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def test_quick_row_runs_past_first_contact_and_a_rerun_reads_it(tmp_path):
+    """The quick base case touches the bed (finite Re_i near the scale of the paper's 350, whose fall it shares,
+    and a depth), is not at rest (so not like for like), and a rerun reads its JSON row instead of running."""
+    l4l = _l4l()
+    args = ["--quick", "--out", str(tmp_path), "--bed-cache", str(tmp_path / "beds"), "--quiet"]
+    (row,) = l4l.main(args)["rows"]
+    assert row["case"] == "base_case" and row["shape"] == [24, 24, 90]
+    assert row["tau"] == pytest.approx(0.5 + 3 * 6**2 / 9600)  # the paper's Mach number at 6 cells per d_b
+    assert 150 < row["re_i"] < 400 and math.isfinite(row["depth_db"])
+    assert row["first_contact_s"] < row["horizon_s"] and not math.isfinite(row["rest_after_contact"])
+    assert math.isfinite(row["clearance_db"]) and row["max_mach"] > 0
+    assert any("settled dry" in d for d in row["differences"])
+    table = (tmp_path / "like_for_like.md").read_text()
+    assert "| base_case | 350 |" in table and "no: not at rest" in table
+    mtime = (tmp_path / f"{row['stem']}.json").stat().st_mtime_ns
+    (again,) = l4l.main(args)["rows"]
+    assert again["depth_db"] == row["depth_db"]
+    assert (tmp_path / f"{row['stem']}.json").stat().st_mtime_ns == mtime
+    (reported,) = l4l.main(["--report", "--out", str(tmp_path)])["rows"]
+    assert reported == row
+
+
+def test_case_overrides_keep_the_papers_case_but_the_listed_differences():
+    """At 6 cells per d_b the paper's Mach number gives τ = 1/2 + 3·6²/9600 = 0.51125; the horizontal cylinders are
+    released 6.62 d_b above the bed, the vertical one at the paper's 3.62; a shallower bed lowers the box by the same
+    depth (the 11.9 d_b of liquid above the bed kept); each change shows in the differences."""
+    from jaxbed.scene import preview_scene
+
+    l4l = _l4l()
+    base = preview_scene("base_case", l4l.case_sets("base_case", _args()))
+    assert base.spec.case.gap_db == 3.62 and base.spec.case.domain_db == (16.0, 16.0, 28.0)
+    assert base.spec.figures["tau"] == pytest.approx(0.5 + 3 * 36 / 9600)
+    assert base.spec.case.bed_settling == "wet" and base.n_bed == 4850
+    horizontal = preview_scene("horizontal_gamma4", l4l.case_sets("horizontal_gamma4", _args()))
+    assert horizontal.spec.case.gap_db == 6.62
+    assert any("6.62" in d for d in l4l.differences("horizontal_gamma4", _args()))
+    shallow = preview_scene("base_case", l4l.case_sets("base_case", _args(bed_depth_db=8.0)))
+    assert shallow.spec.case.domain_db == (16.0, 16.0, 20.0) and shallow.spec.case.bed_depth_db == 8.0
+    assert any("8 d_b deep" in d for d in l4l.differences("base_case", _args(bed_depth_db=8.0)))
+    shifted = preview_scene("base_case", l4l.case_sets("base_case", _args(), offset_db=-4.0))
+    assert shifted.spec.case.offset_db == -4.0
+    with pytest.raises(ValueError, match="case"):
+        l4l.case_sets("no_such_case", _args())
+
+
+def test_clearance_is_the_cylinder_lowest_point_over_the_fixed_tops():
+    """A vertical cylinder (d_a = 2, ℓ_a = 8) whose centre falls from z = 12 to 9, over a fixed sphere (d = 1)
+    centred at z = 1.5 and a free one higher up: its lowest point ends at 9 − 4 = 5, the fixed top is at 2, so the
+    clearance is 3 d_b; lying flat at the last record (lowest point 9 − 1 = 8) the smallest is the middle record's
+    10 − 4 − 2 = 4 d_b."""
+    l4l = _l4l()
+    upright = [1.0, 0.0, 0.0, 0.0]
+    lying = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]
+
+    def run(final_quaternion):
+        z = np.array([12.0, 10.0, 9.0])
+        pos = np.zeros((3, 3, 3))
+        pos[:, 0, 2], pos[:, 1, 2], pos[:, 2, 2] = z, 1.5, 3.0
+        quat = np.tile(upright, (3, 3, 1)).astype(float)
+        quat[-1, 0] = final_quaternion
+        parts = {"group": np.array(["alien", "bed", "bed"]), "fixed": np.array([False, True, False]),
+                 "diameter": np.array([2.0, 1.0, 1.0]), "length": np.array([8.0, 0.0, 0.0])}
+        return {"particles": parts, "series_particles": {"position": pos, "quaternion": quat}}
+
+    assert l4l.clearance_db(run(upright)) == pytest.approx(3.0)
+    assert l4l.clearance_db(run(lying)) == pytest.approx(4.0)
