@@ -55,7 +55,6 @@ import math
 import os
 import platform
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
