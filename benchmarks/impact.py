@@ -50,10 +50,10 @@ from pathlib import Path
 import numpy as np
 
 from jaxbed.metrics import observed_order
+from jaxbed.reference import DERKSEN_PUBLISHED
 
-PAPER_RE_I = {"base_case": 350.0, "horizontal_gamma2": 310.0, "horizontal_gamma3": 420.0,
-              "horizontal_gamma4": 480.0, "cylinder_bed_horizontal": 400.0}
-"""Re_i of the paper (its §4 and Figs. 7 and 10) at d_b = 16Δ."""
+PAPER_RE_I = {case: p.re_i for case, p in DERKSEN_PUBLISHED.items() if p.re_i is not None}
+"""Re_i of the paper (its §4 and Figs. 7 and 10) at d_b = 16Δ: base case, horizontal γ = 2, 3, 4, cylinder bed."""
 
 NO_NEIGHBOUR = 1e30
 """The gap written for a step with no bed particle within the neighbour list's reach (lattice units)."""

@@ -270,10 +270,11 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scene value, e.g. --set numerics.tau=0.55 (repeatable)")
     r.add_argument("--checkpoint", help="write a restart file here at the end (or when stopped)")
-    r.add_argument("--resume", help="continue from this restart file")
+    r.add_argument("--resume", help="continue from this restart file (with the --out of the run's earlier part, "
+                                    "that run file is continued; with another --out it holds the resumed part)")
     r.add_argument("--max-wall", type=float, metavar="SECONDS",
                    help="pause after the chunk that passes this wall time (with --checkpoint: continue later "
-                        "with --resume; the run file then holds this segment)")
+                        "with --resume)")
     r.add_argument("--plot", action="store_true", help="write the plots next to the run file")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)

@@ -9,7 +9,9 @@ once, with the last finished chunk), checkpoint and /results written.
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
+import sys
 import threading
 import time
 import tomllib
@@ -27,7 +29,7 @@ from . import diagnostics as diag
 from . import metrics
 from .build import Simulation, build
 from .contacts import CapacityOverflow, ChunkAbandoned, initial_contacts, run_chunk, tracked_pair_capacity
-from .io import RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
+from .io import TRACKED_SERIES, RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
 from .rollout import rollout
 from .scenarios.analytic import evaluate
 from .scene import Scene, SceneError
@@ -218,13 +220,75 @@ def measure_compile(scene: Scene) -> dict:
             "total_s": sum(c[2] for c in chunks) + record_s}
 
 
+def _checkpoint_meta(scene: Scene, step: int, mass_excess0: float, config) -> dict:
+    """What a restart file records besides the state: the scene (its fingerprint and TOML), the step, the
+    initial mass excess, and the neighbour-list capacities the state's contact memory was sized with."""
+    meta = {"fingerprint": _fingerprint(scene), "step": step, "mass_excess0": mass_excess0, "scene": scene.to_toml()}
+    if config.contacts is not None:
+        meta.update(pair_capacity=config.contacts.grid.capacity, cell_capacity=config.contacts.grid.cell_capacity)
+        if config.contacts.markers is not None:
+            meta.update({f"marker_{k}": getattr(config.contacts.markers, k) for k in MARKER_CAPACITIES})
+    return meta
+
+
+def _earlier_records(out: Path, start: int, dt: float) -> dict | None:
+    """The records of `out` up to step `start`, when `out` is the run file of the part of this run before the
+    checkpoint it resumes from (same Δt, records from its own start through step `start`); else None, and the
+    resumed part is written to `out` alone (a run in several files: `jaxbed.io.read_segments`)."""
+    if not out.exists():
+        return None
+    try:
+        run = read_run(out)
+    except (OSError, ValueError):
+        return None
+    t_end = start * dt
+    times = np.asarray(run["time"])
+    if (not np.isclose(float(run["attrs"].get("dt", np.nan)), dt, rtol=1e-12) or not times.size
+            or times[-1] < t_end * (1 - 1e-9)):
+        print(f"jaxbed: {out} does not hold this run up to step {start}; it is replaced by the resumed part",
+              file=sys.stderr, flush=True)
+        return None
+    keep = times <= t_end + 0.5 * dt
+    tracked = run["tracked"]
+    if tracked is not None:
+        tracked = {k: (v if k == "index" else v[np.asarray(tracked["time"]) <= t_end + 0.5 * dt])
+                   for k, v in tracked.items()}
+    fields = run["fields"]
+    if fields is not None:
+        on = np.asarray(fields["time"]) <= t_end + 0.5 * dt
+        fields = {"time": np.asarray(fields["time"])[on], "velocity": np.asarray(fields["velocity"])[on]}
+    return {"start_step": int(run["attrs"].get("start_step", 0)), "time": times[keep],
+            "diagnostics": {k: np.asarray(v)[keep] for k, v in run["diagnostics"].items()},
+            "particles": None if run["series_particles"] is None else
+            {k: np.asarray(v)[keep] for k, v in run["series_particles"].items()},
+            "tracked": tracked, "fields": fields}
+
+
+def _write_earlier(writer: RunWriter, earlier: dict, history: dict) -> None:
+    """Write the earlier part's records (`_earlier_records`) to the new run file, and into the `history`
+    the run's results are evaluated on."""
+    writer.append_series(earlier["time"], {k: earlier["diagnostics"][k] for k in writer.diagnostics},
+                         earlier["particles"])
+    for name, values in (("time", earlier["time"]), *earlier["diagnostics"].items()):
+        if name in history:
+            history[name].extend(np.asarray(values).tolist())
+    if earlier["tracked"] is not None and writer.tracked:
+        writer.append_tracked(earlier["tracked"]["time"], {k: earlier["tracked"][k] for k in TRACKED_SERIES})
+    if earlier["fields"] is not None and writer.field_shape is not None:
+        for t, u in zip(earlier["fields"]["time"], earlier["fields"]["velocity"]):
+            writer.append_field(float(t), u)
+
+
 def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool = True,
               snapshots: bool = True, max_wall_s: float | None = None) -> RunReport:
     """Run `scene`, writing the run file `out`. Optionally write a restart file `checkpoint` at the end
-    (and when stopped; `[run] checkpoint = true` puts one next to the run file), or continue from the
-    restart file `resume`. `max_wall_s`: pause (status "paused") after the first chunk that ends past this
-    many seconds of wall time, compile included — with `checkpoint`, a long run is then continued call by
-    call (`--resume`).
+    (and when stopped, and every `[run] checkpoint_interval` seconds of wall time while it runs, so that a run
+    killed outright loses at most that much; `[run] checkpoint = true` puts one next to the run file), or
+    continue from the restart file `resume`: when `out` is the run file of the run's part before that
+    restart file, it is continued (its records up to the restart step kept, the rest recomputed); otherwise
+    `out` holds the resumed part only. `max_wall_s`: pause (status "paused") after the first chunk that ends
+    past this many seconds of wall time, compile included — with `checkpoint`, a long run is then continued
+    call by call (`--resume`).
 
     SIGINT (Ctrl-C) and SIGTERM stop the run after the chunk in flight, with its records, the checkpoint
     and /results written (status "interrupted"); a second signal abandons the chunk in flight and stops
@@ -257,13 +321,19 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
                              "written for; only the [run] table may change")
         mass_excess0 = float(meta["mass_excess0"])
     start = int(state.step)
+    # resumed into the run file of the run's earlier part: that file is continued, not replaced
+    earlier = _earlier_records(out, start, units.dt) if resume is not None else None
+    backup = None
+    if earlier is not None:  # kept until the continued file is complete
+        backup = out.with_name(f"{out.stem}-before-resume{out.suffix}")
+        os.replace(out, backup)
     field_shape = (config.shape[2], config.shape[1], config.shape[0]) if (
         snapshots and scene.field_every and config.fluid) else None
     n_cells = config.n_cells if config.fluid else 0  # a dry run has no fluid mass
     attrs = {"scene": scene.to_toml(), "dx": units.dx, "dt": units.dt, "tau": scene.tau,
              "lattice_viscosity": scene.nu_lattice, "lattice": scene.numerics.lattice,
              "collision": scene.numerics.collision, "precision": scene.numerics.precision,
-             "shape": np.asarray(config.shape), "start_step": start}
+             "shape": np.asarray(config.shape), "start_step": start if earlier is None else earlier["start_step"]}
     attrs = {k: v for k, v in attrs.items() if v is not None}  # a dry run has no tau or fluid viscosity
     n_particles = len(scene.particles)
     static = None
@@ -295,6 +365,8 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     def record_tracked(steps, probes):
         writer.append_tracked(units.dt * np.asarray(steps, float), diag.tracked_to_si(probes, units))
 
+    if earlier is not None:
+        _write_earlier(writer, earlier, history)
     if start == 0:
         record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_record(state, params, config)))
         if tracked:
@@ -306,6 +378,7 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     writer.flush()
 
     t0 = time.perf_counter()
+    last_checkpoint = t0
     compile_s, status, message, previous, stop_signal, abandoned = 0.0, "completed", "", state, None, False
     compiled = {}
     bar = tqdm(total=scene.n_steps, initial=start, unit="step", disable=not progress, dynamic_ncols=True,
@@ -352,6 +425,10 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
             bar.set_postfix_str(f"t={step * units.dt:.4g} s, Mach={series['max_mach'][-1]:.3f}")
             diag.check(series, steps, mach_limit=scene.numerics.mach_limit,
                        max_mass_drift=scene.run.max_mass_drift)
+            now = time.perf_counter()
+            if checkpoint is not None and step < scene.n_steps and now - last_checkpoint >= scene.run.checkpoint_interval:
+                save_checkpoint(checkpoint, state, meta=_checkpoint_meta(scene, step, mass_excess0, config))
+                last_checkpoint = now  # a run killed outright resumes from here (`--resume`, same run file)
             if interrupted.is_set() and step < scene.n_steps:
                 status, message = "interrupted", (f"interrupted by {SIGNAL_NAMES[interrupted.signal]} at step "
                                                   f"{step}")
@@ -381,18 +458,13 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     if status == "completed":
         results.update(evaluate(scene, sim, state, {k: np.asarray(v) for k, v in history.items()}))
     if checkpoint is not None:
-        meta = {"fingerprint": _fingerprint(scene), "step": step, "mass_excess0": mass_excess0,
-                "scene": scene.to_toml()}
-        if config.contacts is not None:
-            meta.update(pair_capacity=config.contacts.grid.capacity,
-                        cell_capacity=config.contacts.grid.cell_capacity)
-            if config.contacts.markers is not None:
-                meta.update({f"marker_{k}": getattr(config.contacts.markers, k) for k in MARKER_CAPACITIES})
-        save_checkpoint(checkpoint, state, meta=meta)
+        save_checkpoint(checkpoint, state, meta=_checkpoint_meta(scene, step, mass_excess0, config))
     writer.close()
     outcome = metrics.from_run(read_run(out, load_fields=False))  # Derksen outcome when groups alien and bed exist
     if outcome is not None:
         results.update(outcome.as_dict())
     writer.close(results=results)
+    if backup is not None:
+        backup.unlink(missing_ok=True)
     return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state, stop_signal,
                      None if checkpoint is None else Path(checkpoint), abandoned)

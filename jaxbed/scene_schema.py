@@ -217,14 +217,16 @@ class ContactSpec:
 @dataclass(frozen=True)
 class RunSpec:
     """Run length and output: duration, record and field intervals (s), steps per jitted chunk
-    (a whole number of records and field snapshots), restart checkpoint, allowed relative mass drift,
-    and the particle groups whose pose, velocity and nearest surface gap are written every step (`track`)."""
+    (a whole number of records and field snapshots), restart checkpoint (and how often, in seconds of wall
+    time, it is rewritten while the run goes on), allowed relative mass drift, and the particle groups whose
+    pose, velocity and nearest surface gap are written every step (`track`)."""
 
     duration: float
     record_interval: float
     field_interval: float | None
     chunk_steps: int
     checkpoint: bool = option(False, "boolean")
+    checkpoint_interval: float = option(600.0, gt=0, unit="s")
     max_mass_drift: float = option(1e-4, gt=0)
     track: tuple[str, ...] = ()
 

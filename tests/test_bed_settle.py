@@ -280,3 +280,29 @@ def test_wet_settling_through_the_liquid_comes_to_rest_like_the_dry_bed():
     z_wet = surface_height(pos, ~fixed)
     z_dry = surface_height(np.asarray(dry.particles.position, float), ~fixed)
     assert abs(z_wet - z_dry) < 0.1 * d, (z_wet / d, z_dry / d)
+
+
+def test_wet_settling_uses_the_coupling_it_is_given_and_caches_it_only_when_not_the_default():
+    """`settle_wet` builds its coupled step with the given marker spacing, solid-fraction sub-samples and virtual
+    mass (two spheres, one step); `BedSpec` keys a wet bed by them only when they differ from the defaults, so the
+    wet beds cached before keep their keys, and refuses values out of range."""
+    from jaxbed.ibm.markers import MARKER_RETRACTION, marker_count
+
+    props = ParticleProperties.create(np.full(2, SPHERE), 6.0, 0.0, 1.1, dtype=F32)
+    start = ParticleState.create(np.array([[6.0, 6.0, 4.0], [6.0, 6.0, 11.0]]), dtype=F32)
+    cp = ContactParams.create(stiffness=1.0, friction=0.25, dtype=F32)
+    out = settle_wet(props, start, (12, 12, 16), cp, 1e-4, tau=0.6, max_steps=1, chunk=1, marker_spacing=1.4,
+                     solid_fraction_samples=2, virtual_mass=1.0)
+    assert out.config.particles.virtual_mass == 1.0 and out.config.particles.n_sub == 2
+    per_sphere = marker_count("sphere", 6.0, None, spacing=1.4, retraction=MARKER_RETRACTION)
+    assert out.params.markers.owner.shape == (2 * per_sphere,) and per_sphere < marker_count("sphere", 6.0, None,
+                                                                                            retraction=MARKER_RETRACTION)
+    kw = dict(settling="wet", tau=0.6)
+    plain = BedSpec(20, D, **kw).cache_key()
+    assert "marker_spacing" not in plain and plain == BedSpec(20, D, marker_spacing=0.6, **kw).cache_key()
+    cheap = BedSpec(20, D, marker_spacing=1.4, solid_fraction_samples=2, virtual_mass=1.0, **kw).cache_key()
+    assert (cheap["marker_spacing"], cheap["solid_fraction_samples"], cheap["virtual_mass"]) == (1.4, 2, 1.0)
+    assert {k: v for k, v in cheap.items() if k not in plain} == {"marker_spacing": 1.4, "solid_fraction_samples": 2,
+                                                                  "virtual_mass": 1.0}
+    with pytest.raises(ValueError, match="marker_spacing"):
+        BedSpec(20, D, marker_spacing=0.0, **kw)

@@ -102,6 +102,51 @@ def test_wall_time_budget_pauses_and_resumes_bit_identically(tmp_path):
     assert merged["results"]["status"] == "completed"
 
 
+def test_resuming_into_the_same_run_file_continues_it(tmp_path):
+    """A run paused after every chunk and resumed each time into the same run file ends with that file equal to
+    one uninterrupted run's: every record, diagnostic and field snapshot from step 0, start_step 0, the populations
+    bit-identical; no backup of the earlier part is left behind."""
+    extra = ["run.field_interval=0.012"]
+    full = run_scene(_scene(0.04, extra), tmp_path / "full.h5", progress=False)
+    out, resume = tmp_path / "run.h5", None
+    for k in range(20):
+        report = run_scene(_scene(0.04, extra), out, checkpoint=tmp_path / f"ck{k}.h5", resume=resume,
+                           progress=False, max_wall_s=0.0)
+        resume = tmp_path / f"ck{k}.h5"
+        if report.status != "paused":
+            break
+    assert k >= 2 and report.ok and report.step == 120
+    np.testing.assert_array_equal(np.asarray(report.state.f), np.asarray(full.state.f))
+    whole, continued = read_run(tmp_path / "full.h5"), read_run(out)
+    np.testing.assert_array_equal(continued["time"], whole["time"])
+    for name in ("kinetic_energy", "mass_drift", "max_mach"):
+        np.testing.assert_array_equal(continued["diagnostics"][name], whole["diagnostics"][name])
+    np.testing.assert_array_equal(continued["fields"]["time"], whole["fields"]["time"])
+    np.testing.assert_array_equal(continued["fields"]["velocity"], whole["fields"]["velocity"])
+    assert continued["attrs"]["start_step"] == 0 and continued["results"]["status"] == "completed"
+    assert continued["results"]["decay_rate_error"] == pytest.approx(whole["results"]["decay_rate_error"], rel=1e-12)
+    assert not list(tmp_path.glob("*before-resume*"))
+
+
+def test_a_run_killed_outright_resumes_from_its_periodic_checkpoint(tmp_path):
+    """SIGKILL leaves no chance to write a restart file at the end; with `[run] checkpoint_interval` short the run
+    has written one after a chunk, and resuming from it into the same run file completes the run with its records
+    from step 0."""
+    out, checkpoint = tmp_path / "p.h5", tmp_path / "ck.h5"
+    args = ["poiseuille", "--set", "run.chunk_steps=96", "--set", "run.checkpoint_interval=0.001",
+            "--checkpoint", str(checkpoint)]
+    proc = _start_and_wait(args, out, 4)
+    proc.kill()
+    proc.communicate(timeout=120)
+    assert checkpoint.exists()
+    resumed = _cli("run", *args, "--quiet", "--resume", str(checkpoint), "--out", str(out))
+    assert resumed.returncode == 0, resumed.stderr
+    run = read_run(out)
+    assert run["results"]["steps"] == 18432 and run["attrs"]["start_step"] == 0
+    steps = np.rint(run["time"] / run["attrs"]["dt"]).astype(int)
+    assert steps[0] == 0 and steps[-1] == 18432 and np.all(np.diff(steps) > 0)
+
+
 def test_resume_refuses_a_different_lattice(tmp_path):
     run_scene(_scene(0.02), tmp_path / "a.h5", checkpoint=tmp_path / "ck.h5", progress=False)
     other = load_scene("taylor_green", ["run.duration=0.04"])  # 32³ instead of 16 x 16 x 8

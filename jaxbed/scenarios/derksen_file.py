@@ -81,7 +81,7 @@ PASSED_NUMERICS_KEYS = ("lattice", "trt_magic", "ibm_kernel", "ibm_iterations", 
                         "marker_spacing", "marker_retraction", "mach_limit", "mach_warn", "velocity_scale",
                         "virtual_mass", "solid_fraction_samples", "groups")
 DERKSEN_NUMERICS_KEYS = NUMERICS_FIELDS + PASSED_NUMERICS_KEYS
-PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "max_mass_drift")
+PASSED_RUN_KEYS = ("chunk_steps", "checkpoint", "checkpoint_interval", "max_mass_drift")
 PAPER_VISCOUS_STEPS = 25600.0
 TAU_WARN = 0.51  # below it the preview suggests the viscous_steps of the paper's Mach number
 # the light bed (ρ_b/ρ ≤ 1.1) at a reduced resolution and τ ≤ 0.515 (6 cells per d_b, the paper's Ar) ran away
