@@ -21,9 +21,10 @@ with only these changes, all of them listed in the table's "differs from the pap
   such τ (benchmarks/RESULTS.md, the reduced-scale reproduction);
 - the bed's coupling at 1.4 cells between markers and 2 solid-fraction sub-samples per cell axis (the intruder
   keeps the paper's 0.6 cells and 4; benchmarks/RESULTS.md, "Bed markers 1.4 cells apart");
-- the bed is grown and settled **through the liquid** (`bed_settling = "wet"`) with its bottom 1.5 d_b fixed,
-  one realization per seed (the paper's three realizations of the base case and of γ = 4 shift the release by
-  0, ±4 d_b in x over one bed: `--offsets`);
+- the bed is grown and settled **through the liquid** (`bed_settling = "wet"`, with the run's bed coupling) with
+  its bottom 1.5 d_b fixed, one realization per seed (the paper's three realizations of the base case and of
+  γ = 4 shift the release by 0, ±4 d_b in x over one bed: `--offsets`); `--bed-settling dry` settles it dry and
+  damped instead (minutes rather than hours for the 4850 spheres of a 16·16 d_b bed);
 - `--bed-depth-db` below the paper's 16 d_b lowers the box by the same amount (the 11.9 d_b of liquid above the
   bed kept); whether that is deep enough is checked per run (below);
 - the horizontal cylinders are released with their lowest point `--horizontal-gap-db` above the bed (default 6.62
@@ -85,7 +86,7 @@ def case_sets(case: str, args, offset_db: float = 0.0) -> list[str]:
     sets = [f"numerics.cells_per_db={cells:g}", f"numerics.viscous_steps={PAPER_VISCOUS_STEPS * cells / PAPER_CELLS:g}",
             "numerics.stiffness_scaling='paper_resolution'", "numerics.virtual_mass=1.0",
             "numerics.groups.bed.marker_spacing=1.4", "numerics.groups.bed.solid_fraction_samples=2",
-            f"numerics.bed_settling='{'dry' if args.quick else 'wet'}'", "numerics.mach_limit=0.6",
+            f"numerics.bed_settling='{'dry' if args.quick else args.bed_settling}'", "numerics.mach_limit=0.6",
             f"numerics.contact_mode='{args.contact_mode}'", f"run.seed={args.seed}"]
     if args.bed_cache is not None:
         sets.append(f"run.bed_cache='{args.bed_cache}'")
@@ -111,8 +112,9 @@ def differences(case: str, args, offset_db: float = 0.0) -> list[str]:
     from jaxbed.scene import preview_scene
 
     spec = preview_scene(case).spec.case
+    dry = args.quick or args.bed_settling == "dry"
     out = [f"{args.cells:g} cells per d_b (paper 16)", "one bed realization of this code (seed "
-           f"{args.seed}), settled {'dry' if args.quick else 'through the liquid'}"]
+           f"{args.seed}), settled {'dry (damped, no liquid)' if dry else 'through the liquid'}"]
     if args.quick:
         out.append("4·4 d_b box over a 3 d_b bed, run just past first contact (the CI check, not a result)")
     elif float(args.bed_depth_db) != spec.bed_depth_db:
@@ -131,7 +133,8 @@ def _stem(case: str, args, offset_db: float) -> str:
     mode = "" if args.contact_mode == "analytic" else f"-{args.contact_mode}"
     shift = f"-x{offset_db:+g}" if offset_db else ""
     depth = "" if args.quick or float(args.bed_depth_db) == PAPER_BED_DEPTH_DB else f"-bed{args.bed_depth_db:g}"
-    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{mode}{'-quick' if args.quick else ''}"
+    dry = "-dry" if args.bed_settling == "dry" and not args.quick else ""
+    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{dry}{mode}{'-quick' if args.quick else ''}"
 
 
 def clearance_db(run: dict) -> float:
@@ -278,6 +281,8 @@ def main(argv=None) -> dict:
                    help="release shifts in x (d_b); the paper's three realizations: 0 4 -4")
     p.add_argument("--contact-mode", default="analytic", choices=("analytic", "marker_pair"))
     p.add_argument("--bed-depth-db", type=float, default=PAPER_BED_DEPTH_DB)
+    p.add_argument("--bed-settling", default="wet", choices=("wet", "dry"),
+                   help="how the bed is prepared: through the liquid (the paper's) or dry and damped (fast)")
     p.add_argument("--horizontal-gap-db", type=float, default=HORIZONTAL_GAP_DB)
     p.add_argument("--out", default="like-for-like-runs")
     p.add_argument("--bed-cache", default=None)

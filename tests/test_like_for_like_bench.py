@@ -18,7 +18,7 @@ def _l4l():
 
 def _args(**kw):
     base = dict(cells=6.0, seed=0, contact_mode="analytic", bed_depth_db=16.0, horizontal_gap_db=6.62,
-                bed_cache=None, quick=False)
+                bed_cache=None, quick=False, bed_settling="wet")
     base.update(kw)
     return argparse.Namespace(**base)
 
@@ -64,6 +64,10 @@ def test_case_overrides_keep_the_papers_case_but_the_listed_differences():
     assert any("8 d_b deep" in d for d in l4l.differences("base_case", _args(bed_depth_db=8.0)))
     shifted = preview_scene("base_case", l4l.case_sets("base_case", _args(), offset_db=-4.0))
     assert shifted.spec.case.offset_db == -4.0
+    dry = _args(bed_settling="dry")
+    assert preview_scene("base_case", l4l.case_sets("base_case", dry)).spec.case.bed_settling == "dry"
+    assert l4l._stem("base_case", dry, 0.0) == "base_case-6-s0-dry" and l4l._stem("base_case", _args(), 4.0) == \
+        "base_case-6-s0-x+4"
     with pytest.raises(ValueError, match="case"):
         l4l.case_sets("no_such_case", _args())
 
