@@ -103,6 +103,10 @@ def test_parameter_names_address_the_right_friction_entries():
     cp = apply_parameter(params, GROUPS, "mu_bb", 0.1).contacts
     np.testing.assert_array_equal(np.asarray(cp.friction), [[0.1, 0.3], [0.3, 0.3]])
     np.testing.assert_array_equal(np.asarray(cp.wall_friction), [0.1, 0.3])
+    single = apply_parameter(params, GROUPS, "mu", 0.2)  # μ_bb = μ_ab: every pair with the bed, and the walls
+    np.testing.assert_array_equal(np.asarray(single.contacts.friction), [[0.2, 0.2], [0.2, 0.3]])
+    np.testing.assert_array_equal(np.asarray(single.contacts.wall_friction), [0.2, 0.2])
+    assert current_value(single, GROUPS, "mu") == pytest.approx(0.2)
     cp = apply_parameter(params, GROUPS, "friction:alien-wall", 0.9).contacts
     np.testing.assert_array_equal(np.asarray(cp.wall_friction), [0.3, 0.9])
     scaled = apply_parameter(params, GROUPS, "stiffness_scale", 2.0)

@@ -12,6 +12,7 @@ Names (lattice units where a unit applies; groups are the scene's particle group
 
     mu_bb                μ between bed particles and between the bed and the walls
     mu_ab                μ between the alien cylinder and the bed, and between the alien and the walls
+    mu                   one μ for both (μ_bb = μ_ab: the paper's single-μ series of the horizontal cylinder)
     friction:A-B         μ of one group pair (symmetric); friction:A-wall for a group and the walls
     stiffness_scale      factor on the normal and tangential spring stiffness of the scene (k, k_t)
     lubrication_range    δ_d, the gap below which lubrication acts (Δx)
@@ -28,7 +29,7 @@ import jax.numpy as jnp
 
 from ..params import Params
 
-NAMES = ("mu_bb", "mu_ab", "friction:A-B", "stiffness_scale", "lubrication_range")
+NAMES = ("mu_bb", "mu_ab", "mu", "friction:A-B", "stiffness_scale", "lubrication_range")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,7 +73,7 @@ class FitParameter:
 
 
 def _check_name(name: str):
-    if name in ("mu_bb", "mu_ab", "stiffness_scale", "lubrication_range"):
+    if name in ("mu_bb", "mu_ab", "mu", "stiffness_scale", "lubrication_range"):
         return
     if name.startswith("friction:") and len(name.split(":", 1)[1].split("-")) == 2:
         return
@@ -104,8 +105,9 @@ def apply_parameter(params: Params, groups: tuple, name: str, value) -> Params:
     if cp is None:
         raise ValueError(f"fit parameter {name!r} needs contacts, but the simulation has none")
     value = jnp.asarray(value, cp.stiffness.dtype)
-    if name in ("mu_bb", "mu_ab"):
-        pairs = [("bed", "bed"), ("bed", "wall")] if name == "mu_bb" else [("alien", "bed"), ("alien", "wall")]
+    if name in ("mu_bb", "mu_ab", "mu"):
+        bed, alien = [("bed", "bed"), ("bed", "wall")], [("alien", "bed"), ("alien", "wall")]
+        pairs = {"mu_bb": bed, "mu_ab": alien, "mu": bed + alien}[name]
         for a, b in pairs:
             cp = _set_pair(cp, groups, a, b, value, name)
     elif name.startswith("friction:"):
@@ -124,8 +126,8 @@ def apply_parameter(params: Params, groups: tuple, name: str, value) -> Params:
 def current_value(params: Params, groups: tuple, name: str) -> float:
     """The value of fit parameter `name` in `params` (host float; for pairs, the (i, j) entry)."""
     cp = params.contacts
-    if name in ("mu_bb", "mu_ab"):
-        a, b = ("bed", "bed") if name == "mu_bb" else ("alien", "bed")
+    if name in ("mu_bb", "mu_ab", "mu"):
+        a, b = ("alien", "bed") if name == "mu_ab" else ("bed", "bed")
         return float(cp.friction[_group(groups, a, name), _group(groups, b, name)])
     if name.startswith("friction:"):
         a, b = name.split(":", 1)[1].split("-")
