@@ -44,7 +44,8 @@ only when it is at rest and its clearance stayed positive.
 Resumable: one run file (`<case>-<cells>-s<seed>[-<mode>].h5`, with a restart file while it runs) and one JSON row
 per run under `--out`; a rerun skips finished rows and continues an interrupted run from its restart file. The
 table is printed and written to `--out`/like_for_like.md (`--report`: tabulate what is there; `--plan`: print each
-case's scene overrides, size and estimated run time without running anything).
+case's scene overrides, size and estimated run time without running anything; `--fit-file`: write the
+`jaxbed calibrate` file that fits one μ = μ_bb = μ_ab on a case's configuration to the paper's published depth).
 `--quick` (the CI test): the base case in a 4·4 d_b box over a 3 d_b dry-settled bed, run just past first contact.
 """
 
@@ -230,6 +231,58 @@ def run_one(case: str, args, offset_db: float = 0.0) -> dict:
     return row
 
 
+FIT_SIGMA_DB = 0.1
+"""The published depth's uncertainty in the fit (d_b): of the order of the bed-realization spread measured here
+(0.03–0.15 d_b); the paper gives none."""
+
+
+def fit_file(case: str, args) -> Path:
+    """Write a `jaxbed calibrate` file that fits one μ (μ_bb = μ_ab, the fit parameter `mu`) on this case's
+    configuration (the scene with `case_sets`) to the paper's published depth; returns its path."""
+    paper = DERKSEN_PUBLISHED[case]
+    if paper.depth_db is None:
+        raise ValueError(f"--fit {case}: the paper's text states no depth for it; cases with one: "
+                         f"{[c for c, p in DERKSEN_PUBLISHED.items() if p.depth_db is not None]}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"fit-{_stem(case, args, 0.0)}.toml"
+    sets = ", ".join(json.dumps(x) for x in case_sets(case, args))
+    path.write_text(
+        f"# mu = mu_bb = mu_ab fitted on {case} at {args.cells:g} cells per d_b to the paper's depth s = "
+        f"{paper.depth_db:g} d_b ({paper.source})
+# (written by benchmarks/like_for_like.py; run it with "
+        "`jaxbed calibrate` on this file; one evaluation is a forward-mode run of the whole case)
+
+"
+        "[parameters]
+mu = { initial = 0.4, lower = 0.02, upper = 1.0 }
+
+"
+        '[optimiser]
+name = "levenberg_marquardt"
+iterations = 6
+
+'
+        '[gradient]
+mode = "forward"
+batch = false
+
+'
+        f'[output]
+log = "{path.stem}.csv"
+
+'
+        f'[[target]]
+scene = "{case}"
+set = [{sets}]
+dry = false
+'
+        f"depth = {paper.depth_db!r}
+depth_sigma = {FIT_SIGMA_DB}
+")
+    return path
+
+
 def plan(cases, args) -> str:
     """Each case's size and estimated run time on this machine (`jaxbed show`'s estimate, bed preparation
     excluded), and the overrides it is run with."""
@@ -290,9 +343,16 @@ def main(argv=None) -> dict:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--report", action="store_true", help="only tabulate the JSON rows already in --out")
     p.add_argument("--plan", action="store_true", help="print sizes and run-time estimates, run nothing")
+    p.add_argument("--fit-file", action="store_true",
+                   help="write, for each case with a published depth, the `jaxbed calibrate` file that fits one mu "
+                        "to it on this configuration (nothing run)")
     args = p.parse_args(argv)
     if args.quick:
         args.cases, args.offsets = ["base_case"], [0.0]
+    if args.fit_file:
+        files = [fit_file(case, args) for case in args.cases]
+        print("\n".join(f"jaxbed calibrate {f}" for f in files))
+        return {"fit_files": files}
     if args.plan:
         text = plan(args.cases, args)
         print(text)

@@ -93,3 +93,20 @@ def test_clearance_is_the_cylinder_lowest_point_over_the_fixed_tops():
 
     assert l4l.clearance_db(run(upright)) == pytest.approx(3.0)
     assert l4l.clearance_db(run(lying)) == pytest.approx(4.0)
+
+
+def test_fit_file_targets_the_published_depth_on_the_run_configuration(tmp_path):
+    """The calibration file for the horizontal γ = 4 case fits the single μ to the paper's s̄ = 3.03 d_b on the scene
+    with the same overrides as its like-for-like run, and reads as a valid calibration; a case whose depth the text
+    does not state is refused with the list of those that have one."""
+    from jaxbed.calibration.config import read_calibration
+
+    l4l = _l4l()
+    args = _args(out=str(tmp_path))
+    path = l4l.fit_file("horizontal_gamma4", args)
+    cal = read_calibration(path)
+    (target,) = cal.targets
+    assert [p.name for p in cal.parameters] == ["mu"] and target["depth"] == 3.03
+    assert target["scene"] == "horizontal_gamma4" and target["set"] == l4l.case_sets("horizontal_gamma4", args)
+    with pytest.raises(ValueError, match="base_case"):
+        l4l.fit_file("lateral_8", args)
