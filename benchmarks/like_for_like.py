@@ -249,37 +249,14 @@ def fit_file(case: str, args) -> Path:
     sets = ", ".join(json.dumps(x) for x in case_sets(case, args))
     path.write_text(
         f"# mu = mu_bb = mu_ab fitted on {case} at {args.cells:g} cells per d_b to the paper's depth s = "
-        f"{paper.depth_db:g} d_b ({paper.source})
-# (written by benchmarks/like_for_like.py; run it with "
-        "`jaxbed calibrate` on this file; one evaluation is a forward-mode run of the whole case)
-
-"
-        "[parameters]
-mu = { initial = 0.4, lower = 0.02, upper = 1.0 }
-
-"
-        '[optimiser]
-name = "levenberg_marquardt"
-iterations = 6
-
-'
-        '[gradient]
-mode = "forward"
-batch = false
-
-'
-        f'[output]
-log = "{path.stem}.csv"
-
-'
-        f'[[target]]
-scene = "{case}"
-set = [{sets}]
-dry = false
-'
-        f"depth = {paper.depth_db!r}
-depth_sigma = {FIT_SIGMA_DB}
-")
+        f"{paper.depth_db:g} d_b ({paper.source})\n# (written by benchmarks/like_for_like.py; run it with "
+        "`jaxbed calibrate` on this file; one evaluation is a forward-mode run of the whole case)\n\n"
+        "[parameters]\nmu = { initial = 0.4, lower = 0.02, upper = 1.0 }\n\n"
+        '[optimiser]\nname = "levenberg_marquardt"\niterations = 6\n\n'
+        '[gradient]\nmode = "forward"\nbatch = false\n\n'
+        f'[output]\nlog = "{path.stem}.csv"\n\n'
+        f'[[target]]\nscene = "{case}"\nset = [{sets}]\ndry = false\n'
+        f"depth = {paper.depth_db!r}\ndepth_sigma = {FIT_SIGMA_DB}\n")
     return path
 
 
