@@ -238,7 +238,9 @@ FIT_SIGMA_DB = 0.1
 
 def fit_file(case: str, args) -> Path:
     """Write a `jaxbed calibrate` file that fits one μ (μ_bb = μ_ab, the fit parameter `mu`) on this case's
-    configuration (the scene with `case_sets`) to the paper's published depth; returns its path."""
+    configuration (the scene with `case_sets`) to the paper's published depth; returns its path. With several
+    `--offsets` (the paper's 0 4 -4 for its means of three realizations), one target per release, each at the
+    published mean with σ√n, which fits the mean of the n simulated depths to it at σ."""
     paper = DERKSEN_PUBLISHED[case]
     if paper.depth_db is None:
         raise ValueError(f"--fit {case}: the paper's text states no depth for it; cases with one: "
@@ -246,7 +248,12 @@ def fit_file(case: str, args) -> Path:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"fit-{_stem(case, args, 0.0)}.toml"
-    sets = ", ".join(json.dumps(x) for x in case_sets(case, args))
+    offsets = list(getattr(args, "offsets", [0.0]))
+    sigma = FIT_SIGMA_DB * math.sqrt(len(offsets))  # n targets at the paper's mean: the fit of the mean at σ
+    targets = "".join(
+        f'\n[[target]]\nname = "{case} x {x:+g} d_b"\nscene = "{case}"\n'
+        f'set = [{", ".join(json.dumps(v) for v in case_sets(case, args, x))}]\ndry = false\n'
+        f"depth = {paper.depth_db!r}\ndepth_sigma = {sigma:.6g}\n" for x in offsets)
     path.write_text(
         f"# mu = mu_bb = mu_ab fitted on {case} at {args.cells:g} cells per d_b to the paper's depth s = "
         f"{paper.depth_db:g} d_b ({paper.source})\n# (written by benchmarks/like_for_like.py; run it with "
@@ -254,9 +261,7 @@ def fit_file(case: str, args) -> Path:
         "[parameters]\nmu = { initial = 0.4, lower = 0.02, upper = 1.0 }\n\n"
         '[optimiser]\nname = "levenberg_marquardt"\niterations = 6\n\n'
         '[gradient]\nmode = "forward"\nbatch = false\n\n'
-        f'[output]\nlog = "{path.stem}.csv"\n\n'
-        f'[[target]]\nscene = "{case}"\nset = [{sets}]\ndry = false\n'
-        f"depth = {paper.depth_db!r}\ndepth_sigma = {FIT_SIGMA_DB}\n")
+        f'[output]\nlog = "{path.stem}.csv"\n' + targets)
     return path
 
 

@@ -102,11 +102,14 @@ def test_fit_file_targets_the_published_depth_on_the_run_configuration(tmp_path)
     from jaxbed.calibration.config import read_calibration
 
     l4l = _l4l()
-    args = _args(out=str(tmp_path))
-    path = l4l.fit_file("horizontal_gamma4", args)
-    cal = read_calibration(path)
+    args = _args(out=str(tmp_path), offsets=[0.0])
+    cal = read_calibration(l4l.fit_file("horizontal_gamma4", args))
     (target,) = cal.targets
     assert [p.name for p in cal.parameters] == ["mu"] and target["depth"] == 3.03
     assert target["scene"] == "horizontal_gamma4" and target["set"] == l4l.case_sets("horizontal_gamma4", args)
+    three = read_calibration(l4l.fit_file("horizontal_gamma4", _args(out=str(tmp_path), offsets=[0.0, 4.0, -4.0])))
+    assert [t["depth"] for t in three.targets] == [3.03] * 3
+    assert three.targets[2]["depth_sigma"] == pytest.approx(target["depth_sigma"] * math.sqrt(3))
+    assert "derksen.offset_db=-4" in three.targets[2]["set"]
     with pytest.raises(ValueError, match="base_case"):
         l4l.fit_file("lateral_8", args)
