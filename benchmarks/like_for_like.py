@@ -66,7 +66,6 @@ from jaxbed.reference import DERKSEN_PUBLISHED
 PAPER_CELLS = 16.0
 PAPER_VISCOUS_STEPS = 25600.0
 PAPER_BED_DEPTH_DB = 16.0
-PAPER_DOMAIN_HEIGHT_DB = 28.0
 PAPER_GAP_DB = 3.62
 HORIZONTAL_GAP_DB = 6.62
 """The horizontal cylinders' release height used here (d_b): the vertical one's centre height, 3.62 + 4 − 1."""
@@ -97,7 +96,7 @@ def case_sets(case: str, args, offset_db: float = 0.0) -> list[str]:
     if args.quick:
         lateral = (4.0, 4.0)
     if depth != spec.bed_depth_db or args.quick:
-        height = PAPER_DOMAIN_HEIGHT_DB - PAPER_BED_DEPTH_DB + depth
+        height = spec.domain_db[2] - spec.bed_depth_db + depth  # the liquid above the bed kept
         sets += [f"derksen.bed_depth_db={depth:g}", f"derksen.domain_db=[{lateral[0]:g}, {lateral[1]:g}, {height:g}]"]
     if spec.orientation == "horizontal" and args.horizontal_gap_db != spec.gap_db:
         sets.append(f"derksen.gap_db={args.horizontal_gap_db:g}")
@@ -114,8 +113,11 @@ def differences(case: str, args, offset_db: float = 0.0) -> list[str]:
 
     spec = preview_scene(case).spec.case
     dry = args.quick or args.bed_settling == "dry"
-    out = [f"{args.cells:g} cells per d_b (paper 16)", "one bed realization of this code (seed "
-           f"{args.seed}), settled {'dry (damped, no liquid)' if dry else 'through the liquid'}"]
+    out = [f"{args.cells:g} cells per d_b (paper 16), at the paper's Mach number (τ = "
+           f"{0.5 + 3 * args.cells**2 / (PAPER_VISCOUS_STEPS * args.cells / PAPER_CELLS):.4g}), the spring keeping the "
+           "paper's overlap in d_b, virtual mass C_V = 1, bed markers 1.4 cells apart with 2 sub-samples, Mach limit 0.6",
+           f"one bed realization of this code (seed {args.seed}), settled "
+           f"{'dry (damped, no liquid)' if dry else 'through the liquid'}"]
     if args.quick:
         out.append("4·4 d_b box over a 3 d_b bed, run just past first contact (the CI check, not a result)")
     elif float(args.bed_depth_db) != spec.bed_depth_db:
@@ -135,21 +137,26 @@ def _stem(case: str, args, offset_db: float) -> str:
     shift = f"-x{offset_db:+g}" if offset_db else ""
     depth = "" if args.quick or float(args.bed_depth_db) == PAPER_BED_DEPTH_DB else f"-bed{args.bed_depth_db:g}"
     dry = "-dry" if args.bed_settling == "dry" and not args.quick else ""
-    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{dry}{mode}{'-quick' if args.quick else ''}"
+    from jaxbed.scene import preview_scene
+
+    horizontal = preview_scene(case).spec.case.orientation == "horizontal"
+    gap = f"-h{args.horizontal_gap_db:g}" if horizontal and args.horizontal_gap_db != HORIZONTAL_GAP_DB else ""
+    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{gap}{dry}{mode}{'-quick' if args.quick else ''}"
 
 
 def clearance_db(run: dict) -> float:
     """Smallest distance over the records between the cylinder's lowest point and the top of the fixed bed
-    layer, in d_b (positive: the cylinder never reached the fixed layer). The lowest point is z_a −
+    layer, in d_b (the bed particles' equal-volume diameter; positive: the cylinder never reached the fixed layer).
+    The lowest point is z_a −
     (ℓ_a/2)|cos Ψ| − (d_a/2) sin Ψ; a fixed particle's top is its centre plus its bounding radius (d/2 for a
     sphere, half its diagonal √(d² + ℓ²)/2 for a cylinder)."""
-    from jaxbed.metrics import tilt_angle_deg
+    from jaxbed.metrics import equal_volume_diameter, tilt_angle_deg
 
     parts, series = run["particles"], run["series_particles"]
     group = np.asarray(parts["group"]).astype(str)
     a = int(np.nonzero(group == "alien")[0][0])
     fixed = np.asarray(parts["fixed"]).astype(bool) & (group == "bed")
-    d_b = float(np.mean(np.asarray(parts["diameter"])[group == "bed"]))
+    d_b = float(np.mean(equal_volume_diameter(parts["shape"], parts["diameter"], parts["length"])[group == "bed"]))
     if not fixed.any():
         return math.inf
     pos = np.asarray(series["position"])
@@ -190,7 +197,7 @@ def summary(path: Path) -> dict | None:
             "horizon_after_contact": scaled(time_s[-1]) if math.isfinite(out.first_contact_time) else math.nan,
             "end_speed_ratio": u_end / u_i if u_i > 0 else math.nan, "clearance_db": clearance_db(run),
             "max_mach": float(np.nanmax(np.asarray(run["diagnostics"]["max_mach"]))),
-            "wall_s": float(res.get("wall_s", math.nan)), "file": str(path)}
+            "wall_s": float(res.get("wall_s", math.nan)) + float(res.get("wall_s_earlier", 0.0)), "file": str(path)}
 
 
 def run_one(case: str, args, offset_db: float = 0.0) -> dict:
@@ -202,9 +209,14 @@ def run_one(case: str, args, offset_db: float = 0.0) -> dict:
     stem = _stem(case, args, offset_db)
     out = Path(args.out)
     path, row_file = out / f"{stem}.h5", out / f"{stem}.json"
-    if row_file.exists():
-        return json.loads(row_file.read_text())
     sets = case_sets(case, args, offset_db)
+    if row_file.exists():
+        row = json.loads(row_file.read_text())
+        if [x for x in row["sets"] if not x.startswith("run.bed_cache")] != [
+                x for x in sets if not x.startswith("run.bed_cache")]:
+            raise SystemExit(f"{row_file} was run with other settings ({row['sets']}); use another --out")
+        row["differences"] = differences(case, args, offset_db)  # the same settings, described as now
+        return row
     row = {"case": case, "stem": stem, "cells_per_db": float(args.cells), "seed": args.seed, "offset_db": offset_db,
            "contact_mode": args.contact_mode, "sets": sets, "differences": differences(case, args, offset_db),
            "command": f"jaxbed run {case} " + " ".join(f'--set "{s}"' for s in sets)}
@@ -221,7 +233,8 @@ def run_one(case: str, args, offset_db: float = 0.0) -> dict:
             report = run_scene(scene, path, checkpoint=checkpoint, resume=resume, progress=not args.quiet)
         measured = summary(path)
         if measured is None:
-            raise RuntimeError(f"{stem}: the run ended {report.status} ({report.message}); rerun to continue it")
+            again = "rerun to continue it" if report.status in ("interrupted", "paused") else "see its run file"
+            raise RuntimeError(f"{stem}: the run ended {report.status} ({report.message}); {again}")
         checkpoint.unlink(missing_ok=True)
         row["bed_wall_s"] = bed_s
     row.update(measured)

@@ -231,44 +231,63 @@ def _checkpoint_meta(scene: Scene, step: int, mass_excess0: float, config) -> di
     return meta
 
 
-def _earlier_records(out: Path, start: int, dt: float) -> dict | None:
-    """The records of `out` up to step `start`, when `out` is the run file of the part of this run before the
-    checkpoint it resumes from (same Δt, records from its own start through step `start`); else None, and the
-    resumed part is written to `out` alone (a run in several files: `jaxbed.io.read_segments`)."""
-    if not out.exists():
+def _earlier_records(out: Path, start: int, scene: Scene, shape, tracked) -> dict | None:
+    """The records of `out` up to step `start`, when `out` is the run file of this run's part before the
+    checkpoint it resumes from: the same physics (only [run] may differ), lattice, Δt, particles and
+    diagnostics, and a record at exactly step `start` (every checkpoint step ends a chunk, so the earlier part has
+    one). Else None, and the resumed part is written to `out` alone (a run in several files:
+    `jaxbed.io.read_segments`). The tracked series are kept only for the same tracked bodies. A backup left by a
+    continuation that was killed before its first chunk (`<out>-before-resume`) is read instead of `out`."""
+    backup = _resume_backup(out)
+    source = backup if backup.exists() else out
+    if not source.exists():
         return None
     try:
-        run = read_run(out)
-    except (OSError, ValueError):
-        return None
-    t_end = start * dt
-    times = np.asarray(run["time"])
-    if (not np.isclose(float(run["attrs"].get("dt", np.nan)), dt, rtol=1e-12) or not times.size
-            or times[-1] < t_end * (1 - 1e-9)):
-        print(f"jaxbed: {out} does not hold this run up to step {start}; it is replaced by the resumed part",
+        run = read_run(source)
+        attrs, times = run["attrs"], np.asarray(run["time"])
+        dt = scene.units.dt
+        same = (np.isclose(float(attrs.get("dt", np.nan)), dt, rtol=1e-12, atol=0.0)
+                and list(np.asarray(attrs.get("shape", ()))) == list(shape)
+                and not physics_differences(str(attrs.get("scene", "")), scene.to_toml())
+                and set(diag.NAMES) <= set(run["diagnostics"])
+                and (run["series_particles"] is None) == (len(scene.particles) == 0)
+                and (run["series_particles"] is None
+                     or np.shape(run["series_particles"]["position"])[1] == len(scene.particles))
+                and np.any(np.abs(times - start * dt) <= 0.25 * dt))
+    except (OSError, ValueError, KeyError, tomllib.TOMLDecodeError):
+        same = False
+    if not same:
+        print(f"jaxbed: {source} is not this run's file up to step {start}; {out} is replaced by the resumed part",
               file=sys.stderr, flush=True)
         return None
-    keep = times <= t_end + 0.5 * dt
-    tracked = run["tracked"]
-    if tracked is not None:
-        tracked = {k: (v if k == "index" else v[np.asarray(tracked["time"]) <= t_end + 0.5 * dt])
-                   for k, v in tracked.items()}
+    upto = start * dt + 0.5 * dt
+    keep = times <= upto
+    previous = run["tracked"]
+    kept_tracked = None
+    if previous is not None and list(np.asarray(previous["index"])) == list(tracked):
+        on = np.asarray(previous["time"]) <= upto
+        kept_tracked = {k: np.asarray(previous[k])[on] for k in ("time", *TRACKED_SERIES)}
     fields = run["fields"]
     if fields is not None:
-        on = np.asarray(fields["time"]) <= t_end + 0.5 * dt
+        on = np.asarray(fields["time"]) <= upto
         fields = {"time": np.asarray(fields["time"])[on], "velocity": np.asarray(fields["velocity"])[on]}
-    return {"start_step": int(run["attrs"].get("start_step", 0)), "time": times[keep],
-            "diagnostics": {k: np.asarray(v)[keep] for k, v in run["diagnostics"].items()},
+    return {"start_step": int(attrs.get("start_step", 0)), "time": times[keep],
+            "diagnostics": {k: np.asarray(run["diagnostics"][k])[keep] for k in diag.NAMES},
             "particles": None if run["series_particles"] is None else
             {k: np.asarray(v)[keep] for k, v in run["series_particles"].items()},
-            "tracked": tracked, "fields": fields}
+            "tracked": kept_tracked, "fields": fields, "source": source,
+            "wall_s": float(run["results"].get("wall_s", 0.0)) + float(run["results"].get("wall_s_earlier", 0.0))}
+
+
+def _resume_backup(out: Path) -> Path:
+    """Where a run file continued by `--resume` is kept until the continuation has written its first chunk."""
+    return out.with_name(f"{out.stem}-before-resume{out.suffix}")
 
 
 def _write_earlier(writer: RunWriter, earlier: dict, history: dict) -> None:
     """Write the earlier part's records (`_earlier_records`) to the new run file, and into the `history`
     the run's results are evaluated on."""
-    writer.append_series(earlier["time"], {k: earlier["diagnostics"][k] for k in writer.diagnostics},
-                         earlier["particles"])
+    writer.append_series(earlier["time"], earlier["diagnostics"], earlier["particles"])
     for name, values in (("time", earlier["time"]), *earlier["diagnostics"].items()):
         if name in history:
             history[name].extend(np.asarray(values).tolist())
@@ -322,10 +341,9 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
         mass_excess0 = float(meta["mass_excess0"])
     start = int(state.step)
     # resumed into the run file of the run's earlier part: that file is continued, not replaced
-    earlier = _earlier_records(out, start, units.dt) if resume is not None else None
-    backup = None
-    if earlier is not None:  # kept until the continued file is complete
-        backup = out.with_name(f"{out.stem}-before-resume{out.suffix}")
+    earlier = _earlier_records(out, start, scene, config.shape, scene.tracked) if resume is not None else None
+    backup = _resume_backup(out)
+    if earlier is not None and earlier["source"] != backup:  # kept until the new file holds the earlier records
         os.replace(out, backup)
     field_shape = (config.shape[2], config.shape[1], config.shape[0]) if (
         snapshots and scene.field_every and config.fluid) else None
@@ -344,8 +362,13 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
                   "fixed": np.array([p.fixed for p in ps]), "group": np.array([p.group for p in ps])}
     tracked = scene.tracked
     capacity = _tracked_capacity(tracked, params, config)
-    writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx,
-                       particles=static, n_particles=n_particles, tracked=tracked)
+    try:
+        writer = RunWriter(out, attrs=attrs, diagnostics=diag.NAMES, field_shape=field_shape, dx=units.dx,
+                           particles=static, n_particles=n_particles, tracked=tracked)
+    except BaseException:
+        if earlier is not None:
+            os.replace(backup, out)
+        raise
 
     history = {name: [] for name in ("time", *diag.NAMES)}
 
@@ -366,8 +389,15 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
         writer.append_tracked(units.dt * np.asarray(steps, float), diag.tracked_to_si(probes, units))
 
     if earlier is not None:
-        _write_earlier(writer, earlier, history)
-    if start == 0:
+        try:
+            _write_earlier(writer, earlier, history)
+            writer.flush()
+        except BaseException:  # the earlier part stays where it was
+            writer.close()
+            os.replace(backup, out)
+            raise
+        backup.unlink()
+    if start == 0 and earlier is None:
         record([0], jax.tree.map(lambda x: np.asarray(x)[None], _initial_record(state, params, config)))
         if tracked:
             record_tracked([0], jax.tree.map(lambda x: np.asarray(x)[None],
@@ -450,6 +480,8 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     results = {"status": status, "message": message, "steps": step, "time": step * units.dt,
                "wall_s": wall, "compile_s": compile_s,
                "mlups": n_cells * (step - start) / run_s / 1e6}
+    if earlier is not None:  # wall_s, compile_s and mlups are this part's; the parts before it took this long
+        results["wall_s_earlier"] = earlier["wall_s"]
     if status == "failed":
         results.update(failed_at_step=failed_at, steps_recorded=written, healthy_step=step)
         message += (f"; the run file holds records to step {written}; the last state that passed every check is "
@@ -464,7 +496,5 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     if outcome is not None:
         results.update(outcome.as_dict())
     writer.close(results=results)
-    if backup is not None:
-        backup.unlink(missing_ok=True)
     return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state, stop_signal,
                      None if checkpoint is None else Path(checkpoint), abandoned)

@@ -375,10 +375,16 @@ def read_segments(paths, *, load_fields: bool = False) -> dict:
     runs = [read_run(p, load_fields=load_fields) for p in paths]
     if not runs:
         raise ValueError("read_segments: no run files given")
-    for prev, run in zip(runs, runs[1:]):
-        if run["time"].size and prev["time"].size and run["time"][0] <= prev["time"][-1]:
+    for k in range(1, len(runs)):
+        prev, run = runs[k - 1], runs[k]
+        if not (run["time"].size and prev["time"].size and run["time"][0] <= prev["time"][-1]):
+            continue
+        resumed_at = float(run["attrs"].get("start_step", 0)) * float(run["attrs"]["dt"])
+        if not prev["time"][0] <= resumed_at < run["time"][0]:
             raise ValueError(f"read_segments: segments overlap or are out of order (a segment starts at "
                              f"t = {run['time'][0]:.6g} s, the previous one ends at {prev['time'][-1]:.6g} s)")
+        # a segment killed past its last restart file: its records after the step the next one resumed from go
+        runs[k - 1] = _cut(prev, resumed_at + 0.5 * float(run["attrs"]["dt"]))
 
     def cat(parts):
         parts = [x for x in parts if x is not None]
@@ -394,6 +400,23 @@ def read_segments(paths, *, load_fields: bool = False) -> dict:
                   tracked=_cat_tracked([r["tracked"] for r in runs]),
                   fields=cat([r["fields"] for r in runs]), results=runs[-1]["results"])
     return merged
+
+
+def _cut(run: dict, t_max: float) -> dict:
+    """`run` (as `read_run` returns it) with the records, tracked steps and snapshots after t_max (s) dropped."""
+    keep = np.asarray(run["time"]) <= t_max
+
+    def cut(series, on):
+        return None if series is None else {k: (v if k == "index" or v is None else np.asarray(v)[on])
+                                            for k, v in series.items()}
+
+    out = dict(run, time=np.asarray(run["time"])[keep], diagnostics=cut(run["diagnostics"], keep),
+               series_particles=cut(run["series_particles"], keep))
+    if run["tracked"] is not None:
+        out["tracked"] = cut(run["tracked"], np.asarray(run["tracked"]["time"]) <= t_max)
+    if run["fields"] is not None:
+        out["fields"] = cut(run["fields"], np.asarray(run["fields"]["time"]) <= t_max)
+    return out
 
 
 def _cat_tracked(parts):

@@ -53,6 +53,14 @@ def lowest_point_depth(depth_db, angle_deg, d_a, length_a, d_b):
     return np.asarray(depth_db, float) + (0.5 * length_a * np.abs(np.cos(psi)) + 0.5 * d_a * np.sin(psi)) / d_b
 
 
+def equal_volume_diameter(shape, diameter, length):
+    """d_be: the diameter of the sphere of a particle's volume — d for a sphere, (3 d² ℓ/2)^⅓ for a cylinder of
+    diameter d and length ℓ ((π/6) d_be³ = (π/4) d² ℓ). Derksen gives depths over a bed of cylinders in units
+    of it (for his short cylinders d_be = d_b, the spheres' diameter)."""
+    shape, d, ell = np.asarray(shape).astype(str), np.asarray(diameter, float), np.asarray(length, float)
+    return np.where(shape == "cylinder", np.cbrt(1.5 * d**2 * ell), d)
+
+
 def tilt_angle_deg(quaternions) -> np.ndarray:
     """ψ (T,): angle between the body z axis R e_z and the vertical, degrees, for (T, 4) quaternions."""
     q = np.asarray(quaternions, np.float64)
@@ -130,12 +138,14 @@ def from_run(run: dict, contact_range_cells: float | None = None) -> Outcome | N
     bed = group == "bed"
     dx = float(run["attrs"]["dx"])
     d_a, ell = float(parts["diameter"][a]), float(parts["length"][a])
-    d_b = float(np.mean(np.asarray(parts["diameter"])[bed]))
+    d_bed = float(np.mean(np.asarray(parts["diameter"])[bed]))  # the gaps: bed particles as spheres of it
+    # depths in d_b: the bed particles' equal-volume diameter (for spheres their diameter; Derksen's d_be)
+    d_b = float(np.mean(equal_volume_diameter(parts["shape"], parts["diameter"], parts["length"])[bed]))
     pos, vel, quat = series["position"], series["velocity"], series["quaternion"]
     free_bed = bed & ~np.asarray(parts["fixed"]).astype(bool)
     z_bs = surface_height(pos[0][bed], free_bed[bed])  # jaxbed.bed.metrics
     size = np.asarray(run["attrs"]["shape"], float) * dx
-    gaps = bed_gaps(pos[:, a], quat[:, a], 0.5 * d_a, 0.5 * ell, pos[:, bed], 0.5 * d_b, lateral=size[:2])
+    gaps = bed_gaps(pos[:, a], quat[:, a], 0.5 * d_a, 0.5 * ell, pos[:, bed], 0.5 * d_bed, lateral=size[:2])
     attrs = run["attrs"]
     if contact_range_cells is None:
         scene = tomllib.loads(str(attrs["scene"])) if "scene" in attrs else {}

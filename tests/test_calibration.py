@@ -264,6 +264,24 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
     assert "gradient.stored_states = 3 is too few for 300 steps" in capsys.readouterr().err
 
 
+def test_the_single_mu_cannot_be_fitted_with_a_pair_it_sets(tmp_path):
+    """`mu` sets every friction pair with the bed; fitted together with mu_bb (or a bed pair) one would overwrite the
+    other, so the file is refused before anything is built, naming the clash."""
+    from jaxbed.calibration.config import read_calibration
+    from jaxbed.scene import SceneError
+
+    cfg = tmp_path / "cal.toml"
+    cfg.write_text("[parameters]\nmu = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
+                   "mu_bb = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
+                   '[[target]]\nscene = "derksen_mini"\ndepth = 1.0\n')
+    with pytest.raises(SceneError, match=r"mu sets every friction pair with the bed.*mu_bb"):
+        read_calibration(cfg)
+    cfg.write_text("[parameters]\nmu = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
+                   "stiffness_scale = { initial = 1.0, lower = 0.1 }\n"
+                   '[[target]]\nscene = "derksen_mini"\ndepth = 1.0\n')
+    assert [p.name for p in read_calibration(cfg).parameters] == ["mu", "stiffness_scale"]
+
+
 def test_shipped_twin_files_parse_and_the_wet_one_spans_the_dry_twins_physical_time():
     """benchmarks/calibration_twin*.toml read without error (nothing built); the wet twin at 4 cells per d_b runs
     for the physical time of the dry twin's 3000 steps at 6 cells (Δt ∝ Δx² at fixed τ: 3000 · (4/6)² = 1333.3

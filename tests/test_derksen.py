@@ -8,7 +8,7 @@ import pytest
 import jaxbed.scenarios.derksen as derksen_module
 from jaxbed.bed import BedPreparationError
 from jaxbed.cli import main
-from jaxbed.metrics import outcome, rest_index, tilt_angle_deg
+from jaxbed.metrics import equal_volume_diameter, outcome, rest_index, tilt_angle_deg
 from jaxbed.scenarios.derksen import DerksenCase, bed_particle_count, lattice_figures
 from jaxbed.scene import SceneError
 
@@ -144,3 +144,14 @@ def test_outcome_in_words_says_above_or_below_and_whether_at_rest():
     assert "0.42 d_b below the bed surface" in below and "at rest from t = 0.25 s" in below
     assert "no contact" in describe_intrusion({**base, "first_contact_time": math.nan, "penetration_depth": math.nan,
                                                "rest_time": math.nan})
+
+
+def test_cylinder_bed_depths_are_in_the_equal_volume_diameter():
+    """Derksen's unit over a bed of short cylinders is d_be, the diameter of the sphere of their volume: for the
+    cylinders d_c = ℓ_c = (2/3)^⅓ d_b of his bed it is d_b; a sphere's is its diameter."""
+    from jaxbed.bed import equal_volume_cylinder_diameter
+
+    d_c = equal_volume_cylinder_diameter(6.0)
+    assert d_c == pytest.approx(6.0 * (2.0 / 3.0) ** (1.0 / 3.0))
+    np.testing.assert_allclose(equal_volume_diameter(["cylinder", "sphere"], [d_c, 6.0], [d_c, 0.0]), [6.0, 6.0])
+    assert float(equal_volume_diameter(["cylinder"], [2.0], [8.0])[0]) == pytest.approx((1.5 * 4 * 8) ** (1 / 3))

@@ -128,23 +128,48 @@ def test_resuming_into_the_same_run_file_continues_it(tmp_path):
     assert not list(tmp_path.glob("*before-resume*"))
 
 
+def test_a_step_zero_restart_continues_without_a_second_initial_record(tmp_path, capsys):
+    """A first chunk that fails (here on an impossible mass-drift limit) leaves the restart file of step 0; resumed
+    into the same run file with the limit relaxed, the run has its step-0 record and snapshot once. A run file of
+    other physics at the same path is not continued but replaced, with a message."""
+    extra = ["run.field_interval=0.012"]
+    out, ck = tmp_path / "run.h5", tmp_path / "ck.h5"
+    failed = run_scene(_scene(0.04, extra + ["run.max_mass_drift=1e-30"]), out, checkpoint=ck, progress=False)
+    assert failed.status == "failed" and failed.step == 0
+    done = run_scene(_scene(0.04, extra), out, resume=ck, progress=False)
+    run = read_run(out)
+    steps = np.rint(run["time"] / run["attrs"]["dt"]).astype(int)
+    assert done.ok and list(steps) == list(range(0, 121, 12))
+    assert list(np.rint(run["fields"]["time"] / run["attrs"]["dt"]).astype(int)) == [0, 36, 72, 108]
+    other = tmp_path / "other.h5"
+    run_scene(_scene(0.04, ["numerics.tau=0.7"]), other, progress=False)  # another τ: other physics
+    again = run_scene(_scene(0.04, extra), other, resume=ck, progress=False)
+    assert again.ok and "is not this run's file" in capsys.readouterr().err
+    assert read_run(other)["attrs"]["tau"] == run["attrs"]["tau"]
+
+
 def test_a_run_killed_outright_resumes_from_its_periodic_checkpoint(tmp_path):
     """SIGKILL leaves no chance to write a restart file at the end; with `[run] checkpoint_interval` short the run
     has written one after a chunk, and resuming from it into the same run file completes the run with its records
     from step 0."""
     out, checkpoint = tmp_path / "p.h5", tmp_path / "ck.h5"
-    args = ["poiseuille", "--set", "run.chunk_steps=96", "--set", "run.checkpoint_interval=0.001",
-            "--checkpoint", str(checkpoint)]
+    scene = ["poiseuille", "--set", "run.chunk_steps=96", "--set", "run.checkpoint_interval=0.001"]
+    args = [*scene, "--checkpoint", str(checkpoint)]
     proc = _start_and_wait(args, out, 4)
     proc.kill()
     proc.communicate(timeout=120)
     assert checkpoint.exists()
+    segment = _cli("run", *scene, "--quiet", "--resume", str(checkpoint), "--out", str(tmp_path / "rest.h5"))
+    assert segment.returncode == 0, segment.stderr
+    joined = read_segments([out, tmp_path / "rest.h5"])  # the killed part's records past the restart step go
     resumed = _cli("run", *args, "--quiet", "--resume", str(checkpoint), "--out", str(out))
     assert resumed.returncode == 0, resumed.stderr
     run = read_run(out)
     assert run["results"]["steps"] == 18432 and run["attrs"]["start_step"] == 0
     steps = np.rint(run["time"] / run["attrs"]["dt"]).astype(int)
     assert steps[0] == 0 and steps[-1] == 18432 and np.all(np.diff(steps) > 0)
+    np.testing.assert_array_equal(joined["time"], run["time"])
+    np.testing.assert_array_equal(joined["diagnostics"]["max_speed"], run["diagnostics"]["max_speed"])
 
 
 def test_resume_refuses_a_different_lattice(tmp_path):

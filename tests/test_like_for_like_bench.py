@@ -88,6 +88,7 @@ def test_clearance_is_the_cylinder_lowest_point_over_the_fixed_tops():
         quat = np.tile(upright, (3, 3, 1)).astype(float)
         quat[-1, 0] = final_quaternion
         parts = {"group": np.array(["alien", "bed", "bed"]), "fixed": np.array([False, True, False]),
+                 "shape": np.array(["cylinder", "sphere", "sphere"]),
                  "diameter": np.array([2.0, 1.0, 1.0]), "length": np.array([8.0, 0.0, 0.0])}
         return {"particles": parts, "series_particles": {"position": pos, "quaternion": quat}}
 

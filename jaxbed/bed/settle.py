@@ -44,6 +44,7 @@ from ..fluid.collision import make_collision
 from ..params import Params
 from ..particles.rigid import CYLINDER, SPHERE, ParticleProperties, ParticleState
 from ..particles.solid_fraction import SOLID_FRACTION_SAMPLES
+from ..scene_schema import MARKER_SPACING_RANGE, SOLID_FRACTION_SAMPLES_RANGE
 from ..state import initial_state
 from ..step import step
 from ..system import add_contacts, add_particles, dry_simulation
@@ -190,7 +191,9 @@ def settle_wet(props: ParticleProperties, particles: ParticleState, box_shape, c
     artificial damping (`contact_params.damping` acts in dry runs only). Domain periodic in x, y with
     free-slip walls at z = 0, n_z; gravity as for `settle_dry`. The coupling: markers `marker_spacing`
     cells apart, `solid_fraction_samples` sub-samples per cell axis, the virtual mass C_V = `virtual_mass`
-    (`jaxbed.system.add_particles`) — a run should settle its bed with the coupling it runs the bed with.
+    (`jaxbed.system.add_particles`), the rest of the coupling at its defaults (the Roma kernel, one
+    direct-forcing iteration, no overlap limit); a Derksen scene passes the marker spacing, sub-samples and
+    virtual mass its run gives the bed.
     The light bed particles need ≳ 6 cells per diameter with the regularized operator at ρ_b/ρ = 1.1, and
     C_V = 1 at τ ≲ 0.515 (`jaxbed bench stability`; benchmarks/RESULTS.md, the reduced-scale reproduction).
     Raises RuntimeError with the step number if the bodies' state becomes non-finite.
@@ -400,9 +403,15 @@ class BedSpec:
             raise ValueError(f"BedSpec: stiffness_factor must be > 0, got {self.stiffness_factor!r}")
         if self.chunk < 1 or self.max_steps < 1:
             raise ValueError(f"BedSpec: chunk = {self.chunk} and max_steps = {self.max_steps} must be >= 1")
-        if not (self.marker_spacing > 0 and self.solid_fraction_samples >= 1 and self.virtual_mass >= 0):
-            raise ValueError(f"BedSpec: marker_spacing = {self.marker_spacing!r} must be > 0, solid_fraction_samples "
-                             f"= {self.solid_fraction_samples!r} >= 1 and virtual_mass = {self.virtual_mass!r} >= 0")
+        lo, hi = MARKER_SPACING_RANGE
+        if not lo <= self.marker_spacing <= hi:
+            raise ValueError(f"BedSpec: marker_spacing = {self.marker_spacing!r} must lie in [{lo}, {hi}] cells")
+        lo, hi = SOLID_FRACTION_SAMPLES_RANGE
+        if isinstance(self.solid_fraction_samples, bool) or self.solid_fraction_samples not in range(lo, hi + 1):
+            raise ValueError(f"BedSpec: solid_fraction_samples = {self.solid_fraction_samples!r} must be a whole "
+                             f"number in [{lo}, {hi}]")
+        if not self.virtual_mass >= 0:
+            raise ValueError(f"BedSpec: virtual_mass = {self.virtual_mass!r} must be >= 0")
         object.__setattr__(self, "dtype", jnp.dtype(self.dtype).name)
         object.__setattr__(self, "lateral_db", tuple(float(v) for v in self.lateral_db))
 

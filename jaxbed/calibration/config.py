@@ -128,6 +128,11 @@ def read_calibration(path) -> Calibration:
                                            spec.get("lower"), spec.get("upper")))
         except ValueError as err:
             raise SceneError(f"calibration parameters.{name}: {err}") from None
+    names = [p.name for p in parameters]
+    if "mu" in names:  # one μ for every pair with the bed: no other parameter may set one of those pairs
+        clash = [n for n in names if n in ("mu_bb", "mu_ab") or (n.startswith("friction:") and "bed" in n.split(":")[1])]
+        if clash:
+            _fail("parameters", names, f"mu sets every friction pair with the bed; it cannot be fitted with {clash}")
     opt = data.get("optimiser", {})
     _keys(opt, ("name", "learning_rate", "schedule", "iterations", "tolerance"), "optimiser")
     name = opt.get("name", "levenberg_marquardt")
