@@ -36,7 +36,8 @@ with only these changes, all of them listed in the table's "differs from the pap
 
 **Measured per run** (`jaxbed.metrics.from_run` on the run file): Re_i at first contact (the every-step series of
 the cylinder), s = (z_bs − z_a)/d_b and Ψ at the end, the time to rest (speed below 1 % of the impact speed for the
-rest of the run) in t|u_i|/d_a, the cylinder's end speed over its impact speed, and the **clearance**: the smallest
+rest of the run, for at least `REST_SPAN` = 5 d_a/|u_i| before the horizon) in t|u_i|/d_a, the cylinder's end
+speed over its impact speed, and the **clearance**: the smallest
 distance, over the run, between the cylinder's lowest point and the top of the fixed bottom layer (in d_b; a bed
 deep enough keeps it positive — the paper's cylinders stay ≥ 10 d_b above the floor). A run is "like for like"
 only when it is at rest and its clearance stayed positive.
@@ -292,6 +293,17 @@ def plan(cases, args) -> str:
     return "\n".join(lines)
 
 
+REST_SPAN = 5.0
+"""How long (t|u_i|/d_a) a run must have stayed at rest by its end to count as at rest: a single slow record at the
+horizon is not rest."""
+
+
+def at_rest_for(row: dict) -> float:
+    """t|u_i|/d_a from the start of the rest (speed below 1 % of u_i from then on) to the horizon; 0 if never."""
+    rest = row["rest_after_contact"]
+    return row["horizon_after_contact"] - rest if math.isfinite(rest) else 0.0
+
+
 def _fmt(v, spec=".3g"):
     return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
@@ -306,7 +318,7 @@ def table(rows: list[dict]) -> str:
         p_re = _fmt(paper.re_i) if paper and paper.re_i else "not stated"
         p_s = "not stated" if not (paper and paper.depth_db) else (
             f"{paper.depth_db:g}" + (" (mean of 3)" if paper.depth_is_mean else ""))
-        at_rest = math.isfinite(r["rest_after_contact"])
+        at_rest = at_rest_for(r) >= REST_SPAN
         ok = at_rest and r["clearance_db"] > 0
         verdict = "yes" if ok else ("no: not at rest" if not at_rest else "no: reached the fixed layer")
         shift = f" (x {r['offset_db']:+g} d_b)" if r["offset_db"] else ""

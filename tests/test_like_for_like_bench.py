@@ -114,3 +114,18 @@ def test_fit_file_targets_the_published_depth_on_the_run_configuration(tmp_path)
     assert "derksen.offset_db=-4" in three.targets[2]["set"]
     with pytest.raises(ValueError, match="base_case"):
         l4l.fit_file("lateral_8", args)
+
+
+def test_the_verdict_needs_a_lasting_rest_and_a_positive_clearance():
+    """A row is like for like only at rest for at least REST_SPAN time units before the horizon and with the
+    cylinder never on the fixed layer; each failing condition is named."""
+    l4l = _l4l()
+    base = {"case": "base_case", "stem": "x", "offset_db": 0.0, "re_i": 330.0, "depth_db": 1.2, "angle_deg": 80.0,
+            "horizon_after_contact": 90.0, "end_speed_ratio": 0.001, "max_mach": 0.4, "differences": ["d"],
+            "wall_s": 1.0}
+    rows = {"yes": dict(base, rest_after_contact=40.0, clearance_db=2.0),
+            "no: not at rest": dict(base, rest_after_contact=88.0, clearance_db=2.0),
+            "no: reached the fixed layer": dict(base, rest_after_contact=40.0, clearance_db=-0.1)}
+    for verdict, row in rows.items():
+        assert f"| {verdict} |" in l4l.table([row]), verdict
+    assert l4l.at_rest_for(dict(base, rest_after_contact=math.nan)) == 0.0
