@@ -19,11 +19,26 @@ import math
 
 from ..bed import BedSpec, prepare_bed
 from ..scene import SceneError, settling_speed
+from ..scene_schema import Table, option, option_names, read_options
 
 WATER_DENSITY = 1000.0  # kg/m³
 WATER_VISCOSITY = 1e-6  # m²/s
 G = 9.81  # m/s²
 PAPER_CELLS_PER_DB = 16.0  # the paper's resolution d_b/Δx
+
+
+COLLISIONS = ("bgk", "trt", "regularized")
+PRECISIONS = ("float32", "float64")
+STIFFNESS_RULES = ("text", "formula")
+STIFFNESS_SCALINGS = ("lattice", "paper_resolution")
+CONTACT_REFERENCE_RANGES = ("spring_and_lubrication", "spring")
+
+
+def _numerics(default):
+    """A DerksenCase field that a scene file gives in [numerics] (`default`: a value, or an `option` field)."""
+    if isinstance(default, dataclasses.Field):
+        return dataclasses.field(default=default.default, metadata={**default.metadata, "section": "numerics"})
+    return dataclasses.field(default=default, metadata={"section": "numerics"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,33 +87,34 @@ class DerksenCase:
                      marker is the other's nearest); the two readings of the paper's text
     """
 
-    archimedes: float = 1.1e5
-    gamma: float = 2.0
-    bed_density: float = 1.1
-    aspect: float = 4.0
-    size_ratio: float = 0.5
-    mu_bb: float = 0.25
-    mu_ab: float = 0.25
-    gap_db: float = 3.62
+    archimedes: float = option(1.1e5, gt=0)
+    gamma: float = option(2.0)  # > 1: checked in `_check`, with the reason
+    bed_density: float = option(1.1, gt=0)
+    aspect: float = option(4.0, gt=0)
+    size_ratio: float = option(0.5, gt=0)
+    mu_bb: float = option(0.25, ge=0)
+    mu_ab: float = option(0.25, ge=0)
+    gap_db: float = option(3.62, unit="d_b")  # > 0: checked in `_check`, with the reason
     domain_db: tuple = (16.0, 16.0, 28.0)
-    bed_depth_db: float = 16.0
-    orientation: str = "vertical"
-    offset_db: float = 0.0
-    bed_shape: str = "sphere"
-    shaken: bool = False
-    cells_per_db: float = 16.0
-    viscous_steps: float | None = 25600.0
-    tau: float | None = None
-    collision: str = "regularized"
-    precision: str = "float32"
-    stiffness_rule: str = "text"
-    stiffness_scaling: str = "lattice"
-    stiffness_factor: float = 1.0
-    contact_reference_cells_per_db: float | None = None
-    contact_reference_ranges: str = "spring_and_lubrication"
-    bed_settling: str = "dry"
-    contact_mode: str = "analytic"
-    contact_pairing: str = "all"
+    bed_depth_db: float = option(16.0, gt=0, unit="d_b")
+    orientation: str = option("vertical", "choice", choices=("vertical", "horizontal"))
+    offset_db: float = option(0.0, unit="d_b")
+    bed_shape: str = option("sphere", "choice", choices=("sphere", "cylinder"))
+    shaken: bool = option(False, "boolean")
+    cells_per_db: float = _numerics(option(16.0, gt=0))
+    viscous_steps: float | None = _numerics(25600.0)
+    tau: float | None = _numerics(None)
+    collision: str = _numerics(option("regularized", "choice", choices=COLLISIONS))
+    precision: str = _numerics(option("float32", "choice", choices=PRECISIONS))
+    stiffness_rule: str = _numerics(option("text", "choice", choices=STIFFNESS_RULES))
+    stiffness_scaling: str = _numerics(option("lattice", "choice", choices=STIFFNESS_SCALINGS))
+    stiffness_factor: float = _numerics(option(1.0, gt=0))
+    contact_reference_cells_per_db: float | None = _numerics(None)
+    contact_reference_ranges: str = _numerics(option("spring_and_lubrication", "choice",
+                                                     choices=CONTACT_REFERENCE_RANGES))
+    bed_settling: str = _numerics(option("dry", "choice", choices=("dry", "wet")))
+    contact_mode: str = _numerics(option("analytic", "choice", choices=("analytic", "marker_pair")))
+    contact_pairing: str = _numerics(option("all", "choice", choices=("all", "nearest")))
 
     def __post_init__(self):
         _check(self)
@@ -111,16 +127,11 @@ vertical cylinder (ℓ_a = d_a = 2 d_b) released 1 d_b above it, Ar = 10³, τ =
 geometry and laws at a Reynolds number a 2-core CPU reaches in minutes (not the paper's Ar = 1.1·10⁵)."""
 
 
-NUMERICS_FIELDS = ("cells_per_db", "viscous_steps", "tau", "collision", "precision", "stiffness_rule",
-                   "stiffness_scaling", "stiffness_factor", "contact_reference_cells_per_db",
-                   "contact_reference_ranges", "bed_settling", "contact_mode", "contact_pairing")
+NUMERICS_FIELDS = tuple(f.name for f in dataclasses.fields(DerksenCase) if f.metadata.get("section") == "numerics")
 """DerksenCase fields that a scene file gives in its [numerics] table (the others are in [derksen])."""
+DERKSEN_OPTION_NAMES = tuple(n for n in option_names(DerksenCase) if n not in NUMERICS_FIELDS)
+"""The declared options of the [derksen] table."""
 
-COLLISIONS = ("bgk", "trt", "regularized")
-PRECISIONS = ("float32", "float64")
-STIFFNESS_RULES = ("text", "formula")
-STIFFNESS_SCALINGS = ("lattice", "paper_resolution")
-CONTACT_REFERENCE_RANGES = ("spring_and_lubrication", "spring")
 
 
 def _fail(field, value, reason):
@@ -128,25 +139,20 @@ def _fail(field, value, reason):
     raise SceneError(f"{section}.{field} = {value!r}: {reason}")
 
 
+def read_case_options(t: Table, section: str) -> dict:
+    """The declared options (`option` fields) of DerksenCase that a scene file gives in [`section`] ("derksen" or
+    "numerics"), read from `t` with their kinds, ranges and choices."""
+    other = DERKSEN_OPTION_NAMES if section == "numerics" else NUMERICS_FIELDS
+    return read_options(t, DerksenCase, skip=other)
+
+
 def _check(c: DerksenCase):
-    for name in ("archimedes", "aspect", "size_ratio", "cells_per_db", "bed_density", "stiffness_factor"):
-        if not getattr(c, name) > 0:
-            _fail(name, getattr(c, name), "must be > 0")
     if not c.gamma > 1:
         _fail("gamma", c.gamma, "the cylinder must be heavier than the liquid (γ > 1)")
-    for name in ("mu_bb", "mu_ab"):
-        if getattr(c, name) < 0:
-            _fail(name, getattr(c, name), "friction must be >= 0")
-    if c.orientation not in ("vertical", "horizontal"):
-        _fail("orientation", c.orientation, "valid: 'vertical', 'horizontal'")
-    if c.bed_shape not in ("sphere", "cylinder"):
-        _fail("bed_shape", c.bed_shape, "valid: 'sphere', 'cylinder'")
-    for name, valid in (("collision", COLLISIONS), ("precision", PRECISIONS), ("stiffness_rule", STIFFNESS_RULES),
-                        ("stiffness_scaling", STIFFNESS_SCALINGS), ("bed_settling", ("dry", "wet")),
-                        ("contact_reference_ranges", CONTACT_REFERENCE_RANGES),
-                        ("contact_mode", ("analytic", "marker_pair")), ("contact_pairing", ("all", "nearest"))):
-        if getattr(c, name) not in valid:
-            _fail(name, getattr(c, name), "valid: " + ", ".join(map(repr, valid)))
+    for section, names in (("derksen", DERKSEN_OPTION_NAMES), ("numerics", NUMERICS_FIELDS)):
+        # every declared option's kind, range and choices, as a scene file's reader checks them
+        values = {k: getattr(c, k) for k in names if k in option_names(DerksenCase)}
+        read_case_options(Table(values, section, tuple(values)), section)
     if len(c.domain_db) != 3 or not all(v > 0 for v in c.domain_db):
         _fail("domain_db", list(c.domain_db), "expected three lengths (L_x, L_y, L_z) in d_b, each > 0")
     if not c.bed_depth_db > 0:

@@ -71,6 +71,7 @@ from .derksen import (
     bed_particle_count,
     derksen_scene,
     lattice_figures,
+    read_case_options,
     scene_dict,
     stiffness_factor,
 )
@@ -140,17 +141,11 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
                              f"are built from [derksen])")
     top = Table(data, "", DERKSEN_TOP_KEYS)
     d = top.table("derksen", DERKSEN_KEYS)
-    case = {k: d.number(k, getattr(_DEFAULTS, k)) for k in
-            ("archimedes", "gamma", "bed_density", "aspect", "size_ratio", "mu_bb", "mu_ab", "gap_db",
-             "bed_depth_db", "offset_db")}
+    case = read_case_options(d, "derksen")
     case["domain_db"] = d.vector("domain_db", _DEFAULTS.domain_db, unit="d_b")
-    case["orientation"] = d.choice("orientation", ("vertical", "horizontal"), _DEFAULTS.orientation)
-    case["bed_shape"] = d.choice("bed_shape", ("sphere", "cylinder"), _DEFAULTS.bed_shape)
-    case["shaken"] = d.boolean("shaken", _DEFAULTS.shaken)
 
     n = top.table("numerics", DERKSEN_NUMERICS_KEYS)
-    case["cells_per_db"] = n.number("cells_per_db", _DEFAULTS.cells_per_db)
-    case["stiffness_factor"] = n.number("stiffness_factor", _DEFAULTS.stiffness_factor)
+    case.update(read_case_options(n, "numerics"))
     case["contact_reference_cells_per_db"] = _optional_number(n, "contact_reference_cells_per_db", None, gt=0)
     tau = _optional_number(n, "tau", None)
     given_steps = n.has("viscous_steps")
@@ -158,9 +153,6 @@ def read_spec(data: dict, default_name: str = "scene") -> DerksenSpec:
     if tau is not None and viscous is not None and not given_steps:
         viscous = None
     case.update(viscous_steps=viscous, tau=tau)
-    for key in ("collision", "precision", "stiffness_rule", "stiffness_scaling", "contact_reference_ranges",
-                "bed_settling", "contact_mode", "contact_pairing"):
-        case[key] = n.string(key, getattr(_DEFAULTS, key))
     c = DerksenCase(**case)  # the case's own checks (field, value, valid range)
     numerics = {k: n.data[k] for k in PASSED_NUMERICS_KEYS if n.has(k)}
 
