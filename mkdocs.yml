@@ -45,6 +45,7 @@ nav:
       - Contacts: results/contacts.md
       - Contact modes: results/contact-modes.md
       - Reproduction of the paper: results/reproduction.md
+      - The paper's cases like for like: results/like-for-like.md
       - Depth against resolution: results/resolution.md
       - Calibration: results/calibration.md
       - Least squares: results/least-squares.md

@@ -302,7 +302,8 @@ def run_scene(scene: Scene, out, *, checkpoint=None, resume=None, progress: bool
               snapshots: bool = True, max_wall_s: float | None = None) -> RunReport:
     """Run `scene`, writing the run file `out`. Optionally write a restart file `checkpoint` at the end
     (and when stopped, and every `[run] checkpoint_interval` seconds of wall time while it runs, so that a run
-    killed outright loses at most that much; `[run] checkpoint = true` puts one next to the run file), or
+    killed outright loses at most that much and the chunk in flight; `[run] checkpoint = true` puts one next to
+    the run file), or
     continue from the restart file `resume`: when `out` is the run file of the run's part before that
     restart file, it is continued (its records up to the restart step kept, the rest recomputed); otherwise
     `out` holds the resumed part only. `max_wall_s`: pause (status "paused") after the first chunk that ends
