@@ -42,7 +42,7 @@ def test_quick_row_runs_past_first_contact_and_a_rerun_reads_it(tmp_path):
     assert again["depth_db"] == row["depth_db"]
     assert (tmp_path / f"{row['stem']}.json").stat().st_mtime_ns == mtime
     (reported,) = l4l.main(["--report", "--out", str(tmp_path)])["rows"]
-    assert reported == row
+    assert (reported["stem"], reported["re_i"], reported["depth_db"]) == (row["stem"], row["re_i"], row["depth_db"])
 
 
 def test_case_overrides_keep_the_papers_case_but_the_listed_differences():

@@ -266,12 +266,12 @@ def test_every_builtin_derksen_scene_takes_either_mode_and_show_prints_it():
         for mode in ("analytic", "marker_pair"):
             text = preview_scene(name, [f"numerics.contact_mode='{mode}'"]).summary()
             assert f"contacts   mode {mode}" in text, (name, mode)
-    with pytest.raises(SceneError, match="valid: 'analytic', 'marker_pair'"):
+    with pytest.raises(SceneError, match="numerics.contact_mode.*valid options are 'analytic', 'marker_pair'"):
         preview_scene("base_case", ["numerics.contact_mode='markers'"])
     nearest = preview_scene("reduced_base_case", ["numerics.contact_mode='marker_pair'",
                                                   "numerics.contact_pairing='nearest'"])
     assert nearest.skeleton.contact.pairing == "nearest" and "pairing nearest" in nearest.summary()
-    with pytest.raises(SceneError, match="valid: 'all', 'nearest'"):
+    with pytest.raises(SceneError, match="numerics.contact_pairing.*valid options are 'all', 'nearest'"):
         preview_scene("base_case", ["numerics.contact_pairing='closest'"])
 
 
