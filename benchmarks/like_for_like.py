@@ -112,10 +112,11 @@ def differences(case: str, args, offset_db: float = 0.0) -> list[str]:
     """How the configuration run differs from the paper's for this case, in words."""
     from jaxbed.scene import preview_scene
 
+    run = preview_scene(case, case_sets(case, args, offset_db)).spec
     spec = preview_scene(case).spec.case
     dry = args.quick or args.bed_settling == "dry"
     out = [f"{args.cells:g} cells per d_b (paper 16), at the paper's Mach number (τ = "
-           f"{0.5 + 3 * args.cells**2 / (PAPER_VISCOUS_STEPS * args.cells / PAPER_CELLS):.4g}), the spring keeping the "
+           f"{run.figures['tau']:.4g}), the spring keeping the "
            "paper's overlap in d_b, virtual mass C_V = 1, bed markers 1.4 cells apart with 2 sub-samples, Mach limit 0.6",
            f"one bed realization of this code (seed {args.seed}), settled "
            f"{'dry (damped, no liquid)' if dry else 'through the liquid'}"]
@@ -151,7 +152,7 @@ def clearance_db(run: dict) -> float:
     The lowest point is z_a −
     (ℓ_a/2)|cos Ψ| − (d_a/2) sin Ψ; a fixed particle's top is its centre plus its bounding radius (d/2 for a
     sphere, half its diagonal √(d² + ℓ²)/2 for a cylinder)."""
-    from jaxbed.metrics import equal_volume_diameter, tilt_angle_deg
+    from jaxbed.metrics import equal_volume_diameter, lowest_point_depth, tilt_angle_deg
 
     parts, series = run["particles"], run["series_particles"]
     group = np.asarray(parts["group"]).astype(str)
@@ -163,10 +164,10 @@ def clearance_db(run: dict) -> float:
     pos = np.asarray(series["position"])
     reach = 0.5 * np.hypot(np.asarray(parts["diameter"])[fixed], np.asarray(parts["length"])[fixed])
     top = float(np.max(pos[0, fixed, 2] + reach))
-    psi = np.radians(tilt_angle_deg(np.asarray(series["quaternion"])[:, a]))
-    d_a, ell = float(parts["diameter"][a]), float(parts["length"][a])
-    lowest = pos[:, a, 2] - 0.5 * ell * np.abs(np.cos(psi)) - 0.5 * d_a * np.sin(psi)
-    return float(np.min(lowest - top) / d_b)
+    psi = tilt_angle_deg(np.asarray(series["quaternion"])[:, a])
+    below_top = lowest_point_depth((top - pos[:, a, 2]) / d_b, psi, float(parts["diameter"][a]),
+                                   float(parts["length"][a]), d_b)  # the lowest point's depth below the top
+    return float(-np.max(below_top))
 
 
 def summary(path: Path) -> dict | None:

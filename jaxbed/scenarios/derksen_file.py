@@ -183,15 +183,12 @@ def _finish(spec: DerksenSpec, data: dict) -> dict:
 
 
 def bed_coupling(spec: DerksenSpec) -> dict:
-    """The run's coupling of the bed group (its marker spacing and solid-fraction sub-samples, from
-    [numerics.groups.bed] or else [numerics], and the virtual mass): a wet-settled bed settles with it."""
-    numerics = spec.numerics
-    group = numerics.get("groups", {}).get("bed", {})
-    out = {k: group[k] if k in group else numerics[k] for k in ("marker_spacing", "solid_fraction_samples")
-           if k in group or k in numerics}
-    if "virtual_mass" in numerics:
-        out["virtual_mass"] = numerics["virtual_mass"]
-    return out
+    """The run's coupling of the bed group — its marker spacing and solid-fraction sub-samples (the group's own,
+    else [numerics]) and the virtual mass — as the resolved scene gives them (checked there): a wet-settled bed
+    settles with it."""
+    n = resolve_scene(_skeleton(spec), spec.name).numerics
+    return {"marker_spacing": n.marker_spacing_of("bed"), "solid_fraction_samples": n.solid_fraction_samples_of("bed"),
+            "virtual_mass": n.virtual_mass}
 
 
 def generic_data(spec: DerksenSpec, progress: bool = False) -> dict:
