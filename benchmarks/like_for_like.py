@@ -2,7 +2,8 @@
 configuration this machine can run to rest.
 
     python benchmarks/like_for_like.py [--cases base_case lateral_8 ...] [--cells 6] [--seeds 0]
-                                       [--contact-mode analytic|marker_pair] [--bed-depth-db 16]
+                                       [--contact-mode analytic|marker_pair] [--contact-ranges lattice|paper]
+                                       [--bed-depth-db 16]
                                        [--horizontal-gap-db 6.62] [--out DIR] [--bed-cache DIR]
                                        [--quick] [--report] [--plan]
 
@@ -18,7 +19,9 @@ with only these changes, all of them listed in the table's "differs from the pap
 - the resolution: `--cells` per d_b (default 6) instead of 16, at the paper's Mach number
   (d_b²/(νΔt) = 25 600·n/16, τ = 0.511 at 6 cells), with the contact stiffness keeping the paper's overlap in units
   of d_b (`stiffness_scaling = "paper_resolution"`) and the virtual mass C_V = 1 that the light bed spheres need at
-  such τ (benchmarks/RESULTS.md, the reduced-scale reproduction);
+  such τ (benchmarks/RESULTS.md, the reduced-scale reproduction); `--contact-ranges paper` keeps instead the
+  spring range δ₀ = 0.1Δx and lubrication range δ_d = Δx of the paper's 16 cells per d_b in units of d_b (3/8 of
+  those at 6 cells), so that the contacts act as the paper's in physical units;
 - the bed's coupling at 1.4 cells between markers and 2 solid-fraction sub-samples per cell axis (the intruder
   keeps the paper's 0.6 cells and 4; benchmarks/RESULTS.md, "Bed markers 1.4 cells apart");
 - the bed is grown and settled **through the liquid** (`bed_settling = "wet"`, with the run's bed coupling) with
@@ -77,6 +80,17 @@ CASES = tuple(DERKSEN_PUBLISHED)
 """The paper's cases, by the built-in scene that states each (`jaxbed scenes`)."""
 
 
+CONTACT_RANGES = ("lattice", "paper")
+"""`--contact-ranges`: "lattice", the paper's rule as worded at the run's own resolution (spring range δ₀ = 0.1Δx,
+lubrication range δ_d = Δx; the spring keeping the paper's overlap in d_b); "paper", the ranges of the paper's own
+16 cells per d_b kept in units of d_b (δ₀ = 0.1 d_b/16, δ_d = d_b/16, the same spring in N/m), so that the
+contacts are the paper's in physical units and only the resolved flow differs."""
+
+
+def _contact_ranges(args) -> str:
+    return getattr(args, "contact_ranges", "lattice")
+
+
 def case_sets(case: str, args, offset_db: float = 0.0) -> list[str]:
     """The `--set` overrides that turn the built-in scene `case` into the configuration run here."""
     from jaxbed.scene import preview_scene
@@ -84,8 +98,10 @@ def case_sets(case: str, args, offset_db: float = 0.0) -> list[str]:
     if case not in CASES:
         raise ValueError(f"case = {case!r}: expected one of {CASES}")
     cells = float(args.cells)
+    contacts = (["numerics.stiffness_scaling='paper_resolution'"] if _contact_ranges(args) == "lattice" else
+                ["numerics.stiffness_scaling='lattice'", f"numerics.contact_reference_cells_per_db={PAPER_CELLS:g}"])
     sets = [f"numerics.cells_per_db={cells:g}", f"numerics.viscous_steps={PAPER_VISCOUS_STEPS * cells / PAPER_CELLS:g}",
-            "numerics.stiffness_scaling='paper_resolution'", "numerics.virtual_mass=1.0",
+            *contacts, "numerics.virtual_mass=1.0",
             "numerics.groups.bed.marker_spacing=1.4", "numerics.groups.bed.solid_fraction_samples=2",
             f"numerics.bed_settling='{'dry' if args.quick else args.bed_settling}'", "numerics.mach_limit=0.6",
             f"numerics.contact_mode='{args.contact_mode}'", f"run.seed={args.seed}"]
@@ -115,9 +131,12 @@ def differences(case: str, args, offset_db: float = 0.0) -> list[str]:
     run = preview_scene(case, case_sets(case, args, offset_db)).spec
     spec = preview_scene(case).spec.case
     dry = args.quick or args.bed_settling == "dry"
+    contacts = ("the spring keeping the paper's overlap in d_b" if _contact_ranges(args) == "lattice" else
+                "the contact ranges and spring of the paper's 16 cells per d_b kept in d_b (δ₀ = 0.1 d_b/16, "
+                "δ_d = d_b/16)")
     out = [f"{args.cells:g} cells per d_b (paper 16), at the paper's Mach number (τ = "
-           f"{run.figures['tau']:.4g}), the spring keeping the "
-           "paper's overlap in d_b, virtual mass C_V = 1, bed markers 1.4 cells apart with 2 sub-samples, Mach limit 0.6",
+           f"{run.figures['tau']:.4g}), {contacts}, "
+           "virtual mass C_V = 1, bed markers 1.4 cells apart with 2 sub-samples, Mach limit 0.6",
            f"one bed realization of this code (seed {args.seed}), settled "
            f"{'dry (damped, no liquid)' if dry else 'through the liquid'}"]
     if args.quick:
@@ -143,7 +162,8 @@ def _stem(case: str, args, offset_db: float) -> str:
 
     horizontal = preview_scene(case).spec.case.orientation == "horizontal"
     gap = f"-h{args.horizontal_gap_db:g}" if horizontal and args.horizontal_gap_db != HORIZONTAL_GAP_DB else ""
-    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{gap}{dry}{mode}{'-quick' if args.quick else ''}"
+    ranges = "" if _contact_ranges(args) == "lattice" else f"-r{_contact_ranges(args)}"
+    return f"{case}-{args.cells:g}-s{args.seed}{shift}{depth}{gap}{dry}{mode}{ranges}{'-quick' if args.quick else ''}"
 
 
 def clearance_db(run: dict) -> float:
@@ -220,7 +240,7 @@ def run_one(case: str, args, offset_db: float = 0.0) -> dict:
         row["differences"] = differences(case, args, offset_db)  # the same settings, described as now
         return row
     row = {"case": case, "stem": stem, "cells_per_db": float(args.cells), "seed": args.seed, "offset_db": offset_db,
-           "contact_mode": args.contact_mode, "sets": sets, "differences": differences(case, args, offset_db),
+           "contact_mode": args.contact_mode, "contact_ranges": _contact_ranges(args), "sets": sets, "differences": differences(case, args, offset_db),
            "command": f"jaxbed run {case} " + " ".join(f'--set "{s}"' for s in sets)}
     measured = summary(path)
     if measured is None:
@@ -341,6 +361,9 @@ def main(argv=None) -> dict:
     p.add_argument("--offsets", nargs="+", type=float, default=[0.0],
                    help="release shifts in x (d_b); the paper's three realizations: 0 4 -4")
     p.add_argument("--contact-mode", default="analytic", choices=("analytic", "marker_pair"))
+    p.add_argument("--contact-ranges", default="lattice", choices=CONTACT_RANGES,
+                   help="lattice: the paper's rule at the run's resolution (δ₀ = 0.1Δx, δ_d = Δx); paper: the "
+                        "paper's 16-cell ranges kept in d_b")
     p.add_argument("--bed-depth-db", type=float, default=PAPER_BED_DEPTH_DB)
     p.add_argument("--bed-settling", default="wet", choices=("wet", "dry"),
                    help="how the bed is prepared: through the liquid (the paper's) or dry and damped (fast)")
