@@ -26,13 +26,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import diagnostics as diag
-from . import metrics
 from .build import Simulation, build
 from .contacts import CapacityOverflow, ChunkAbandoned, initial_contacts, run_chunk, tracked_pair_capacity
 from .io import TRACKED_SERIES, RunWriter, check_complete, load_checkpoint, read_run, save_checkpoint
 from .rollout import rollout
 from .scenarios.analytic import evaluate
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, scenario_of_run
 from .step import macroscopic
 
 
@@ -493,9 +492,11 @@ def _run_scene(scene: Scene, out, checkpoint, resume, progress: bool, snapshots:
     if checkpoint is not None:
         save_checkpoint(checkpoint, state, meta=_checkpoint_meta(scene, step, mass_excess0, config))
     writer.close()
-    outcome = metrics.from_run(read_run(out, load_fields=False))  # Derksen outcome when groups alien and bed exist
+    run = read_run(out, load_fields=False)
+    plugin = scenario_of_run(run)  # the scenario that made the scene measures its own outcome
+    outcome = None if plugin is None or plugin.outcome is None else plugin.outcome(run)
     if outcome is not None:
-        results.update(outcome.as_dict())
+        results.update(outcome)
     writer.close(results=results)
     return RunReport(out, status, step, scene.n_steps, wall, compile_s, message, results, state, stop_signal,
                      None if checkpoint is None else Path(checkpoint), abandoned)

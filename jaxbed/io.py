@@ -25,6 +25,7 @@ import os
 import pathlib
 import re
 import tempfile
+import tomllib
 from collections.abc import Mapping, Sequence
 
 import h5py
@@ -315,6 +316,13 @@ def read_finished(path, statuses=("completed",), *, load_fields: bool = False) -
     except (OSError, KeyError, RunFileError):
         return None
     return run if (run["results"] or {}).get("status") in statuses else None
+
+
+def scene_of(run: dict) -> dict:
+    """The resolved scene of a run file (dict of `read_run`; its TOML text in the root attrs) as a dict; {} if the
+    file has none."""
+    text = run.get("attrs", {}).get("scene")
+    return tomllib.loads(str(text)) if text else {}
 
 
 def read_run(path, *, load_fields: bool = True) -> dict:

@@ -9,11 +9,11 @@ import numpy as np
 from matplotlib.patches import Circle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from .io import check_complete, read_run
-from .plots.derksen import is_derksen, plot_derksen, scene_of
+from .io import check_complete, read_run, scene_of
 from .plots.figure import Figure
 from .plots.shapes import cylinder_section_field
 from .scenarios.analytic import poiseuille_setup, poiseuille_velocity
+from .scene import scenario_of_run
 
 
 def plot_diagnostics(run: dict, path) -> Path:
@@ -208,8 +208,9 @@ def _last_snapshot(run_path):
 
 def plot_run(run_path, out_dir=None, times=None) -> list[Path]:
     """All figures of a run file, written next to it (or into `out_dir`); returns their paths.
-    Runs with particle groups "alien" and "bed" also get the Derksen figures (`jaxbed.plots.derksen`),
-    the mid-plane ones at the snapshots nearest to `times` (s; default: up to four spread over the run)."""
+    A run of a scenario plug-in's scene also gets that scenario's figures (`Scenario.figures`; for Derksen
+    runs `jaxbed.scenarios.derksen.figures`, the mid-plane ones at the snapshots nearest to `times` in s,
+    default up to four spread over the run)."""
     run_path = Path(run_path)
     out_dir = Path(out_dir) if out_dir else run_path.parent
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -228,6 +229,7 @@ def plot_run(run_path, out_dir=None, times=None) -> list[Path]:
             path = out_dir / f"{stem}_profile.png"
             profile.savefig(path, dpi=120)
             made.append(path)
-    if is_derksen(run):
-        made += plot_derksen(run, out_dir, stem, run_path=run_path, times=times)
+    plugin = scenario_of_run(run)
+    if plugin is not None and plugin.figures is not None:
+        made += plugin.figures(run, out_dir, stem, run_path=run_path, times=times)
     return made

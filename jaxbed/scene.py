@@ -17,7 +17,8 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, NamedTuple
 
 import numpy as np
 
@@ -46,14 +47,14 @@ from .scene_schema import (
 from .units import LatticeUnits
 
 __all__ = ["Scene", "SceneError", "Scenario", "load_scene", "preview_scene", "builtin_scenes", "apply_overrides",
-           "register_scenario", "scenarios", "settling_speed"]
+           "register_scenario", "scenarios", "scenario_of_run", "fit_parameter_aliases", "settling_speed"]
 
 AXES = ("x", "y", "z")
 BOUNDARY_KINDS = ("periodic", "free_slip", "no_slip")
 WALL_SIDES = ("x_low", "x_high", "y_low", "y_high", "z_low", "z_high")
 DEFAULT_CHUNK_TARGET = 1000  # steps per jitted chunk when run.chunk_steps is not given (rounded to records)
 
-TOP_KEYS = ("name", "description", "scenario", "domain", "fluid", "numerics", "particle", "contact", "run")
+TOP_KEYS = ("name", "description", "scenario", "origin", "domain", "fluid", "numerics", "particle", "contact", "run")
 DOMAIN_KEYS = ("size", "boundaries", "wall_velocity")
 FLUID_KEYS = ("enabled", "density", "viscosity", "gravity", "body_force", "initial")
 INITIAL_KEYS = ("kind", "amplitude", "velocity")
@@ -70,8 +71,9 @@ _ZERO3 = (0.0, 0.0, 0.0)
 @dataclass(frozen=True)
 class Scene:
     """A validated, resolved scene (SI inputs plus lattice figures). `tau`/`nu_lattice` are None for a
-    dry run. `wall_velocity` has an entry (m/s) for each side of every no_slip axis. `raw` is the
-    merged input dict and is not part of equality."""
+    dry run. `wall_velocity` has an entry (m/s) for each side of every no_slip axis. `origin` names the
+    scenario plug-in that produced the scene ("" for one written by hand): its outcome metrics and figures
+    apply to runs of it (`scenario_of_run`). `raw` is the merged input dict and is not part of equality."""
 
     name: str
     description: str
@@ -95,6 +97,7 @@ class Scene:
     velocity_source: str
     mach: float
     warnings: tuple[str, ...]
+    origin: str = ""
     raw: dict = field(compare=False, repr=False, default_factory=dict)
 
     @property
@@ -188,6 +191,7 @@ class Scene:
         fl = self.fluid
         data = {
             "name": self.name, "description": self.description, "scenario": self.scenario,
+            "origin": self.origin or None,
             "domain": {"size": list(self.domain_size), "boundaries": dict(self.boundaries),
                        "wall_velocity": {k: list(v) for k, v in self.wall_velocity.items()} or None},
             "fluid": {"enabled": fl.enabled, "density": fl.density, "viscosity": fl.viscosity,
@@ -358,7 +362,7 @@ def load_scene(source, overrides=()) -> Scene:
 def preview_scene(source, overrides=(), scale: float = 1.0):
     """Like `load_scene`, but a scenario scene is validated and counted without being built (no bed):
     a generic scene gives its `Scene`, a scenario scene its plug-in's preview (for derksen a
-    `scenarios.derksen_file.DerksenPreview`); both have `summary()` and `to_toml()`. `scale` rescales
+    `scenarios.derksen.DerksenPreview`); both have `summary()` and `to_toml()`. `scale` rescales
     the scenario's run-time estimate."""
     data, default_name = _read_source(source)
     data = apply_overrides(data, overrides)
@@ -370,15 +374,28 @@ def preview_scene(source, overrides=(), scale: float = 1.0):
 
 # ------------------------------------------------------------------------------ scenario plug-ins
 class Scenario(NamedTuple):
-    """A scenario plug-in: a family of scenes described by its own keys, built into a generic scene.
+    """A scenario plug-in: a family of scenes described by its own keys, built into a generic scene, and
+    what its runs are measured and drawn by.
 
     A scene file selects it with `scenario = "<name>"`; everything else in that file is the plug-in's.
+    The generic scene it resolves to records `origin = "<name>"`, so that a run file of it finds the
+    plug-in again (`scenario_of_run`).
 
-    name      the value of the scene's `scenario` key
-    read      (data: dict, default_name: str) -> spec: validate the scenario's keys (raise SceneError
-              naming field, value and valid range) without building anything costly
-    preview   (spec, scale: float) -> an object with `summary()` and `to_toml()` (`jaxbed show`)
-    resolve   (spec) -> Scene: the generic scene it stands for (a prepared bed included)
+    name            the value of the scene's `scenario` key
+    read            (data: dict, default_name: str) -> spec: validate the scenario's keys (raise SceneError
+                    naming field, value and valid range) without building anything costly
+    preview         (spec, scale: float) -> an object with `summary()` and `to_toml()` (`jaxbed show`)
+    resolve         (spec) -> Scene: the generic scene it stands for (a prepared bed included), with
+                    `origin` = name
+    outcome         optional (run: dict of `jaxbed.read_run`) -> dict | None: the scenario's outcome
+                    metrics of a finished run (SI or the scenario's own dimensionless units), stored in the
+                    run file's results by `run_scene`; None when the run lacks what they need
+    figures         optional (run, out_dir: Path, stem: str, run_path=None, times=None) -> list[Path]: the
+                    scenario's figures of a run, written by `jaxbed plot` beside the generic ones
+    recognizes      optional (run) -> bool: whether a run file without an `origin` (written by hand, or by
+                    an older version) is one of this scenario's
+    fit_parameters  group-pair aliases a calibration may fit: {name: ((group_a, group_b), ...)}, each
+                    setting the Coulomb μ of every listed pair ("wall" for the walls)
 
     Register one with `register_scenario`, or from another package through the entry-point group
     "jaxbed.scenarios" (an entry point naming a `Scenario`), which is read the first time a scene
@@ -389,15 +406,24 @@ class Scenario(NamedTuple):
     read: Callable[[dict, str], Any]
     preview: Callable[[Any, float], Any]
     resolve: Callable[[Any], Any]
+    outcome: Callable[[dict], dict | None] | None = None
+    figures: Callable[..., list] | None = None
+    recognizes: Callable[[dict], bool] | None = None
+    fit_parameters: Mapping[str, tuple[tuple[str, str], ...]] = MappingProxyType({})
 
 
+SCENARIO_NAME = r"[a-z][a-z0-9_]*"
 _PLUGINS: dict[str, Scenario] = {}
 
 
 def register_scenario(scenario: Scenario) -> None:
     """Make `scenario = "<scenario.name>"` scenes resolvable (a second registration replaces the first)."""
-    if scenario.name == "generic" or not re.fullmatch(r"[a-z][a-z0-9_]*", scenario.name):
+    if scenario.name == "generic" or not re.fullmatch(SCENARIO_NAME, scenario.name):
         raise ValueError(f"scenario name {scenario.name!r}: use lower-case letters, digits and _ (not 'generic')")
+    for alias, pairs in scenario.fit_parameters.items():
+        if not re.fullmatch(SCENARIO_NAME, alias) or not pairs or not all(len(p) == 2 for p in pairs):
+            raise ValueError(f"scenario {scenario.name!r}: fit parameter {alias!r} = {pairs!r}; expected a lower-case "
+                             "name and a non-empty tuple of (group, group) pairs")
     _PLUGINS[scenario.name] = scenario
 
 
@@ -423,6 +449,32 @@ def _scenario(data) -> Scenario | None:
     if name not in _PLUGINS:
         fail("scenario", name, f"scenario {name!r} is not available; valid: {', '.join(scenarios())}")
     return _PLUGINS[name]
+
+
+def scenario_of_run(run: dict) -> Scenario | None:
+    """The plug-in whose scene a run file (dict of `jaxbed.read_run`) ran: the one its resolved scene names
+    as `origin`, else the first registered one that `recognizes` it; None for a generic run (or an origin
+    that is not installed here)."""
+    text = run.get("attrs", {}).get("scene")
+    origin = tomllib.loads(str(text)).get("origin", "") if text is not None else ""
+    _load_entry_points()
+    if origin:
+        return _PLUGINS.get(origin)
+    return next((p for p in _PLUGINS.values() if p.recognizes is not None and p.recognizes(run)), None)
+
+
+def fit_parameter_aliases() -> dict[str, tuple[tuple[str, str], ...]]:
+    """Every registered plug-in's group-pair fit parameters, {name: ((group_a, group_b), ...)}; a name two
+    plug-ins define with different pairs is refused."""
+    _load_entry_points()
+    out: dict[str, tuple[tuple[str, str], ...]] = {}
+    for plugin in _PLUGINS.values():
+        for alias, pairs in plugin.fit_parameters.items():
+            pairs = tuple(tuple(p) for p in pairs)
+            if out.get(alias, pairs) != pairs:
+                raise ValueError(f"fit parameter {alias!r} is defined by two scenarios with different pairs")
+            out[alias] = pairs
+    return out
 
 
 # ------------------------------------------------------------------------------ sections
@@ -857,6 +909,10 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
         return plugin.resolve(plugin.read(data, default_name))
     top = Table(data, "", TOP_KEYS)
     scenario = top.string("scenario", "generic")
+    origin = top.string("origin", "")
+    if origin and not re.fullmatch(SCENARIO_NAME, origin):
+        fail("origin", origin, "the name of the scenario plug-in that produced the scene: lower-case letters, digits "
+                               "and _")
     name, description = top.string("name", default_name), top.string("description", "")
     size, boundaries, walls = _domain(data)
     fluid = _fluid(data)
@@ -908,7 +964,7 @@ def resolve_scene(data: dict, default_name: str = "scene") -> Scene:
         wall_velocity=walls, fluid=fluid, numerics=numerics, particles=particles, contact=contact, run=run,
         units=units, shape=shape, tau=tau, nu_lattice=None if tau is None else (tau - 0.5) / 3.0,
         n_steps=n_steps, record_every=record_every, field_every=field_every, velocity_scale=velocity,
-        velocity_source=source, mach=mach, warnings=tuple(warnings), raw=data)
+        velocity_source=source, mach=mach, warnings=tuple(warnings), origin=origin, raw=data)
 
     if contact.enabled and particles:
         scene.contact_stiffness()  # the weight rule needs a net weight: refused here, not after building

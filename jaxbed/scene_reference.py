@@ -39,6 +39,8 @@ COVERAGE_SCENE = {
 
 NOTES = {
     ("", "scenario"): ("string: a scenario plug-in's name", "—", '"derksen" (`jaxbed.scenarios()` lists them)', ""),
+    ("", "origin"): ("string: the scenario plug-in that produced this generic scene (written by it; its outcome "
+                     "metrics and figures apply to the run)", '""', "a registered scenario's name, or empty", ""),
     ("contact", "stiffness"): ('number or "weight_rule"', '"weight_rule"', "> 0", "N/m"),
     ("contact", "contact_width"): ("number", "0.0", ">= 0 and <= contact.spring_range / 2", "cells"),
     ("particle", "orientation"): ('"vertical", "horizontal" or 4 numbers (unit quaternion w, x, y, z)',

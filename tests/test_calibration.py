@@ -266,7 +266,8 @@ def test_calibrate_command_runs_a_twin_file_and_refuses_bad_keys(tmp_path, capsy
 
 def test_the_single_mu_cannot_be_fitted_with_a_pair_it_sets(tmp_path):
     """`mu` sets every friction pair with the bed; fitted together with mu_bb (or a bed pair) one would overwrite the
-    other, so the file is refused before anything is built, naming the clash."""
+    other, so the file is refused before anything is built, naming the two parameters and the pair; so is
+    mu_ab beside friction:bed-alien, the same pair written the other way round."""
     from jaxbed.calibration.config import read_calibration
     from jaxbed.scene import SceneError
 
@@ -274,7 +275,12 @@ def test_the_single_mu_cannot_be_fitted_with_a_pair_it_sets(tmp_path):
     cfg.write_text("[parameters]\nmu = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
                    "mu_bb = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
                    '[[target]]\nscene = "derksen_mini"\ndepth = 1.0\n')
-    with pytest.raises(SceneError, match=r"mu sets every friction pair with the bed.*mu_bb"):
+    with pytest.raises(SceneError, match=r"mu and mu_bb both set the friction of bed-bed"):
+        read_calibration(cfg)
+    cfg.write_text("[parameters]\nmu_ab = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
+                   '"friction:bed-alien" = { initial = 0.4, lower = 0.0, upper = 1.0 }\n'
+                   '[[target]]\nscene = "derksen_mini"\ndepth = 1.0\n')
+    with pytest.raises(SceneError, match=r"mu_ab and friction:bed-alien both set the friction of alien-bed"):
         read_calibration(cfg)
     cfg.write_text("[parameters]\nmu = { initial = 0.4, lower = 0.0, upper = 1.0 }\n"
                    "stiffness_scale = { initial = 1.0, lower = 0.1 }\n"

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-import jaxbed.scenarios.derksen as derksen_module
+import jaxbed.scenarios.derksen.case as derksen_module
 from jaxbed.bed import BedPreparationError
 from jaxbed.cli import main
 from jaxbed.metrics import equal_volume_diameter, outcome, rest_index, tilt_angle_deg

@@ -13,8 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxbed"
 
 LAYERS = (  # highest first: a module imports from its own layer or lower ones only
     ("cli", "__main__", "bench"),
-    ("calibration", "driver", "plot", "plots"),
-    ("scenarios", "metrics", "bed", "build", "scene_reference"),
+    ("calibration", "driver", "plot"),
+    ("scenarios", "plots", "metrics", "bed", "build", "scene_reference"),
     ("system", "rollout", "diagnostics", "estimate", "scene", "scene_schema", "io", "xdmf", "stability_limits"),
     ("step",),
     ("config", "params", "state"),

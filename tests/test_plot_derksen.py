@@ -9,9 +9,11 @@ import pytest
 from jaxbed.cli import main
 from jaxbed.io import RunWriter, read_run
 from jaxbed.plot import plot_run
-from jaxbed.plots import (alien_history, compare_figure, configuration_figure, cylinder_axis, cylinder_projection,
-                          cylinder_section_field, history_figure, midplane_figure, midplane_speed, read_sweep,
-                          run_labels, run_parameter, sweep_figure)
+from jaxbed.plots import cylinder_axis, cylinder_projection, cylinder_section_field
+from jaxbed.plots.compare import compare_figure, run_labels
+from jaxbed.plots.sweep import read_sweep, run_parameter, sweep_figure
+from jaxbed.scenarios.derksen.figures import (alien_history, configuration_figure, history_figure, midplane_figure,
+                                              midplane_speed)
 
 DX = 1e-4                      # m; 20 x 20 x 40 cells: 2 x 2 x 4 mm
 SHAPE = (20, 20, 40)

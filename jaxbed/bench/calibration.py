@@ -66,7 +66,7 @@ from ..calibration import (
 )
 from ..calibration.fitting import target_residuals
 from ..rollout import CheckpointedChunks
-from ..scenarios.derksen_file import default_bed_cache
+from ..scenarios.derksen import default_bed_cache
 from .coupled import interleaved_ms
 from .output import publish
 

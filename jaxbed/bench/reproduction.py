@@ -38,7 +38,7 @@ from ..driver import run_scene
 from ..io import read_finished
 from ..metrics import lowest_point_depth
 from ..plot import plot_run
-from ..plots.derksen import domain_of, scene_of
+from ..scenarios.derksen.figures import domain_of, scene_of
 from ..plots.sweep import plot_sweep, run_parameter
 from ..scene import load_scene, preview_scene
 from .output import publish

@@ -70,7 +70,7 @@ from ..fluid.collision import make_collision
 from ..ibm.kernels import make_kernel
 from ..reference import sangani_acrivos_k
 from ..rollout import advance
-from ..scenarios.derksen_file import default_bed_cache
+from ..scenarios.derksen import default_bed_cache
 from ..scene import load_scene
 from ..step import macroscopic
 from ..system import one_sphere

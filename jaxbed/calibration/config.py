@@ -58,7 +58,7 @@ from .fitting import (
     theta_of,
 )
 from .gradients import GradientMode, make_mode
-from .parameters import FitParameter
+from .parameters import FitParameter, friction_pairs
 from .report import plot_history
 from .targets import make_target
 from .twin import dry_scene
@@ -129,10 +129,13 @@ def read_calibration(path) -> Calibration:
         except ValueError as err:
             raise SceneError(f"calibration parameters.{name}: {err}") from None
     names = [p.name for p in parameters]
-    if "mu" in names:  # one μ for every pair with the bed: no other parameter may set one of those pairs
-        clash = [n for n in names if n in ("mu_bb", "mu_ab") or (n.startswith("friction:") and "bed" in n.split(":")[1])]
-        if clash:
-            _fail("parameters", names, f"mu sets every friction pair with the bed; it cannot be fitted with {clash}")
+    setters: dict[frozenset, str] = {}  # each friction pair may be set by one fitted parameter only
+    for n in names:
+        for pair in map(frozenset, friction_pairs(n)):
+            if pair in setters:
+                a, b = sorted(pair) * (3 - len(pair))
+                _fail("parameters", names, f"{setters[pair]} and {n} both set the friction of {a}-{b}; fit one of them")
+            setters[pair] = n
     opt = data.get("optimiser", {})
     _keys(opt, ("name", "learning_rate", "schedule", "iterations", "tolerance"), "optimiser")
     name = opt.get("name", "levenberg_marquardt")

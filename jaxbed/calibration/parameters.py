@@ -10,12 +10,16 @@ so that every iterate is physical (positivity by a transform).
 
 Names (lattice units where a unit applies; groups are the scene's particle groups, "wall" the walls):
 
-    mu_bb                μ between bed particles and between the bed and the walls
-    mu_ab                μ between the alien cylinder and the bed, and between the alien and the walls
-    mu                   one μ for both (μ_bb = μ_ab: the paper's single-μ series of the horizontal cylinder)
     friction:A-B         μ of one group pair (symmetric); friction:A-wall for a group and the walls
     stiffness_scale      factor on the normal and tangential spring stiffness of the scene (k, k_t)
     lubrication_range    δ_d, the gap below which lubrication acts (Δx)
+
+and the aliases a scenario plug-in declares (`Scenario.fit_parameters`, `jaxbed.scene.fit_parameter_aliases`),
+each one μ for several group pairs. The Derksen scenario's:
+
+    mu_bb                μ between bed particles and between the bed and the walls
+    mu_ab                μ between the alien cylinder and the bed, and between the alien and the walls
+    mu                   one μ for both (μ_bb = μ_ab: the paper's single-μ series of the horizontal cylinder)
 """
 
 from __future__ import annotations
@@ -28,8 +32,9 @@ import jax
 import jax.numpy as jnp
 
 from ..params import Params
+from ..scene import fit_parameter_aliases
 
-NAMES = ("mu_bb", "mu_ab", "mu", "friction:A-B", "stiffness_scale", "lubrication_range")
+GENERIC_NAMES = ("friction:A-B", "stiffness_scale", "lubrication_range")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,12 +77,27 @@ class FitParameter:
         return lo + (hi - lo) * jax.nn.sigmoid(theta)
 
 
+def names() -> tuple[str, ...]:
+    """Every fit parameter name: the scenarios' friction aliases and the generic ones."""
+    return (*fit_parameter_aliases(), *GENERIC_NAMES)
+
+
+def friction_pairs(name: str) -> tuple[tuple[str, str], ...]:
+    """The (group, group) pairs whose μ the parameter `name` sets; () for one that sets no friction."""
+    aliases = fit_parameter_aliases()
+    if name in aliases:
+        return aliases[name]
+    if name.startswith("friction:"):
+        return (tuple(name.split(":", 1)[1].split("-")),)
+    return ()
+
+
 def _check_name(name: str):
-    if name in ("mu_bb", "mu_ab", "mu", "stiffness_scale", "lubrication_range"):
+    if name in ("stiffness_scale", "lubrication_range") or name in fit_parameter_aliases():
         return
     if name.startswith("friction:") and len(name.split(":", 1)[1].split("-")) == 2:
         return
-    raise ValueError(f"fit parameter name {name!r} is not known; valid: {', '.join(NAMES)} "
+    raise ValueError(f"fit parameter name {name!r} is not known; valid: {', '.join(names())} "
                      "(A, B: particle groups, or 'wall')")
 
 
@@ -105,14 +125,9 @@ def apply_parameter(params: Params, groups: tuple, name: str, value) -> Params:
     if cp is None:
         raise ValueError(f"fit parameter {name!r} needs contacts, but the simulation has none")
     value = jnp.asarray(value, cp.stiffness.dtype)
-    if name in ("mu_bb", "mu_ab", "mu"):
-        bed, alien = [("bed", "bed"), ("bed", "wall")], [("alien", "bed"), ("alien", "wall")]
-        pairs = {"mu_bb": bed, "mu_ab": alien, "mu": bed + alien}[name]
+    if pairs := friction_pairs(name):
         for a, b in pairs:
             cp = _set_pair(cp, groups, a, b, value, name)
-    elif name.startswith("friction:"):
-        a, b = name.split(":", 1)[1].split("-")
-        cp = _set_pair(cp, groups, a, b, value, name)
     elif name == "stiffness_scale":
         cp = eqx.tree_at(lambda c: (c.stiffness, c.tangential_stiffness), cp,
                          (cp.stiffness * value, cp.tangential_stiffness * value))
@@ -126,11 +141,8 @@ def apply_parameter(params: Params, groups: tuple, name: str, value) -> Params:
 def current_value(params: Params, groups: tuple, name: str) -> float:
     """The value of fit parameter `name` in `params` (host float; for pairs, the (i, j) entry)."""
     cp = params.contacts
-    if name in ("mu_bb", "mu_ab", "mu"):
-        a, b = ("alien", "bed") if name == "mu_ab" else ("bed", "bed")
-        return float(cp.friction[_group(groups, a, name), _group(groups, b, name)])
-    if name.startswith("friction:"):
-        a, b = name.split(":", 1)[1].split("-")
+    if pairs := friction_pairs(name):
+        a, b = pairs[0]  # an alias sets all its pairs to one value: the first tells it
         if "wall" in (a, b):
             return float(cp.wall_friction[_group(groups, b if a == "wall" else a, name)])
         return float(cp.friction[_group(groups, a, name), _group(groups, b, name)])

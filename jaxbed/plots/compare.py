@@ -12,7 +12,7 @@ from pathlib import Path
 
 
 from ..io import read_run
-from .derksen import alien_history, history_panels, is_derksen
+from ..scenarios.derksen.figures import alien_history, history_panels, is_derksen
 from .figure import Figure
 from .sweep import PARAMETERS, run_parameter
 

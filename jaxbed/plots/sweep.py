@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import read_run
-from .derksen import is_derksen, scene_of
+from ..scenarios.derksen.figures import is_derksen, scene_of
 from .figure import Figure
 
 PARAMETERS = {"mu_ab": "μ_ab (–)", "mu_bb": "μ_bb (–)", "gamma": "γ = ρ_a/ρ (–)"}

@@ -7,7 +7,7 @@ scenes compare with. A new scenario is a `scene.Scenario` given to `scene.regist
 """
 
 from ..scene import register_scenario
-from .derksen_file import SCENARIO as DERKSEN
+from .derksen import SCENARIO as DERKSEN
 
 register_scenario(DERKSEN)
 

@@ -13,7 +13,6 @@ groups "alien" and "bed" (`is_derksen`). t is measured from the start of the run
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import h5py
@@ -22,10 +21,11 @@ from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 
-from ..bed.metrics import surface_height
-from ..metrics import bed_gaps, first_contact_index, tilt_angle_deg
-from .figure import Figure
-from .shapes import (
+from ...bed.metrics import surface_height
+from ...io import scene_of
+from ...metrics import bed_gaps, first_contact_index, tilt_angle_deg
+from ...plots.figure import Figure
+from ...plots.shapes import (
     cylinder_projection,
     cylinder_section_field,
     min_image,
@@ -54,12 +54,6 @@ def is_derksen(run: dict) -> bool:
         return False
     groups = set(np.asarray(parts["group"]).astype(str))
     return {"alien", "bed"} <= groups
-
-
-def scene_of(run: dict) -> dict:
-    """The resolved scene (TOML text in the root attrs) as a dict; {} if the file has none."""
-    text = run["attrs"].get("scene")
-    return tomllib.loads(text) if text else {}
 
 
 def domain_of(run: dict) -> tuple[np.ndarray, tuple]:

@@ -46,8 +46,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..bed import equal_volume_cylinder_diameter
-from ..estimate import (
+from ...bed import equal_volume_cylinder_diameter
+from ...estimate import (
     BASIS,
     IBM_SECONDS_PER_MARKER,
     SECONDS_PER_SUB_SAMPLE,
@@ -56,13 +56,13 @@ from ..estimate import (
     memory_bytes,
     step_cost,
 )
-from ..ibm.markers import marker_count
-from ..particles.rigid import CYLINDER, SPHERE
-from ..particles.solid_fraction import sub_samples
-from ..scene import LATTICE_Q, Scenario, resolve_scene
-from ..scene_schema import SceneError, Table, dumps, fail, format_value
-from ..stability_limits import check, steps_per_contact
-from .derksen import (
+from ...ibm.markers import marker_count
+from ...particles.rigid import CYLINDER, SPHERE
+from ...particles.solid_fraction import sub_samples
+from ...scene import LATTICE_Q, resolve_scene
+from ...scene_schema import SceneError, Table, dumps, fail, format_value
+from ...stability_limits import check, steps_per_contact
+from .case import (
     NUMERICS_FIELDS,
     PAPER_CELLS_PER_DB,
     WATER_DENSITY,
@@ -419,6 +419,3 @@ def preview(spec: DerksenSpec, scale: float = 1.0) -> DerksenPreview:
                          retraction=n.marker_retraction)
     return DerksenPreview(spec, skeleton, bed_particle_count(c), bed_markers, alien, scale)
 
-
-SCENARIO = Scenario("derksen", read_spec, preview, resolve)
-"""The derksen scene family as a plug-in of the scene layer (`scene.register_scenario`)."""

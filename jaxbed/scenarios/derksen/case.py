@@ -17,9 +17,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from ..bed import BedSpec, prepare_bed
-from ..scene import SceneError, settling_speed
-from ..scene_schema import Table, option, option_names, read_options
+from ...bed import BedSpec, prepare_bed
+from ...scene import SceneError, settling_speed
+from ...scene_schema import Table, option, option_names, read_options
 
 WATER_DENSITY = 1000.0  # kg/m³
 WATER_VISCOSITY = 1e-6  # m²/s
@@ -377,6 +377,7 @@ def scene_dict(c: DerksenCase, bed_particles: list, z_bs: float, *, duration: fl
     numerics.update({"dt": dt} if c.tau is None else {"tau": fig["tau"]})
     return {
         "name": "derksen",
+        "origin": "derksen",
         "description": (f"Derksen: {c.orientation} cylinder, Ar = {c.archimedes:g}, gamma = {c.gamma:g}, "
                         f"mu_bb = {c.mu_bb:g}, mu_ab = {c.mu_ab:g}, {c.cells_per_db:g} cells per d_b"),
         "domain": {"size": [nx * dx, ny * dx, nz * dx],
