@@ -72,6 +72,23 @@ def test_case_overrides_keep_the_papers_case_but_the_listed_differences():
         l4l.case_sets("no_such_case", _args())
 
 
+def test_paper_contact_ranges_keep_the_16_cell_ranges_in_d_b_and_the_same_spring():
+    """`--contact-ranges paper` at 6 cells per d_b: δ₀ = 0.1·6/16 = 0.0375 and δ_d = 6/16 = 0.375 cells (the paper's
+    0.1Δx and Δx at 16 cells per d_b, in d_b); the weight rule k = W/(0.6 δ₀) is then the same spring as the default
+    reading's 16/6 × W/(0.6·0.1), so only the ranges differ; the row's stem and differences say so."""
+    from jaxbed.scene import preview_scene
+
+    l4l = _l4l()
+    lattice = preview_scene("base_case", l4l.case_sets("base_case", _args())).skeleton
+    paper_args = _args(contact_ranges="paper")
+    paper = preview_scene("base_case", l4l.case_sets("base_case", paper_args)).skeleton
+    assert (lattice.contact.spring_range, lattice.contact.lubrication_range) == (0.1, 1.0)
+    assert paper.contact.spring_range == pytest.approx(0.0375) and paper.contact.lubrication_range == pytest.approx(0.375)
+    assert paper.contact_stiffness() == pytest.approx(lattice.contact_stiffness(), rel=1e-12)
+    assert l4l._stem("base_case", paper_args, 0.0) == "base_case-6-s0-rpaper"
+    assert any("δ_d = d_b/16" in d for d in l4l.differences("base_case", paper_args))
+    assert l4l._stem("base_case", _args(), 0.0) == "base_case-6-s0"
+
 def test_clearance_is_the_cylinder_lowest_point_over_the_fixed_tops():
     """A vertical cylinder (d_a = 2, ℓ_a = 8) whose centre falls from z = 12 to 9, over a fixed sphere (d = 1)
     centred at z = 1.5 and a free one higher up: its lowest point ends at 9 − 4 = 5, the fixed top is at 2, so the
