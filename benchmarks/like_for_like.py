@@ -47,7 +47,8 @@ only when it is at rest and its clearance stayed positive.
 
 Resumable: one run file (`<case>-<cells>-s<seed>[-<mode>].h5`, with a restart file while it runs) and one JSON row
 per run under `--out`; a rerun skips finished rows and continues an interrupted run from its restart file. The
-table is printed and written to `--out`/like_for_like.md (`--report`: tabulate what is there; `--plan`: print each
+table is printed and written to `--out`/like_for_like.md, the cylinders' paths to `--out`/like_for_like.png
+(`path_figure`, with the paper's stated depth as a dotted line; `--report`: tabulate what is there; `--plan`: print each
 case's scene overrides, size and estimated run time without running anything; `--fit-file`: write the
 `jaxbed calibrate` file that fits one μ = μ_bb = μ_ab on a case's configuration to the paper's published depth).
 `--quick` (the CI test): the base case in a 4·4 d_b box over a 3 d_b dry-settled bed, run just past first contact.
@@ -353,6 +354,27 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def path_figure(rows: list[dict]):
+    """The cylinders' paths of the rows whose run files are here, overlaid (`jaxbed.plots.compare`: height over
+    the bed surface, vertical velocity and tilt against t|u_i|/d_a), with the depth the paper states for a case
+    drawn as a dotted line at −s on the height panel; None when no run file is found."""
+    from jaxbed.io import read_run
+    from jaxbed.plots.compare import compare_figure
+
+    found = [r for r in sorted(rows, key=lambda r: r["stem"]) if Path(r["file"]).exists()]
+    if not found:
+        return None
+    fig = compare_figure([(r["stem"], read_run(r["file"], load_fields=False)) for r in found])
+    height = fig.axes[0]
+    for case in dict.fromkeys(r["case"] for r in found):
+        paper = DERKSEN_PUBLISHED.get(case)
+        if paper is not None and paper.depth_db is not None:
+            height.axhline(-paper.depth_db, color="black", ls=":", lw=1.0, gid=f"paper:{case}")
+            height.annotate(f"paper: {case} s = {paper.depth_db:g}", (0.98, -paper.depth_db), xycoords=(
+                "axes fraction", "data"), ha="right", va="bottom", fontsize=7)
+    return fig
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", nargs="+", default=["base_case"], choices=CASES)
@@ -404,6 +426,10 @@ def main(argv=None) -> dict:
     text = table(rows)
     (out / "like_for_like.md").write_text(text + "\n")
     print(text)
+    figure = path_figure(rows)
+    if figure is not None:
+        figure.savefig(out / "like_for_like.png", dpi=100)
+        print(f"figure: {out / 'like_for_like.png'}")
     return {"rows": rows}
 
 

@@ -25,7 +25,8 @@ def _args(**kw):
 
 def test_quick_row_runs_past_first_contact_and_a_rerun_reads_it(tmp_path):
     """The quick base case touches the bed (finite Re_i near the scale of the paper's 350, whose fall it shares,
-    and a depth), is not at rest (so not like for like), and a rerun reads its JSON row instead of running."""
+    and a depth), is not at rest (so not like for like), its path is drawn with the paper's depth, and a rerun
+    reads its JSON row instead of running."""
     l4l = _l4l()
     args = ["--quick", "--out", str(tmp_path), "--bed-cache", str(tmp_path / "beds"), "--quiet"]
     (row,) = l4l.main(args)["rows"]
@@ -37,6 +38,10 @@ def test_quick_row_runs_past_first_contact_and_a_rerun_reads_it(tmp_path):
     assert any("settled dry" in d for d in row["differences"])
     table = (tmp_path / "like_for_like.md").read_text()
     assert "| base_case | 350 |" in table and "no: not at rest" in table
+    fig = l4l.path_figure([row])  # also written beside the table
+    assert (tmp_path / "like_for_like.png").stat().st_size > 0
+    (paper_line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_gid() == "paper:base_case"]
+    assert paper_line.get_ydata()[0] == -1.32  # the paper's s, below the bed surface
     mtime = (tmp_path / f"{row['stem']}.json").stat().st_mtime_ns
     (again,) = l4l.main(args)["rows"]
     assert again["depth_db"] == row["depth_db"]
