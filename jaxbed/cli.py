@@ -294,7 +294,8 @@ def parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenes", help="list the built-in scenes")
     sc.set_defaults(func=cmd_scenes)
 
-    pl = sub.add_parser("plot", help="plot run files (Derksen panels for runs with an alien and a bed), or a "
+    pl = sub.add_parser("plot", help="plot run files (with the figures of the scenario that made the scene: the "
+                        "paper's panels for a Derksen run), or a "
                         "sweep of depth and final angle over several runs (--sweep), or several runs' histories "
                         "overlaid (--compare)")
     pl.add_argument("runs", nargs="+", metavar="run.h5")

@@ -155,7 +155,7 @@ def _flat_physics(toml_text: str) -> dict:
             out[prefix] = node
 
     data = tomllib.loads(toml_text)
-    for key in ("run", "name", "description"):
+    for key in ("run", "name", "description", "origin"):  # `origin` names the plug-in, not a physical input
         data.pop(key, None)
     walk("", data)
     return out

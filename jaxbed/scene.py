@@ -413,6 +413,8 @@ class Scenario(NamedTuple):
 
 
 SCENARIO_NAME = r"[a-z][a-z0-9_]*"
+RESERVED_FIT_NAMES = ("stiffness_scale", "lubrication_range")
+"""The calibration's own fit parameters (`jaxbed.calibration.parameters`), which no scenario alias may shadow."""
 _PLUGINS: dict[str, Scenario] = {}
 
 
@@ -421,9 +423,17 @@ def register_scenario(scenario: Scenario) -> None:
     if scenario.name == "generic" or not re.fullmatch(SCENARIO_NAME, scenario.name):
         raise ValueError(f"scenario name {scenario.name!r}: use lower-case letters, digits and _ (not 'generic')")
     for alias, pairs in scenario.fit_parameters.items():
-        if not re.fullmatch(SCENARIO_NAME, alias) or not pairs or not all(len(p) == 2 for p in pairs):
+        unordered = [frozenset(p) for p in pairs]
+        if (not re.fullmatch(SCENARIO_NAME, alias) or alias in RESERVED_FIT_NAMES or not pairs
+                or not all(len(p) == 2 for p in pairs) or len(set(unordered)) < len(unordered)):
             raise ValueError(f"scenario {scenario.name!r}: fit parameter {alias!r} = {pairs!r}; expected a lower-case "
-                             "name and a non-empty tuple of (group, group) pairs")
+                             f"name other than {RESERVED_FIT_NAMES} and a non-empty tuple of distinct (group, group) "
+                             "pairs")
+        for other in _PLUGINS.values():
+            theirs = other.fit_parameters.get(alias)
+            if other.name != scenario.name and theirs is not None and {frozenset(p) for p in theirs} != set(unordered):
+                raise ValueError(f"scenario {scenario.name!r}: fit parameter {alias!r} is defined by the scenario "
+                                 f"{other.name!r} with the pairs {theirs}")
     _PLUGINS[scenario.name] = scenario
 
 
@@ -453,13 +463,13 @@ def _scenario(data) -> Scenario | None:
 
 def scenario_of_run(run: dict) -> Scenario | None:
     """The plug-in whose scene a run file (dict of `jaxbed.read_run`) ran: the one its resolved scene names
-    as `origin`, else the first registered one that `recognizes` it; None for a generic run (or an origin
-    that is not installed here)."""
+    as `origin`, else (no origin, or one not installed here) the first registered one that `recognizes` it;
+    None for a generic run."""
     text = run.get("attrs", {}).get("scene")
     origin = tomllib.loads(str(text)).get("origin", "") if text is not None else ""
     _load_entry_points()
-    if origin:
-        return _PLUGINS.get(origin)
+    if origin in _PLUGINS:
+        return _PLUGINS[origin]
     return next((p for p in _PLUGINS.values() if p.recognizes is not None and p.recognizes(run)), None)
 
 

@@ -182,11 +182,13 @@ def test_resume_refuses_a_different_lattice(tmp_path):
 def test_resume_refuses_other_physics_and_names_it(tmp_path):
     """A scene with another fluid density or gravity (same lattice and time step) resumed from a
     checkpoint would run a wrong trajectory: refused, naming each differing key with both values; a
-    changed [run] table is accepted."""
+    changed [run] table is accepted, and so is the scene's `origin` (the plug-in that wrote it: a checkpoint
+    written before scenes recorded it resumes)."""
     from jaxbed.driver import physics_differences
 
     text = _scene(0.02).to_toml()
     assert physics_differences(text, _scene(0.04).to_toml()) == []
+    assert physics_differences(text, 'origin = "derksen"\n' + text) == []
     changed = _scene(0.02, ["fluid.density=1100.0", "fluid.gravity=[0.0, 0.0, -9.81]"]).to_toml()
     lines = physics_differences(text, changed)
     assert len(lines) == 2 and lines[0] == "fluid.density: 1000.0 -> 1100.0", lines

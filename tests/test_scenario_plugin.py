@@ -186,5 +186,29 @@ def test_a_generic_run_has_no_plugin_and_a_bad_alias_is_refused(tmp_path):
         register_scenario(SPHERE_BOX._replace(name="other", fit_parameters={"mu box": (("a", "b"),)}))
     with pytest.raises(ValueError, match="fit parameter 'mu_x'"):
         register_scenario(SPHERE_BOX._replace(name="other", fit_parameters={"mu_x": (("a",),)}))
+    with pytest.raises(ValueError, match="fit parameter 'stiffness_scale'"):  # the calibration's own name
+        register_scenario(SPHERE_BOX._replace(name="other", fit_parameters={"stiffness_scale": (("a", "b"),)}))
+    with pytest.raises(ValueError, match="distinct"):  # one pair twice, the second written the other way round
+        register_scenario(SPHERE_BOX._replace(name="other", fit_parameters={"mu_x": (("a", "b"), ("b", "a"))}))
+    with pytest.raises(ValueError, match="defined by the scenario 'derksen'"):
+        register_scenario(SPHERE_BOX._replace(name="other", fit_parameters={"mu_bb": (("a", "b"),)}))
     with pytest.raises(SceneError, match="origin"):
         load_scene({**_generic({"name": "plain", "diameter": 1e-3, "box": 2}), "origin": "Not A Name"})
+
+
+def test_an_origin_not_installed_falls_back_to_recognition_and_a_derksen_copy_without_its_groups_draws_nothing(
+        registered, tmp_path):
+    """A run whose scene names a plug-in that is not installed here is recognized like one without an origin; a
+    scene that keeps `origin = "derksen"` but has no alien cylinder and bed gets no Derksen figures."""
+    import jaxbed.scenarios.derksen as derksen
+
+    by_hand = {**_generic({"name": "box-by-hand", "diameter": 1e-3, "box": 2}, origin=False), "origin": "elsewhere"}
+    run_scene(load_scene(by_hand), tmp_path / "hand.h5", progress=False)
+    run = read_run(tmp_path / "hand.h5", load_fields=False)
+    assert scenario_of_run(run) is SPHERE_BOX
+    copy = {**_generic({"name": "copy", "diameter": 1e-3, "box": 2}, origin=False), "origin": "derksen"}
+    run_scene(load_scene(copy), tmp_path / "copy.h5", progress=False)
+    run = read_run(tmp_path / "copy.h5", load_fields=False)
+    assert scenario_of_run(run) is derksen.SCENARIO and "penetration_depth" not in run["results"]
+    assert derksen.SCENARIO.figures(run, tmp_path, "copy") == []
+    assert not list(tmp_path.glob("copy_derksen_*.png"))

@@ -35,10 +35,10 @@ import numpy as np
 from ..bed.metrics import max_overlap
 from ..config import precision_scope
 from ..driver import run_scene
-from ..io import read_finished
+from ..io import read_finished, scene_of
 from ..metrics import lowest_point_depth
 from ..plot import plot_run
-from ..scenarios.derksen.figures import domain_of, scene_of
+from ..scenarios.derksen.figures import domain_of
 from ..plots.sweep import plot_sweep, run_parameter
 from ..scene import load_scene, preview_scene
 from .output import publish

@@ -139,7 +139,8 @@ def apply_parameter(params: Params, groups: tuple, name: str, value) -> Params:
 
 
 def current_value(params: Params, groups: tuple, name: str) -> float:
-    """The value of fit parameter `name` in `params` (host float; for pairs, the (i, j) entry)."""
+    """The value of fit parameter `name` in `params` (host float; for a pair, its (i, j) entry; for an alias,
+    the entry of its first pair, all its pairs holding the one fitted value)."""
     cp = params.contacts
     if pairs := friction_pairs(name):
         a, b = pairs[0]  # an alias sets all its pairs to one value: the first tells it

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import read_run
-from ..scenarios.derksen.figures import is_derksen, scene_of
+from ..io import read_run, scene_of
+from ..scenarios.derksen.figures import is_derksen
 from .figure import Figure
 
 PARAMETERS = {"mu_ab": "μ_ab (–)", "mu_bb": "μ_bb (–)", "gamma": "γ = ρ_a/ρ (–)"}

@@ -7,8 +7,9 @@
 - `midplane_figure`: |u|/|u_zi| on the vertical mid-plane y = L_y/2 at chosen times (Fig. 3), with the
   sections of the cylinder and of the bed spheres drawn.
 
-All read the dict of `jaxbed.read_run` (SI units); a run is a Derksen run when it has particle
-groups "alien" and "bed" (`is_derksen`). t is measured from the start of the run (the release).
+All read the dict of `jaxbed.read_run` (SI units) of a run with the particle groups "alien" and "bed"
+(`is_derksen`; the Derksen plug-in's runs, whose scene records `origin = "derksen"`, and any scene written by
+hand with those groups). t is measured from the start of the run (the release).
 """
 
 from __future__ import annotations
@@ -295,7 +296,10 @@ def midplane_figure(run: dict, run_path=None, times=None, max_panels: int = 4) -
 
 def plot_derksen(run: dict, out_dir, stem: str, run_path=None, times=None) -> list[Path]:
     """Write the Derksen figures of a run (`<stem>_derksen_history.png`, `_configuration.png`,
-    `_midplane.png` when there are snapshots) into out_dir; returns their paths."""
+    `_midplane.png` when there are snapshots) into out_dir; returns their paths (none for a run without the
+    groups "alien" and "bed", e.g. an edited copy of a Derksen scene)."""
+    if not is_derksen(run):
+        return []
     out_dir = Path(out_dir)
     made = []
     for name, fig in (("history", history_figure(run)), ("configuration", configuration_figure(run)),
