@@ -320,3 +320,20 @@ def test_show_toml_writes_the_toml_alone(capsys, name):
     assert first.startswith("scene ") and first not in captured.out
     assert preview_scene(data).summary() == preview_scene(name).summary() if name != "taylor_green" \
         else load_scene(data) == load_scene(name)
+
+
+@pytest.mark.parametrize("sets", [[], ["numerics.stiffness_scaling='paper_resolution'"],
+                                  ["numerics.contact_reference_cells_per_db=16"]])
+def test_the_bed_is_prepared_with_the_runs_own_spring(sets):
+    """The bed's dry settling uses the spring the run uses — its weight-rule k and its range δ₀ (cells) — under
+    the paper's rule, the paper-resolution scaling and contact ranges kept in d_b from 16 cells per d_b (δ₀ =
+    0.1·6/16 cells, k = W/(0.6 δ₀)), so that the run starts from a bed at rest under its own contacts; a default
+    δ₀ adds nothing to the bed's cache key."""
+    from jaxbed.scenarios.derksen import bed_spec
+
+    preview = preview_scene("base_case", ["numerics.cells_per_db=6", "numerics.viscous_steps=9600", *sets])
+    spec = bed_spec(preview.spec.case)
+    run = preview.skeleton
+    assert spec.contact_range == pytest.approx(run.contact.spring_range, rel=1e-12)
+    assert spec.stiffness == pytest.approx(run.contact_stiffness(), rel=1e-9)
+    assert ("contact_range" in spec.cache_key()) == (run.contact.spring_range != 0.1)

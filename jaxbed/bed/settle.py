@@ -345,8 +345,8 @@ class BedSpec:
     the rest settles again (both within max_steps together).
     Physics: density_ratio ρ_b/ρ; gravity g (along −z, lattice units); mu the friction coefficient between
     particles and with the walls; the stiffness is the paper's weight rule for the bed particle's own
-    volume (`stiffness`), × stiffness_factor (the run's own factor, so that the bed starts at the overlaps
-    of the run's springs), with the contact range δ₀ = 0.1.
+    volume (`stiffness`), × stiffness_factor, with the contact range δ₀ = contact_range (cells; the paper's
+    0.1Δx by default) — both the run's own, so that the bed starts at the overlaps of the run's springs.
     Settling: settling "dry" (`settle_dry`, damped: fast) or "wet" (`settle_wet`: through the liquid at
     relaxation time `tau` with `collision` and the immersed-boundary coupling marker_spacing (cells),
     solid_fraction_samples and virtual_mass of `settle_wet`, no damping: faithful, slower); shake False, True (the paper's
@@ -384,6 +384,7 @@ class BedSpec:
     tau: float | None = None
     collision: str = "regularized"
     stiffness_factor: float = 1.0
+    contact_range: float = 0.1
     marker_spacing: float = 0.6
     solid_fraction_samples: int = SOLID_FRACTION_SAMPLES
     virtual_mass: float = 0.0
@@ -401,6 +402,8 @@ class BedSpec:
             raise ValueError(f"BedSpec: n = {self.n}; need more than 10 particles (z_bs uses the 10 highest)")
         if not self.stiffness_factor > 0:
             raise ValueError(f"BedSpec: stiffness_factor must be > 0, got {self.stiffness_factor!r}")
+        if not self.contact_range > 0:
+            raise ValueError(f"BedSpec: contact_range = {self.contact_range!r} must be > 0 (cells)")
         if self.chunk < 1 or self.max_steps < 1:
             raise ValueError(f"BedSpec: chunk = {self.chunk} and max_steps = {self.max_steps} must be >= 1")
         lo, hi = MARKER_SPACING_RANGE
@@ -414,9 +417,6 @@ class BedSpec:
             raise ValueError(f"BedSpec: virtual_mass = {self.virtual_mass!r} must be >= 0")
         object.__setattr__(self, "dtype", jnp.dtype(self.dtype).name)
         object.__setattr__(self, "lateral_db", tuple(float(v) for v in self.lateral_db))
-
-    contact_range = 0.1
-    """δ₀ of the bed's contacts (lattice units), the paper's 0.1Δ."""
 
     @property
     def cylinder(self) -> bool:
@@ -453,7 +453,8 @@ class BedSpec:
                    seed=int(self.seed), shape=self.shape, shake=None if shake is None else dataclasses.asdict(shake),
                    damping=self.damping_rate, max_steps=int(self.max_steps), chunk=int(self.chunk),
                    speed_tol=None if self.speed_tol is None else float(self.speed_tol), dtype=self.dtype,
-                   **({} if self.stiffness_factor == 1.0 else {"stiffness_factor": float(self.stiffness_factor)}))
+                   **({} if self.stiffness_factor == 1.0 else {"stiffness_factor": float(self.stiffness_factor)}),
+                   **({} if self.contact_range == 0.1 else {"contact_range": float(self.contact_range)}))
         if self.settling == "wet":  # dry keys stay as they were, so existing caches remain valid
             key.update(settling="wet", tau=float(self.tau), collision=self.collision)
             coupling = dict(marker_spacing=float(self.marker_spacing),

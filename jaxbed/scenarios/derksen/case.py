@@ -314,8 +314,8 @@ WET_COUPLING_KEYS = ("marker_spacing", "solid_fraction_samples", "virtual_mass")
 
 def bed_spec(c: DerksenCase, *, seed: int = 0, coupling: dict | None = None) -> BedSpec:
     """The `jaxbed.bed.BedSpec` of the case's bed: its particle count, d_b, gravity and τ at the case's
-    resolution, the lateral box, ρ_b/ρ, μ_bb, the stiffness rule and factor of the run, the shape, shaking
-    and settling; the domain height is the case's for spheres and the packing's own for cylinders.
+    resolution, the lateral box, ρ_b/ρ, μ_bb, the stiffness rule, factor and spring range δ₀ of the run, the
+    shape, shaking and settling; the domain height is the case's for spheres and the packing's own for cylinders.
     `coupling` (keys of `WET_COUPLING_KEYS`: the bed group's marker spacing and solid-fraction sub-samples and
     the virtual mass of the run) is the coupling a wet settling uses; a dry settling has none."""
     fig = lattice_figures(c)
@@ -327,7 +327,8 @@ def bed_spec(c: DerksenCase, *, seed: int = 0, coupling: dict | None = None) -> 
     return BedSpec(fig["bed_spheres"], fig["d_b"], lateral_db=c.domain_db[:2], height_db=height_db,
                    density_ratio=c.bed_density, gravity=fig["gravity"], mu=c.mu_bb, stiffness_rule=c.stiffness_rule,
                    seed=seed, shape=c.bed_shape, shake=c.shaken, settling=c.bed_settling, tau=fig["tau"],
-                   collision=c.collision, stiffness_factor=stiffness_factor(c), **wet)
+                   collision=c.collision, stiffness_factor=stiffness_factor(c),
+                   contact_range=contact_ranges(c).get("spring_range", 0.1), **wet)
 
 
 def stiffness_factor(c: DerksenCase) -> float:
