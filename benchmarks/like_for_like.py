@@ -355,11 +355,11 @@ def table(rows: list[dict]) -> str:
 
 
 def path_figure(rows: list[dict]):
-    """The cylinders' paths of the rows whose run files are here, overlaid (`jaxbed.plots.compare`: height over
+    """The cylinders' paths of the rows whose run files are here, overlaid (`jaxbed.scenarios.derksen.compare`: height over
     the bed surface, vertical velocity and tilt against t|u_i|/d_a), with the depth the paper states for a case
     drawn as a dotted line at −s on the height panel; None when no run file is found."""
     from jaxbed.io import read_run
-    from jaxbed.plots.compare import compare_figure
+    from jaxbed.scenarios.derksen.compare import compare_figure
 
     found = [r for r in sorted(rows, key=lambda r: r["stem"]) if Path(r["file"]).exists()]
     if not found:

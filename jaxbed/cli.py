@@ -16,8 +16,8 @@ from .estimate import measure_scale
 from .io import RunFileError, check_complete
 from .metrics import describe_intrusion
 from .plot import plot_run
-from .plots.compare import plot_compare
-from .plots.sweep import PARAMETERS, plot_sweep
+from .scenarios.derksen.compare import plot_compare
+from .scenarios.derksen.sweep import PARAMETERS, plot_sweep
 from .scene import SceneError, builtin_scenes, load_scene, preview_scene
 
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2

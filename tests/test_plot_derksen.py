@@ -10,8 +10,8 @@ from jaxbed.cli import main
 from jaxbed.io import RunWriter, read_run
 from jaxbed.plot import plot_run
 from jaxbed.plots import cylinder_axis, cylinder_projection, cylinder_section_field
-from jaxbed.plots.compare import compare_figure, run_labels
-from jaxbed.plots.sweep import read_sweep, run_parameter, sweep_figure
+from jaxbed.scenarios.derksen.compare import compare_figure, run_labels
+from jaxbed.scenarios.derksen.sweep import read_sweep, run_parameter, sweep_figure
 from jaxbed.scenarios.derksen.figures import (alien_history, configuration_figure, history_figure, midplane_figure,
                                               midplane_speed)
 

@@ -39,7 +39,7 @@ from ..io import read_finished, scene_of
 from ..metrics import lowest_point_depth
 from ..plot import plot_run
 from ..scenarios.derksen.figures import domain_of
-from ..plots.sweep import plot_sweep, run_parameter
+from ..scenarios.derksen.sweep import plot_sweep, run_parameter
 from ..scene import load_scene, preview_scene
 from .output import publish
 

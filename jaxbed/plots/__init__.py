@@ -2,8 +2,8 @@
 Jupyter, and the projections and sections of particles drawn to scale (`shapes`).
 
 The generic run figures and `plot_run` are in `jaxbed.plot`; a scenario's own figures live with the
-scenario (the Derksen ones in `jaxbed.scenarios.derksen.figures`). `plots.compare` overlays several
-Derksen runs and `plots.sweep` draws a parameter sweep of them."""
+scenario (the Derksen ones in `jaxbed.scenarios.derksen`: `figures`, `compare` overlaying several runs,
+`sweep` a parameter sweep of them)."""
 
 from .figure import Figure
 from .shapes import cylinder_axis, cylinder_projection, cylinder_section_field

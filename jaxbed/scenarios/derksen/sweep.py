@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import read_run, scene_of
-from ..scenarios.derksen.figures import is_derksen
-from .figure import Figure
+from ...io import read_run, scene_of
+from .figures import is_derksen
+from ...plots.figure import Figure
 
 PARAMETERS = {"mu_ab": "μ_ab (–)", "mu_bb": "μ_bb (–)", "gamma": "γ = ρ_a/ρ (–)"}
 

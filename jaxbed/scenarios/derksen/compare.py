@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 
-from ..io import read_run
-from ..scenarios.derksen.figures import alien_history, history_panels, is_derksen
-from .figure import Figure
+from ...io import read_run
+from .figures import alien_history, history_panels, is_derksen
+from ...plots.figure import Figure
 from .sweep import PARAMETERS, run_parameter
 
 SYMBOLS = {"mu_bb": "μ_bb", "mu_ab": "μ_ab", "gamma": "γ"}
